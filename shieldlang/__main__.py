@@ -1,0 +1,3 @@
+from shieldlang.cli import entry_point
+
+entry_point()
