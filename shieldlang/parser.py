@@ -40,6 +40,7 @@ def lark_parser(strict: bool = False) -> Lark:
         propagate_positions=True,
         maybe_placeholders=True,
         strict=strict,
+        cache=not strict,
     )
 
 
@@ -438,8 +439,7 @@ def _assemble(parts: Sequence[Any], text: str, filename: str) -> ast.SpecFile:
             message, hint = "the file is empty", "a spec needs at least a world, e.g. `world grid { map \"\"\" S . G \"\"\" }`"
         else:
             message, hint = "the spec has no `world` block", "add `world grid { map \"\"\" ... \"\"\" }` or `world gym \"ID\" { }`"
-        last = max(1, len(text.splitlines()))
-        errors.append(diagnostic_at(text, filename, Span(1, 1, 1, 2) if not text.strip() else Span(last, 1, last, 2), message, hint))
+        errors.append(diagnostic_at(text, filename, Span(1, 1, 1, 2), message, hint))
     if errors:
         raise SpecError(errors)
     header = seen.get("shield")
@@ -466,8 +466,18 @@ def _end_position(text: str) -> tuple[int, int]:
     return len(lines), len(lines[-1]) + 1
 
 
+#: Keywords that may stand where a label name does; listed as "a name" when a name is expected.
+_LABEL_KEYWORDS = {"GOAL", "OBSTACLE", "OBSTACLES", "START", "A", "AN", "THE"}
+_DIRECTIONS = {"UP", "NORTH", "RIGHT", "EAST", "DOWN", "SOUTH", "LEFT", "WEST"}
+
+
 def _expected_list(expected: Iterable[str]) -> str:
-    names = sorted({human_name(t) for t in expected if t not in ("COMMENT", "WS_INLINE")})
+    expected = set(expected) - {"COMMENT", "WS_INLINE"}
+    if "NAME" in expected:
+        expected -= _LABEL_KEYWORDS
+    if len(expected & _DIRECTIONS) > 1:
+        expected = (expected - _DIRECTIONS) | {"<direction>"}
+    names = sorted({"a direction" if t == "<direction>" else human_name(t) for t in expected})
     if len(names) > 8:
         names = names[:8] + ["..."]
     if len(names) == 1:
@@ -506,6 +516,8 @@ def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
                 line, column = _line_end(text, line, column)
                 got = "end of line"
                 hint = hint or "the statement on this line is incomplete"
+            if hint is None and len(expected & _DIRECTIONS) > 1:
+                hint = "a direction is north, east, south or west (or up, right, down, left)"
             if hint is None and token.type in ("INT", "SIGNED_NUMBER") and "INT" in expected:
                 hint = "a whole number is needed here (no sign, no decimal point)"
         message = f"unexpected {got}; expected {_expected_list(expected)}"

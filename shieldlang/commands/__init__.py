@@ -1,0 +1,1 @@
+"""One module per `shieldlang` command: `add_arguments(parser)` and `run(args) -> exit code`."""
