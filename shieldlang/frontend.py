@@ -43,6 +43,8 @@ def read_spec_text(path: str | os.PathLike[str]) -> str:
         raise DataError("permission denied", "check that the file is readable", where=name) from None
     except OSError as error:
         raise DataError(f"cannot read the file: {error.strerror or error}", None, where=name) from None
+    if b"\x00" in data:
+        _reject_binary(data.decode("latin-1"), name)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as error:

@@ -244,16 +244,16 @@ class _Builder(Transformer[Token, Any]):
         return ast.ObstacleDecl(_nodes(children, tuple)[0], _span(meta))
 
     def label_decl(self, meta: Any, children: list[Any]) -> ast.LabelDecl:
-        name = _tokens(children, "NAME")[0].value
+        name = _nodes(children, _Word)[0].value
         return ast.LabelDecl(name, _nodes(children, tuple)[0], _span(meta))
 
     def region_rect(self, meta: Any, children: list[Any]) -> ast.RegionRect:
-        name = _tokens(children, "NAME")[0].value
+        name = _nodes(children, _Word)[0].value
         a, b, c, d = (int(t.value) for t in _tokens(children, "INT"))
         return ast.RegionRect(name, (a, b), (c, d), _span(meta))
 
     def region_cells(self, meta: Any, children: list[Any]) -> ast.RegionCells:
-        name = _tokens(children, "NAME")[0].value
+        name = _nodes(children, _Word)[0].value
         return ast.RegionCells(name, _nodes(children, tuple)[0], _span(meta))
 
     def reward_decl(self, meta: Any, children: list[Any]) -> ast.RewardDecl:
@@ -284,13 +284,13 @@ class _Builder(Transformer[Token, Any]):
         return _Word(False, _span(meta))
 
     def tile_label(self, meta: Any, children: list[Any]) -> ast.TileLabel:
-        name = _tokens(children, "NAME")[0].value
+        name = _nodes(children, _Word)[0].value
         tile = unquote(_tokens(children, "ESCAPED_STRING")[0].value)
         return ast.TileLabel(name, tile, _span(meta))
 
     def reward_below_label(self, meta: Any, children: list[Any]) -> ast.RewardBelowLabel:
-        name = _tokens(children, "NAME")[0].value
-        return ast.RewardBelowLabel(name, float(_nodes(children, _Word)[0].value), _span(meta))
+        name, threshold = _nodes(children, _Word)
+        return ast.RewardBelowLabel(name.value, float(threshold.value), _span(meta))
 
     # ---- safety
     def safety(self, meta: Any, children: list[Any]) -> ast.Safety:
@@ -488,9 +488,11 @@ def _expected_list(expected: Iterable[str]) -> str:
 def _suggest_keyword(word: str, expected: Iterable[str]) -> str | None:
     words = keyword_terminals()
     candidates = [words[t] for t in expected if t in words]
+    candidates = [c for c in candidates if c != word]
     match = difflib.get_close_matches(word.lower(), candidates, n=1, cutoff=0.6)
     if not match:
-        match = difflib.get_close_matches(word.lower(), list(words.values()), n=1, cutoff=0.75)
+        others = [w for w in words.values() if w != word]
+        match = difflib.get_close_matches(word.lower(), others, n=1, cutoff=0.75)
     return f"did you mean `{match[0]}`?" if match else None
 
 

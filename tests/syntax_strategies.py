@@ -30,9 +30,9 @@ grid_items = st.one_of(
     st.builds(ast.StartDecl, cell_refs),
     st.builds(ast.GoalDecl, cell_lists),
     st.builds(ast.ObstacleDecl, cell_lists),
-    st.builds(ast.LabelDecl, names, cell_lists),
-    st.builds(ast.RegionRect, names, st.tuples(small, small), st.tuples(small, small)),
-    st.builds(ast.RegionCells, names, cell_lists),
+    st.builds(ast.LabelDecl, label_words, cell_lists),
+    st.builds(ast.RegionRect, label_words, st.tuples(small, small), st.tuples(small, small)),
+    st.builds(ast.RegionCells, label_words, cell_lists),
     st.builds(ast.RewardDecl, st.one_of(label_words, st.just("step")), numbers),
 )
 grid_worlds = st.builds(
@@ -45,8 +45,8 @@ option_values = st.one_of(
 )
 gym_items = st.one_of(
     st.builds(ast.GymOption, names, option_values),
-    st.builds(ast.TileLabel, names, text),
-    st.builds(ast.RewardBelowLabel, names, numbers),
+    st.builds(ast.TileLabel, label_words, text),
+    st.builds(ast.RewardBelowLabel, label_words, numbers),
 )
 gym_worlds = st.builds(ast.GymWorld, text, st.lists(gym_items, max_size=4).map(tuple))
 
