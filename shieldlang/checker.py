@@ -228,7 +228,7 @@ def _check_grid(context: _Context, world: ast.GridWorld) -> GridLayout | None:
 
     obstacles = letters == ord("#")
     goals = letters == ord("G")
-    starts_in_map = [tuple(int(v) for v in rc) for rc in np.argwhere(letters == ord("S"))]
+    starts_in_map = [(int(r), int(c)) for r, c in np.argwhere(letters == ord("S"))]
     labels: dict[str, np.ndarray] = {}
     for letter, label in legend_letters.items():
         mask = letters == ord(letter)

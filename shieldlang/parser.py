@@ -528,9 +528,10 @@ def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
         return SpecError(Diagnostic(filename, line, column, message, hint, "error", source_line, width))
     if isinstance(error, UnexpectedCharacters):
         line, column = error.line, error.column
-        char = text[error.pos_in_stream] if 0 <= error.pos_in_stream < len(text) else ""
+        position = error.pos_in_stream or 0
+        char = text[position] if 0 <= position < len(text) else ""
         if char == '"':
-            if text.startswith('"""', error.pos_in_stream):
+            if text.startswith('"""', position):
                 message, hint = "this map string is never closed", 'end the map with `"""`'
             else:
                 message, hint = "this string is never closed", 'end it with `"` on the same line'
