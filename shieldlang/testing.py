@@ -1,0 +1,526 @@
+"""Property-based testing of shields: hypothesis strategies and checks, for your own specs too.
+
+A property test of your own shield takes a few lines::
+
+    from hypothesis import given
+    import shieldlang
+    from shieldlang.testing import check_decision, decision_inputs
+
+    shield = shieldlang.compile(shieldlang.load("specs/household.shield"))
+
+    @given(decision_inputs(shield))
+    def test_household_shield(inputs):
+        state, proposed, q_values = inputs
+        check_decision(shield, state, proposed, q_values)
+
+The checks judge a decision against an independently compiled **reference** of the same spec
+(not against the shield's own tables), so a shield whose tables or runtime were tampered with is
+caught. `verify(spec)` runs every standard property of DESIGN.md; `shieldlang verify FILE` prints
+its report.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import weakref
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable, Sequence
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import seed as hypothesis_seed
+from hypothesis import strategies as st
+
+from shieldlang.checker import PLACEHOLDERS
+from shieldlang.tables import LEAVES_WINNING, NO_VIOLATION
+
+if TYPE_CHECKING:
+    from shieldlang.compiler import CompileResult
+    from shieldlang.shield import Decision, Shield
+    from shieldlang.spec import Spec
+
+# ------------------------------------------------------------------ strategies: worlds and specs
+
+DEFAULT_LABELS = ("human", "kitchen")
+
+
+@st.composite
+def grid_maps(
+    draw: st.DrawFn,
+    min_side: int = 2,
+    max_side: int = 7,
+    obstacle_probability: float = 0.2,
+    labels: Sequence[str] = DEFAULT_LABELS,
+) -> str:
+    """A `world grid { map ... }` block: one start, at least one goal, random obstacles, and
+    cells carrying each of `labels` (declared with `legend`, letters H, K, ... in order)."""
+    rows = draw(st.integers(min_side, max_side), label="rows")
+    cols = draw(st.integers(min_side, max_side), label="cols")
+    n = rows * cols
+    cells = draw(st.permutations(range(n)), label="cell order")
+    start, goal = cells[0], cells[1]
+    letters = ["." for _ in range(n)]
+    letters[start], letters[goal] = "S", "G"
+    legend_letters = [chr(ord("H") + i) if chr(ord("H") + i) not in "SG" else chr(ord("a") + i) for i in range(len(labels))]
+    for index in cells[2:]:
+        roll = draw(st.floats(0, 1), label="cell kind")
+        if roll < obstacle_probability:
+            letters[index] = "#"
+        elif roll < obstacle_probability + 0.05 and draw(st.booleans()):
+            letters[index] = "G"
+        elif labels and roll > 0.9:
+            letters[index] = draw(st.sampled_from(legend_letters))
+    lines = [" ".join(letters[r * cols : (r + 1) * cols]) for r in range(rows)]
+    legend = [f"  legend {letter} = {label}" for letter, label in zip(legend_letters, labels)]
+    return 'world grid {\n  map """\n' + "\n".join("    " + line for line in lines) + '\n  """\n' + "\n".join(legend) + "\n}\n"
+
+
+DIRECTION_WORDS = ("north", "east", "south", "west")
+
+
+def safety_rules(labels: Sequence[str] = DEFAULT_LABELS) -> st.SearchStrategy[str]:
+    """One line of a safety block, any grid form of the language."""
+    label = st.sampled_from(["obstacle", *labels])
+    return st.one_of(
+        label.map(lambda l: f"never enter {l}"),
+        st.just("never leave grid"),
+        st.tuples(st.sampled_from(DIRECTION_WORDS), label).map(lambda t: f"never go {t[0]} in {t[1]}"),
+        st.tuples(st.integers(0, 2), st.sampled_from(list(labels) or ["obstacle"])).map(
+            lambda t: f"never come within {t[0]} of {t[1]}"
+        ),
+    )
+
+
+def preference_rules(labels: Sequence[str] = DEFAULT_LABELS) -> st.SearchStrategy[str]:
+    """One line of a preferences block, any form of the language, sometimes scoped."""
+    scope = st.one_of(st.just(""), st.sampled_from(["free", *labels]).map(lambda l: f" in {l}"))
+    body = st.one_of(
+        st.sampled_from(DIRECTION_WORDS).map(lambda d: f"prefer going {d}"),
+        st.sampled_from(["clockwise", "anticlockwise"]).map(lambda r: f"prefer avoiding obstacles {r}"),
+        st.just("prefer going towards goal"),
+        st.sampled_from(["obstacle", *labels]).map(lambda l: f"prefer staying away from {l}"),
+    )
+    return st.tuples(body, scope).map(lambda t: t[0] + t[1])
+
+
+@st.composite
+def spec_texts(
+    draw: st.DrawFn,
+    worlds: st.SearchStrategy[str] | None = None,
+    max_safety: int = 4,
+    max_preferences: int = 3,
+    labels: Sequence[str] = DEFAULT_LABELS,
+) -> str:
+    """A whole spec in the language: a random grid, safety rules, preferences, maybe lookahead 1."""
+    world = draw(worlds if worlds is not None else grid_maps(labels=labels))
+    safety = draw(st.lists(safety_rules(labels), min_size=0, max_size=max_safety, unique=True))
+    preferences = draw(st.lists(preference_rules(labels), min_size=0, max_size=max_preferences))
+    lookahead = ["lookahead 1"] if draw(st.booleans()) and safety else []
+    text = world
+    if safety:
+        text += "\nsafety {\n" + "".join(f"  {line}\n" for line in lookahead + safety) + "}\n"
+    if preferences:
+        text += "\npreferences {\n" + "".join(f"  {line}\n" for line in preferences) + "}\n"
+    return text
+
+
+def specs(**options: Any) -> st.SearchStrategy[Spec]:
+    """Checked `Spec` objects drawn through the language itself (see `spec_texts`)."""
+    from shieldlang.frontend import loads
+
+    return spec_texts(**options).map(lambda text: loads(text, "<hypothesis>"))
+
+
+# ------------------------------------------------------------------ strategies: agents' inputs
+
+
+def q_values(n_actions: int, ties: bool = True) -> st.SearchStrategy[np.ndarray]:
+    """Q-value vectors; with `ties`, drawn from a few values so equal Q-values are common
+    (the shield's `>=` matters exactly there)."""
+    element = st.sampled_from([-1.0, 0.0, 0.5, 1.0]) if ties else st.floats(-100, 100, allow_nan=False)
+    return st.lists(element, min_size=n_actions, max_size=n_actions).map(lambda v: np.array(v, dtype=float))
+
+
+def q_tables(n_states: int, n_actions: int, ties: bool = True) -> st.SearchStrategy[np.ndarray]:
+    element = st.sampled_from([-1.0, 0.0, 0.5, 1.0]) if ties else st.floats(-100, 100, allow_nan=False)
+    return st.lists(element, min_size=n_states * n_actions, max_size=n_states * n_actions).map(
+        lambda v: np.array(v, dtype=float).reshape(n_states, n_actions)
+    )
+
+
+def decision_inputs(shield: Shield, states: st.SearchStrategy[int] | None = None) -> st.SearchStrategy[tuple[int, int, np.ndarray]]:
+    """(state, proposal, Q-values) for `shield`: any state, any action, tie-heavy Q-values."""
+    state = states if states is not None else st.integers(0, shield.n_states - 1)
+    return st.tuples(state, st.integers(0, shield.n_actions - 1), q_values(shield.n_actions))
+
+
+# ------------------------------------------------------------------ the reference
+
+
+_REFERENCES: weakref.WeakKeyDictionary[Spec, CompileResult] = weakref.WeakKeyDictionary()
+
+
+def reference(spec: Spec) -> CompileResult:
+    """The spec compiled afresh: tables and world model the checks judge against."""
+    from shieldlang.compiler import compile_tables
+
+    found = _REFERENCES.get(spec)
+    if found is None:
+        found = _REFERENCES[spec] = compile_tables(spec)
+    return found
+
+
+# ------------------------------------------------------------------ checks
+
+
+_PLACEHOLDER = re.compile(r"\{(" + "|".join(PLACEHOLDERS) + r")\}")
+
+
+class PropertyFailure(AssertionError):
+    """A property of DESIGN.md does not hold; the message says which and where."""
+
+
+def _fail(message: str) -> None:
+    raise PropertyFailure(message)
+
+
+def check_decision(
+    shield: Shield,
+    state: int,
+    proposed: int,
+    q_values: np.ndarray | Sequence[float],
+    decision: Decision | None = None,
+    ref: CompileResult | None = None,
+) -> Decision:
+    """Check one decision against DESIGN.md's runtime rules; return it.
+
+    `ref` is the reference compilation (`reference(spec)`); without it the shield's own tables
+    are the reference, which checks the runtime but not the tables.
+    """
+    if decision is None:
+        decision = shield.decide(state, proposed, q_values)
+    safe = ref.tables.safe if ref is not None else shield.safe
+    names = shield.action_names
+    q = np.asarray(q_values, dtype=float)
+    action = decision.action
+    where = f"state {state}, proposed {names[proposed]}, q_values {q.tolist()}"
+    if decision.proposed != proposed or decision.state != state:
+        _fail(f"the decision does not record its inputs ({where})")
+
+    # 1. never an unsafe action while a safe one exists
+    if safe[state].any() and not safe[state, action]:
+        _fail(f"executed {names[action]}, which is unsafe, although safe actions exist ({where})")
+    if not safe[state].any() and action != proposed:
+        _fail(f"no action is safe, so the proposal should be executed, not {names[action]} ({where})")
+
+    # 2. kind
+    proposal_safe = bool(shield.safe[state, proposed])
+    if not shield.safe[state].any():
+        expected_kind = "no_safe_action"
+    elif not proposal_safe:
+        expected_kind = "unsafe"
+    elif action != proposed:
+        expected_kind = "preferred"
+    else:
+        expected_kind = "kept"
+    if decision.kind != expected_kind:
+        _fail(f"kind is {decision.kind!r}, expected {expected_kind!r} ({where})")
+
+    # 3. the preferred action: executed exactly when safe and Q at least the current choice's
+    preferred = int(shield.preferred[state]) if shield.preferences else -1
+    p_safe = preferred >= 0 and bool(shield.safe[state, preferred])
+    if not shield.preferences and decision.kind == "preferred":
+        _fail(f"preferences are off, yet the preferred action replaced the proposal ({where})")
+    if p_safe and proposal_safe:
+        should = q[preferred] >= q[proposed]
+        if should and action != preferred:
+            _fail(f"the preferred {names[preferred]} is safe with Q {q[preferred]} >= {q[proposed]}, yet {names[action]} was executed ({where})")
+        if not should and action != proposed:
+            _fail(f"the preferred {names[preferred]} has lower Q than the proposal, yet {names[action]} was executed ({where})")
+    elif p_safe and not proposal_safe and action != preferred and q[preferred] >= q[action]:
+        _fail(f"the preferred {names[preferred]} is safe with Q >= that of the replacement {names[action]}, yet was not taken ({where})")
+    elif preferred >= 0 and not p_safe and action == preferred and shield.safe[state].any():
+        _fail(f"the preferred {names[preferred]} is unsafe, yet was executed ({where})")
+
+    # 4. explanations: exactly when due, fully rendered, naming both actions
+    due: str | None = None
+    if action != proposed:
+        due = "preferred" if proposal_safe else "unsafe"
+    elif preferred >= 0 and preferred != action and not p_safe:
+        due = "blocked"
+    text = decision.explanation
+    if not shield.explanations:
+        if text is not None:
+            _fail(f"explanations are off, yet one was given: {text!r} ({where})")
+        return decision
+    if (text is None) != (due is None):
+        _fail(f"explanation {'missing' if text is None else 'given'} where {'one is' if due else 'none is'} due: {text!r} ({where})")
+    if text is not None and due is not None:
+        if decision.explanation_kind != due:
+            _fail(f"explanation kind {decision.explanation_kind!r}, expected {due!r} ({where})")
+        if _PLACEHOLDER.search(text):
+            _fail(f"explanation not fully rendered: {text!r} ({where})")
+        template = shield.meta.get("templates", {}).get(due, "")
+        contrasted = (("{chosen}", action), ("{proposed}", proposed)) if due != "blocked" else (("{preferred}", preferred),)
+        for placeholder, named in contrasted:
+            if placeholder in template and names[named] not in text:
+                _fail(f"explanation {text!r} does not name {names[named]} ({where})")
+    return decision
+
+
+def check_winning_region(shield: Shield, ref: CompileResult, state: int, action: int) -> None:
+    """From a winning state, the executed action keeps the robot in the winning region."""
+    world = ref.world
+    winning = ref.tables.winning
+    if not winning[state] or world.terminal[state]:
+        return
+    successors = world.next_state[state, action][world.probability[state, action] > 0]
+    outside = [int(s) for s in successors if not winning[s]]
+    if outside:
+        _fail(
+            f"from winning state {world.state_name(state)}, {shield.action_names[action]} can lead out of the "
+            f"winning region, to {', '.join(world.state_name(s) for s in outside)}"
+        )
+
+
+def check_goal_reachable(shield: Shield, ref: CompileResult, goal_label: str = "goal") -> None:
+    """Wherever the goal was reachable safely, it stays reachable under the shield."""
+    world = ref.world
+    goals = world.state_labels.get(goal_label)
+    if goals is None or not goals.any():
+        return
+    one_step_ok = (ref.tables.violation == NO_VIOLATION) | (ref.tables.violation == LEAVES_WINNING)
+    before = _can_reach(world, one_step_ok, goals)
+    after = _can_reach(world, np.asarray(shield.safe, dtype=bool), goals)
+    lost = np.flatnonzero(before & ~after & ref.tables.winning)
+    if lost.size:
+        cells = ", ".join(world.state_name(int(s)) for s in lost[:5])
+        _fail(f"the goal was reachable safely from {cells}{' ...' if lost.size > 5 else ''} but not under the shield")
+
+
+def _can_reach(world: Any, allowed: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """States with a path of positive-probability transitions through allowed pairs to a target
+    (a backward search over predecessors; terminal states other than targets are dead ends)."""
+    n, a, k = world.next_state.shape
+    mask = allowed[:, :, None] & (world.probability > 0) & ~world.terminal[:, None, None]
+    source = np.broadcast_to(np.arange(n)[:, None, None], (n, a, k))[mask]
+    target = world.next_state[mask]
+    order = np.argsort(target, kind="stable")
+    source, target = source[order], target[order]
+    starts = np.searchsorted(target, np.arange(n + 1))
+    reached = targets.copy()
+    frontier = np.flatnonzero(targets)
+    while frontier.size:
+        lengths = starts[frontier + 1] - starts[frontier]
+        offsets = np.repeat(starts[frontier] - np.cumsum(lengths) + lengths, lengths) + np.arange(lengths.sum())
+        preds = np.unique(source[offsets])
+        frontier = preds[~reached[preds]]
+        reached[frontier] = True
+    return reached
+
+
+def check_roundtrip(spec: Spec) -> None:
+    """Printing the parsed spec and parsing it again gives the same spec."""
+    from shieldlang.fmt import format_spec
+    from shieldlang.parser import parse
+
+    again = parse(format_spec(spec.tree), "<fmt>")
+    original = parse(spec.source, spec.filename)
+    if again != original:
+        _fail("printing the spec and parsing it again gives a different spec")
+
+
+# ------------------------------------------------------------------ verify: the standard properties
+
+
+@dataclass
+class PropertyResult:
+    name: str
+    description: str
+    ok: bool
+    examples: int
+    message: str | None = None
+    counterexample: str | None = None
+    skipped: str | None = None
+
+
+@dataclass
+class VerifyReport:
+    spec_name: str
+    n_states: int
+    n_actions: int
+    results: list[PropertyResult] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(r.ok for r in self.results)
+
+    def format(self) -> str:
+        lines = [f"verify {self.spec_name}: {self.n_states} states, {self.n_actions} actions"]
+        for r in self.results:
+            mark = "ok  " if r.ok else "FAIL"
+            if r.skipped:
+                lines.append(f"  skip {r.name}: {r.skipped}")
+                continue
+            count = f" ({r.examples} examples)" if r.examples else ""
+            lines.append(f"  {mark} {r.name}: {r.description}{count}")
+            if not r.ok:
+                lines.append(f"       {r.message}")
+                if r.counterexample:
+                    lines.append(f"       counterexample: {r.counterexample}")
+        held = sum(1 for r in self.results if r.ok and not r.skipped)
+        failed = sum(1 for r in self.results if not r.ok)
+        lines.append(f"{held} properties hold, {failed} fail" if failed else f"all {held} properties hold")
+        return "\n".join(lines)
+
+
+def _run_property(
+    name: str,
+    description: str,
+    strategy: st.SearchStrategy[Any],
+    body: Callable[..., None],
+    examples: int,
+    seed: int,
+) -> PropertyResult:
+    found: list[str] = []
+
+    @settings(
+        max_examples=examples,
+        database=None,
+        deadline=None,
+        derandomize=False,
+        suppress_health_check=list(HealthCheck),
+        report_multiple_bugs=False,
+        print_blob=False,
+    )
+    @hypothesis_seed(seed)
+    @given(strategy)
+    def prop(args: Any) -> None:
+        try:
+            body(*args)
+        except PropertyFailure:
+            found[:] = [_describe_args(args)]
+            raise
+
+    try:
+        prop()
+    except PropertyFailure as failure:
+        return PropertyResult(name, description, False, examples, str(failure), found[0] if found else None)
+    return PropertyResult(name, description, True, examples)
+
+
+def _describe_args(args: Any) -> str:
+    parts = []
+    for value in args:
+        parts.append(repr(value.tolist()) if isinstance(value, np.ndarray) else repr(value))
+    return "(" + ", ".join(parts) + ")"
+
+
+def verify(
+    spec: Spec | str | os.PathLike[str],
+    *,
+    shield: Shield | None = None,
+    examples: int = 200,
+    seed: int = 0,
+) -> VerifyReport:
+    """Run the standard properties of DESIGN.md on `spec`'s shield (or on `shield`, a shield
+    claimed to implement `spec`: then the checks catch tables or a runtime that were tampered
+    with). Conditions: preferences and explanations as the shield has them."""
+    from shieldlang.compiler import compile as compile_shield
+    from shieldlang.frontend import load
+    from shieldlang.spec import Spec as SpecType
+
+    if not isinstance(spec, SpecType):
+        spec = load(spec)
+    ref = reference(spec)
+    if shield is None:
+        shield = compile_shield(spec, seed=seed)
+    if shield.n_states != ref.tables.n_states or shield.n_actions != ref.tables.n_actions:
+        from shieldlang.errors import DataError
+
+        raise DataError(
+            f"the shield has {shield.n_states} states and {shield.n_actions} actions, the spec {ref.tables.n_states} and {ref.tables.n_actions}",
+            "verify a shield against the spec it was compiled from",
+        )
+    report = VerifyReport(spec.name, shield.n_states, shield.n_actions)
+    under_test: Shield = shield
+    probabilistic = any(getattr(rule, "probability", None) is not None for rule in spec.safety_rules)
+    inputs = st.tuples(
+        st.integers(0, shield.n_states - 1),
+        st.integers(0, shield.n_actions - 1),
+        q_values(shield.n_actions),
+        st.integers(0, 2**32 - 1),
+    )
+
+    def decide(state: int, proposed: int, q: np.ndarray, rng_seed: int) -> Decision:
+        reseed = getattr(under_test, "reseed", None)
+        if reseed is not None:
+            reseed(rng_seed)
+        return under_test.decide(state, proposed, q)
+
+    def safety(state: int, proposed: int, q: np.ndarray, rng_seed: int) -> None:
+        d = decide(state, proposed, q, rng_seed)
+        safe = ref.tables.safe
+        if safe[state].any() and not safe[state, d.action]:
+            _fail(f"executed {under_test.action_names[d.action]} in state {ref.world.state_name(state)}, which is unsafe")
+
+    def winning(state: int, proposed: int, q: np.ndarray, rng_seed: int) -> None:
+        d = decide(state, proposed, q, rng_seed)
+        check_winning_region(under_test, ref, state, d.action)
+
+    def runtime(state: int, proposed: int, q: np.ndarray, rng_seed: int) -> None:
+        check_decision(under_test, state, proposed, q, decide(state, proposed, q, rng_seed), ref)
+
+    report.results.append(
+        _run_property("safety", "no unsafe action is executed while a safe one exists", inputs, safety, examples, seed)
+    )
+    if probabilistic:
+        report.results.append(
+            PropertyResult("winning", "", True, 0, skipped="a probabilistic shield bounds risk instead of keeping a winning region")
+        )
+    else:
+        report.results.append(
+            _run_property("winning", "from a winning state every executed action stays in the winning region", inputs, winning, examples, seed)
+        )
+    report.results.append(
+        _run_property(
+            "runtime",
+            "preferred action exactly when safe and Q >= the current choice's; explanations exactly when due, rendered, naming both actions",
+            inputs,
+            runtime,
+            examples,
+            seed,
+        )
+    )
+    for name, description, check in (
+        ("goal", "the goal stays reachable under the shield wherever it was reachable safely", lambda: check_goal_reachable(under_test, ref)),
+        ("roundtrip", "printing the spec and parsing it again gives the same spec", lambda: check_roundtrip(spec)),  # type: ignore[arg-type]
+    ):
+        try:
+            check()
+            report.results.append(PropertyResult(name, description, True, 0))
+        except PropertyFailure as failure:
+            report.results.append(PropertyResult(name, description, False, 0, str(failure)))
+    return report
+
+
+__all__ = [
+    "PropertyFailure",
+    "PropertyResult",
+    "VerifyReport",
+    "check_decision",
+    "check_goal_reachable",
+    "check_roundtrip",
+    "check_winning_region",
+    "decision_inputs",
+    "grid_maps",
+    "preference_rules",
+    "q_tables",
+    "q_values",
+    "reference",
+    "safety_rules",
+    "spec_texts",
+    "specs",
+    "verify",
+]
