@@ -5,8 +5,8 @@
     shield = shieldlang.compile(spec)
     d = shield.decide(state, proposed, q_values)
 
-Names are imported lazily, so `import shieldlang` stays cheap: gymnasium is loaded only when
-`make_env` or `ShieldWrapper` is first used.
+Names are imported lazily, so `import shieldlang` (and every `shieldlang` command) stays cheap:
+lark is loaded on the first `load`, gymnasium on the first `make_env` or `ShieldWrapper`.
 """
 
 from __future__ import annotations
@@ -15,16 +15,19 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from shieldlang.errors import DataError, ShieldlangError, SpecError
-from shieldlang.frontend import load, loads, parse_preference
 
 if TYPE_CHECKING:
     from shieldlang.compiler import compile
+    from shieldlang.frontend import load, loads, parse_preference
     from shieldlang.env import make_env
     from shieldlang.shield import Decision, Shield
     from shieldlang.spec import Spec
     from shieldlang.wrapper import ShieldWrapper
 
 _LAZY = {
+    "load": "shieldlang.frontend",
+    "loads": "shieldlang.frontend",
+    "parse_preference": "shieldlang.frontend",
     "compile": "shieldlang.compiler",
     "Shield": "shieldlang.shield",
     "Decision": "shieldlang.shield",

@@ -1,0 +1,165 @@
+"""Compiler benchmarks: the whole `shieldlang compile` command on a 1000 x 1000 map, time per
+cell as the grid grows, and a deep one-way corridor that makes the winning-region worklist run
+10 000 frontiers.
+
+`run()` returns rows `{benchmark, figure, value, unit, target}`; `benchmarks/run.py` prints
+them and records them in benchmarks/README.md. Times are the best of a few runs (the machine
+may be shared); nothing here is asserted by the test suite.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+REPEATS = 3
+
+
+def grid_spec(rows: list[str], safety: list[str], preferences: list[str], name: str = "bench") -> str:
+    """Spec text for a map (rows of `.#SG`) with the given rule lines."""
+    lines = [f'shield "{name}"', "", "world grid {", '  map """']
+    lines.extend("    " + row for row in rows)
+    lines.extend(['  """', "}", "", "safety {"])
+    lines.extend("  " + rule for rule in safety)
+    lines.append("}")
+    if preferences:
+        lines.extend(["", "preferences {"])
+        lines.extend("  " + rule for rule in preferences)
+        lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def random_map(side: int, density: float = 0.05, seed: int = 0) -> list[str]:
+    """A side x side map with `density` obstacles (seeded), start bottom-left, goal top-right."""
+    rng = np.random.default_rng(seed)
+    grid = np.where(rng.random((side, side)) < density, ord("#"), ord(".")).astype(np.uint8)
+    grid[side - 1, 0] = ord("S")
+    grid[0, side - 1] = ord("G")
+    return [row.tobytes().decode("ascii") for row in grid]
+
+
+PAPER_RULES = ["never enter obstacle", "never leave grid"]
+PAPER_PREFS = ["prefer avoiding obstacles clockwise"]
+
+
+def best(function: Callable[[], Any], repeats: int = REPEATS) -> float:
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - started)
+    return min(times)
+
+
+_MEASURE = """
+import json, resource, subprocess, sys, time
+started = time.perf_counter()
+done = subprocess.run(sys.argv[1:], capture_output=True, text=True)
+elapsed = time.perf_counter() - started
+peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+print(json.dumps({"seconds": elapsed, "peak_kb": peak, "code": done.returncode, "stderr": done.stderr[-2000:]}))
+"""
+
+
+def measure_command(args: list[str]) -> dict[str, Any]:
+    """Wall time and peak RSS of one command, measured by a fresh parent process so the peak
+    is that command's alone (RUSAGE_CHILDREN covers every child ever waited for)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    out = subprocess.run([sys.executable, "-c", _MEASURE, *args], capture_output=True, text=True, env=env, check=True)
+    result: dict[str, Any] = json.loads(out.stdout)
+    if result["code"] != 0:
+        raise RuntimeError(f"{' '.join(args)} failed:\n{result['stderr']}")
+    return result
+
+
+def bench_command(folder: Path) -> list[dict[str, Any]]:
+    spec = folder / "map1000.shield"
+    spec.write_text(grid_spec(random_map(1000), PAPER_RULES, PAPER_PREFS, "map1000"))
+    command = [sys.executable, "-m", "shieldlang", "compile", str(spec), "-o", str(folder / "map1000.npz"), "-q"]
+    runs = [measure_command(command) for _ in range(REPEATS)]
+    seconds = min(r["seconds"] for r in runs)
+    peak_mb = max(r["peak_kb"] for r in runs) / 1024.0
+    rows = [
+        _row("shieldlang compile, 1000x1000 map, 5% obstacles", "wall time (best of 3)", seconds, "s", "<= 2 s"),
+        _row("shieldlang compile, 1000x1000 map, 5% obstacles", "peak RSS", peak_mb, "MB", "<= 1024 MB"),
+    ]
+    # Where the time goes, in process: reading and checking the map, compiling, writing.
+    from shieldlang.artifact import save_tables
+    from shieldlang.compiler import compile_tables
+    from shieldlang.frontend import load
+
+    load_s = best(lambda: load(spec))
+    loaded = load(spec)
+    compile_s = best(lambda: compile_tables(loaded))
+    tables = compile_tables(loaded).tables
+    save_s = best(lambda: save_tables(tables, folder / "again.npz"))
+    for part, value in (("parse + check (front end)", load_s), ("compile_tables", compile_s), ("write .npz", save_s)):
+        rows.append(_row("1000x1000 map, in process", part, value, "s", ""))
+    return rows
+
+
+def bench_per_cell(folder: Path) -> list[dict[str, Any]]:
+    from shieldlang.compiler import compile_tables
+    from shieldlang.frontend import loads
+
+    rows = []
+    per_cell = {}
+    for side in (100, 300, 1000):
+        spec = loads(grid_spec(random_map(side, seed=side), PAPER_RULES, PAPER_PREFS), f"map{side}.shield")
+        seconds = best(lambda: compile_tables(spec))
+        per_cell[side] = seconds / (side * side) * 1e6
+        rows.append(_row(f"compile_tables, {side}x{side} map", "time per cell", per_cell[side], "us", "flat"))
+    rows.append(
+        _row("compile_tables, 1000^2 vs 100^2", "ratio of time per cell", per_cell[1000] / per_cell[100], "x", "~1 (linear)")
+    )
+    return rows
+
+
+def bench_corridor(folder: Path) -> list[dict[str, Any]]:
+    """A one-way corridor (`never go left`) ending in a dead end: the whole corridor leaves the
+    winning region, one state per worklist frontier; 10 times deeper should cost about 10 times
+    as much."""
+    from shieldlang.compiler import compile_tables
+    from shieldlang.frontend import loads
+
+    rules = ["never enter obstacle", "never leave grid", "never go left in free"]
+    rows = []
+    timings = {}
+    for depth in (1000, 10000):
+        trap = loads(grid_spec(["S" + "." * depth, "G" + "#" * depth], rules, []), "corridor.shield")
+        timings[depth] = best(lambda: compile_tables(trap))
+        tables = compile_tables(trap).tables
+        lost = int((~tables.winning & ~tables.terminal).sum())
+        rows.append(_row(f"one-way corridor, dead end {depth} deep", "compile_tables", timings[depth], "s", ""))
+        rows.append(_row(f"one-way corridor, dead end {depth} deep", "states lost (one frontier each)", lost, "states", ""))
+    rows.append(
+        _row("corridor 10000 vs 1000 deep", "ratio of compile time", timings[10000] / timings[1000], "x", "~10 (linear)")
+    )
+    per_state = timings[10000] / 10000 * 1e6
+    rows.append(_row("one-way corridor, dead end 10000 deep", "time per lost state", per_state, "us", ""))
+    return rows
+
+
+def _row(benchmark: str, figure: str, value: float, unit: str, target: str) -> dict[str, Any]:
+    return {"benchmark": benchmark, "figure": figure, "value": value, "unit": unit, "target": target}
+
+
+def run() -> list[dict[str, Any]]:
+    with tempfile.TemporaryDirectory(prefix="shieldlang-bench-") as tmp:
+        folder = Path(tmp)
+        return [*bench_command(folder), *bench_per_cell(folder), *bench_corridor(folder)]
+
+
+if __name__ == "__main__":
+    for row in run():
+        print(row)
