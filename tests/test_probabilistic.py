@@ -1,0 +1,204 @@
+"""Probabilistic shields against an independent reference (tests/mdp_reference.py).
+
+Random MDPs are small enough (S <= 6, A <= 3, K <= 3) for the reference to enumerate every
+memoryless deterministic policy and solve each one's linear system.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tests.mdp_reference import (
+    SmallMDP,
+    pmin_by_enumeration,
+    policy_reach,
+    qualitative_shield,
+    risk_naive,
+    zero_set_naive,
+)
+from shieldlang.probabilistic import (
+    TOLERANCE,
+    min_reach_probability,
+    probabilistic_shield,
+    reach_probability,
+    zero_set,
+)
+from shieldlang.world import WorldModel
+
+
+@st.composite
+def mdps(draw: st.DrawFn, max_states: int = 6, max_actions: int = 3, max_slots: int = 3) -> tuple[WorldModel, np.ndarray, np.ndarray]:
+    """A random world model, a bad set and an allowed table.
+
+    Probabilities are integer weights 0..4 normalised: the reference's exact solves then meet
+    value iteration's 1e-10 without near-1 self-loops that no table in practice has.
+    Unused slots follow the world-model convention: probability 0, pointing back at s.
+    """
+    n = draw(st.integers(1, max_states))
+    a = draw(st.integers(1, max_actions))
+    k = draw(st.integers(1, max_slots))
+    nxt = np.array(draw(st.lists(st.integers(0, n - 1), min_size=n * a * k, max_size=n * a * k)), dtype=np.int32).reshape(n, a, k)
+    weights = np.array(draw(st.lists(st.integers(0, 4), min_size=n * a * k, max_size=n * a * k)), dtype=np.float64).reshape(n, a, k)
+    weights[..., 0] = np.where(weights.sum(-1) == 0, 1.0, weights[..., 0])
+    prob = weights / weights.sum(-1, keepdims=True)
+    here = np.broadcast_to(np.arange(n, dtype=np.int32)[:, None, None], nxt.shape)
+    nxt = np.where(prob > 0, nxt, here).astype(np.int32)
+    terminal = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    bad = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    allowed = np.array(draw(st.lists(st.sampled_from([True, True, True, False]), min_size=n * a, max_size=n * a))).reshape(n, a)
+    world = WorldModel(
+        next_state=nxt,
+        probability=prob,
+        reward=np.zeros_like(prob),
+        terminal=terminal,
+        start=np.array([0]),
+        action_names=tuple(f"a{i}" for i in range(a)),
+    )
+    return world, bad, allowed
+
+
+def small(world: WorldModel) -> SmallMDP:
+    return SmallMDP.from_arrays(world.next_state, world.probability, world.terminal)
+
+
+thresholds = st.sampled_from([0.0, 1e-3, 0.05, 0.1, 0.25, 0.5, 0.9, 1.0]) | st.floats(0.0, 1.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(mdps())
+def test_pmin_matches_policy_enumeration(case: tuple[WorldModel, np.ndarray, np.ndarray]) -> None:
+    world, bad, allowed = case
+    pmin, zero, one, _, converged = min_reach_probability(world, bad, allowed)
+    reference = pmin_by_enumeration(small(world), bad.tolist(), allowed)
+    assert converged
+    np.testing.assert_allclose(pmin, reference, rtol=0, atol=1e-8)
+    # The graph algorithms are exact: no tolerance on which states are 0 or 1.
+    assert zero.tolist() == [v == 0.0 for v in reference]
+    assert zero.tolist() == zero_set_naive(small(world), bad.tolist(), allowed)
+    assert one.tolist() == [abs(v - 1.0) < 1e-12 for v in reference]
+    assert (pmin[zero] == 0.0).all() and (pmin[one] == 1.0).all()
+
+
+@settings(max_examples=100, deadline=None)
+@given(mdps(), thresholds)
+def test_shield_follows_its_definition(case: tuple[WorldModel, np.ndarray, np.ndarray], threshold: float) -> None:
+    world, bad, allowed = case
+    result = probabilistic_shield(world, bad, allowed, threshold)
+    mdp = small(world)
+    reference = pmin_by_enumeration(mdp, bad.tolist(), allowed)
+    risk = np.array(risk_naive(mdp, reference))
+    np.testing.assert_allclose(result.risk, risk, rtol=0, atol=1e-8)
+    assert not (result.safe & ~allowed).any(), "only allowed actions may be safe"
+    for s in range(world.n_states):
+        done = bool(world.terminal[s]) and not bad[s]
+        if done:
+            assert result.winning[s] and (result.safe[s] == allowed[s]).all()
+            continue
+        meets = [a for a in range(world.n_actions) if allowed[s, a] and result.risk[s, a] <= threshold + TOLERANCE]
+        if threshold == 0.0:
+            meets = [a for a in range(world.n_actions) if allowed[s, a] and all(reference[t] == 0.0 for t, _ in mdp.succ[s][a])]
+        if meets:
+            assert result.safe[s].tolist() == [a in meets for a in range(world.n_actions)]
+            assert result.winning[s] == (not bad[s])
+        else:
+            assert not result.winning[s]
+            if allowed[s].any():
+                least = result.risk[s][allowed[s]].min()
+                assert result.safe[s].tolist() == [bool(allowed[s, a] and result.risk[s, a] <= least + TOLERANCE) for a in range(world.n_actions)]
+            else:
+                assert not result.safe[s].any()
+
+
+@settings(max_examples=100, deadline=None)
+@given(mdps(), st.floats(0.0, 1.0), st.floats(0.0, 1.0))
+def test_safe_set_only_grows_with_the_threshold(case: tuple[WorldModel, np.ndarray, np.ndarray], p: float, q: float) -> None:
+    world, bad, allowed = case
+    low, high = sorted((p, q))
+    a = probabilistic_shield(world, bad, allowed, low)
+    b = probabilistic_shield(world, bad, allowed, high)
+    assert not (a.safe & ~b.safe).any()
+    assert not (a.winning & ~b.winning).any()
+
+
+@settings(max_examples=100, deadline=None)
+@given(mdps())
+def test_threshold_zero_is_the_qualitative_shield(case: tuple[WorldModel, np.ndarray, np.ndarray]) -> None:
+    world, bad, allowed = case
+    forbidden = ~allowed
+    winning, safe = qualitative_shield(small(world), bad.tolist(), forbidden)
+    result = probabilistic_shield(world, bad, allowed, 0.0)
+    assert result.winning.tolist() == winning
+    assert result.zero.tolist() == winning
+    for s in np.flatnonzero(result.winning & ~world.terminal):
+        assert result.safe[s].tolist() == safe[s], f"state {s}"
+    # A terminal state keeps its allowed actions: the rule does not restrict what comes after
+    # the end of an episode (the qualitative table decides those on its own).
+    for s in np.flatnonzero(world.terminal & ~bad):
+        assert result.safe[s].tolist() == allowed[s].tolist()
+    # As the compiler composes it: the qualitative shield first, the rule's safe set ANDed in.
+    # At threshold 0 the rule adds nothing on the winning region.
+    composed = probabilistic_shield(world, bad, np.array(safe), 0.0)
+    assert composed.winning.tolist() == winning
+    for s in np.flatnonzero(composed.winning):
+        assert (composed.safe[s] & np.array(safe[s])).tolist() == safe[s]
+
+
+@settings(max_examples=100, deadline=None)
+@given(mdps(), st.data())
+def test_reach_probability_of_a_policy(case: tuple[WorldModel, np.ndarray, np.ndarray], data: st.DataObject) -> None:
+    world, bad, _ = case
+    policy = np.array(data.draw(st.lists(st.integers(0, world.n_actions - 1), min_size=world.n_states, max_size=world.n_states)))
+    mdp = small(world)
+    choice = {s: int(policy[s]) for s in range(world.n_states) if not bad[s] and not world.terminal[s]}
+    np.testing.assert_allclose(reach_probability(world, bad, policy), policy_reach(mdp, bad.tolist(), choice), atol=1e-8)
+
+
+def test_reference_on_a_hand_computed_chain() -> None:
+    """0 --a0--> 1 (p 1/2) or 2 (p 1/2); 1 is bad; 2 is terminal; a1 stays at 0 for ever."""
+    nxt = np.array([[[1, 2], [0, 0]], [[1, 1], [1, 1]], [[2, 2], [2, 2]]], dtype=np.int32)
+    prob = np.array([[[0.5, 0.5], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]], [[1.0, 0.0], [1.0, 0.0]]])
+    world = WorldModel(nxt, prob, np.zeros_like(prob), np.array([False, False, True]), np.array([0]), ("a0", "a1"))
+    bad = np.array([False, True, False])
+    only_a0 = np.array([[True, False], [True, True], [True, True]])
+    mdp = small(world)
+    assert pmin_by_enumeration(mdp, bad.tolist(), only_a0) == [0.5, 1.0, 0.0]
+    assert pmin_by_enumeration(mdp, bad.tolist(), np.ones((3, 2), bool)) == [0.0, 1.0, 0.0]
+    r = probabilistic_shield(world, bad, only_a0, 0.5)
+    assert r.pmin.tolist() == [0.5, 1.0, 0.0] and r.winning.tolist() == [True, False, True]
+    r = probabilistic_shield(world, bad, only_a0, 0.4)
+    assert r.winning.tolist() == [False, False, True] and r.safe[0].tolist() == [True, False]
+    # With a1 allowed the robot can wait at 0 for ever: Pmin 0, and a0 (risk 1/2) is unsafe.
+    r = probabilistic_shield(world, bad, np.ones((3, 2), bool), 0.4)
+    assert r.pmin[0] == 0.0 and r.safe[0].tolist() == [False, True]
+
+
+def test_no_allowed_action_means_no_guarantee() -> None:
+    nxt = np.zeros((2, 1, 1), dtype=np.int32) + np.array([[[1]], [[1]]], dtype=np.int32)
+    prob = np.ones((2, 1, 1))
+    world = WorldModel(nxt, prob, np.zeros_like(prob), np.array([False, True]), np.array([0]), ("go",))
+    r = probabilistic_shield(world, np.array([False, False]), np.array([[False], [True]]), 0.5)
+    assert r.pmin.tolist() == [1.0, 0.0]
+    assert r.winning.tolist() == [False, True] and not r.safe[0].any()
+
+
+def test_zero_set_is_linear_on_a_long_chain() -> None:
+    """A chain of 200 000 states, each stepping towards a bad end: every state is lost."""
+    n = 200_000
+    nxt = np.minimum(np.arange(n, dtype=np.int32) + 1, n - 1)[:, None, None]
+    prob = np.ones((n, 1, 1))
+    world = WorldModel(nxt, prob, np.zeros_like(prob), np.zeros(n, bool), np.array([0]), ("on",))
+    bad = np.zeros(n, bool)
+    bad[-1] = True
+    assert not zero_set(world, bad).any()
+    pmin, _, one, iterations, _ = min_reach_probability(world, bad)
+    assert one.all() and iterations == 0 and (pmin == 1.0).all()
+
+
+@pytest.mark.parametrize("threshold", [-0.1, 1.5, float("nan")])
+def test_threshold_must_be_a_probability(threshold: float) -> None:
+    world = WorldModel(np.zeros((1, 1, 1), np.int32), np.ones((1, 1, 1)), np.zeros((1, 1, 1)), np.array([False]), np.array([0]), ("a",))
+    with pytest.raises(ValueError):
+        probabilistic_shield(world, np.array([False]), np.array([[True]]), threshold)
