@@ -218,7 +218,7 @@ class _Warnings:
         # Where every reachable moving state has a safe action, "safe moves only" reaches the same.
         stuck = (under_shield & ~has_safe & ~self.world.terminal).any()
         self._goals_unreachable(None if stuck else under_shield)
-        self._preferences(has_safe)
+        self._preferences(has_safe & under_shield)
         return sorted(self.diagnostics, key=lambda d: d.sort_key)
 
     def warn(self, span: Span, message: str, hint: str | None = None) -> None:
@@ -318,7 +318,8 @@ class _Warnings:
                             return ref.span
         return tree_world.span if tree_world.span != NO_SPAN else self._fallback_span()
 
-    def _preferences(self, has_safe: np.ndarray) -> None:
+    def _preferences(self, reachable_with_choice: np.ndarray) -> None:
+        """Rules that never apply or never decide; unsafe choices counted where the robot can be."""
         rules = self.spec.preference_rules
         if not rules:
             return
@@ -346,12 +347,12 @@ class _Warnings:
                 )
                 continue
             chosen = prefs.preferred
-            states = np.flatnonzero(decides & has_safe)
+            states = np.flatnonzero(decides & reachable_with_choice)
             unsafe = states[~self.safety.safe[states, chosen[states]]]
             if unsafe.size:
                 self.warn(
                     rule.span,
-                    f"`{texts[index]}` chooses an unsafe action in {unsafe.size} state"
+                    f"`{texts[index]}` chooses an unsafe action in {unsafe.size} reachable state"
                     f"{'s' if unsafe.size != 1 else ''}: {name_states(self.world, unsafe)}",
                     "the shield overrides it there (the `blocked` explanation)",
                 )

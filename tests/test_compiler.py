@@ -98,7 +98,7 @@ def test_warns_about_preferences_that_never_apply_or_are_shadowed() -> None:
     text = "\n".join(messages(result))
     assert "`prefer avoiding obstacles clockwise` never applies" in text
     assert "`prefer going south` is never used" in text
-    assert "`prefer going north` chooses an unsafe action in 3 states: (0, 0), (0, 1), (0, 2)" in text
+    assert "`prefer going north` chooses an unsafe action in 3 reachable states: (0, 0), (0, 1), (0, 2)" in text
 
 
 def test_no_warnings_for_a_clean_spec() -> None:
