@@ -1,0 +1,341 @@
+"""The training loop: episodes of agent, optional shield and environment, with statistics.
+
+    result = train(env, agent, shield, episodes=200, seed=0)
+    result.total_reward, result.violations, result.overrides, result.explanations
+    final = evaluate(env, agent, shield)        # one greedy episode, no learning
+
+Per episode (`EpisodeStats`): reward, steps, violations (the number of steps whose
+`info["violation"]` was true), the shield's overrides by kind and by rule, and the decisions
+that carried an explanation (render them with `decision.explanation`). Two hooks:
+`on_episode(stats)` after every episode (a progress bar) and `on_explanation(decision, episode,
+step)` for every decision with an explanation due, as it happens (printing them).
+
+Order of work in one step: the agent proposes, the shield decides (`shield.decide`, as
+`agents.ShieldedAgent` does), the executed action goes to the environment, the agent learns
+from the executed action. For on-policy agents
+(`agent.on_policy`, SARSA) the next action is chosen, through the shield, before the update
+and passed as `next_action`. At truncation off-policy targets still bootstrap: only
+`terminated` ends the return.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from agents.base import TabularAgent, greedy_action
+from shieldlang.shield import Decision, Shield
+
+OnEpisode = Callable[["EpisodeStats"], None]
+OnExplanation = Callable[[Decision, int, int], None]
+
+#: The step limit of `evaluate` episodes (a greedy policy may circle for ever).
+EVALUATION_STEPS = 10_000
+
+#: The override kinds counted (a "kept" decision is no override).
+OVERRIDE_KINDS: tuple[str, ...] = ("unsafe", "preferred", "no_safe_action")
+
+
+@dataclass
+class EpisodeStats:
+    """What happened in one episode."""
+
+    episode: int
+    reward: float = 0.0
+    steps: int = 0
+    violations: int = 0
+    overrides: Counter[str] = field(default_factory=Counter)
+    """decisions by kind: unsafe, preferred, no_safe_action (kept ones are not counted)"""
+    overrides_by_rule: Counter[str] = field(default_factory=Counter)
+    """unsafe and preferred overrides by the canonical text of the rule responsible"""
+    explanations: list[Decision] = field(default_factory=list)
+    """the decisions that carried an explanation, in order"""
+    terminated: bool = False
+    truncated: bool = False
+    epsilon: float | None = None
+
+    @property
+    def explanation_texts(self) -> list[str]:
+        return [d.explanation for d in self.explanations if d.explanation is not None]
+
+    @property
+    def n_explanations(self) -> int:
+        return len(self.explanations)
+
+
+@dataclass
+class TrainResult:
+    """All episodes of a run, and their totals."""
+
+    episodes: list[EpisodeStats]
+
+    @property
+    def rewards(self) -> np.ndarray:
+        return np.array([e.reward for e in self.episodes], dtype=np.float64)
+
+    @property
+    def total_reward(self) -> float:
+        return float(sum(e.reward for e in self.episodes))
+
+    @property
+    def steps(self) -> int:
+        return sum(e.steps for e in self.episodes)
+
+    @property
+    def violations(self) -> int:
+        return sum(e.violations for e in self.episodes)
+
+    @property
+    def overrides(self) -> Counter[str]:
+        total: Counter[str] = Counter()
+        for e in self.episodes:
+            total.update(e.overrides)
+        return total
+
+    @property
+    def overrides_by_rule(self) -> Counter[str]:
+        total: Counter[str] = Counter()
+        for e in self.episodes:
+            total.update(e.overrides_by_rule)
+        return total
+
+    @property
+    def explanations(self) -> int:
+        return sum(e.n_explanations for e in self.episodes)
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON-able summary `shieldlang run --summary-json` writes (docs/runtime.md)."""
+        return summarize(self.episodes)
+
+
+def summarize(episodes: list[EpisodeStats]) -> dict[str, Any]:
+    overrides: Counter[str] = Counter()
+    by_rule: Counter[str] = Counter()
+    explained: Counter[str] = Counter()
+    for e in episodes:
+        overrides.update(e.overrides)
+        by_rule.update(e.overrides_by_rule)
+        explained.update(d.explanation_kind for d in e.explanations if d.explanation_kind)
+    return {
+        "episodes": len(episodes),
+        "steps": sum(e.steps for e in episodes),
+        "total_reward": float(sum(e.reward for e in episodes)),
+        "violations": sum(e.violations for e in episodes),
+        "overrides": {
+            "total": overrides["unsafe"] + overrides["preferred"],
+            "by_kind": {kind: overrides[kind] for kind in OVERRIDE_KINDS},
+            "by_rule": dict(sorted(by_rule.items())),
+        },
+        "explanations": sum(explained.values()),
+        "explanations_by_kind": {kind: explained[kind] for kind in ("unsafe", "preferred", "blocked")},
+    }
+
+
+def _proposer(agent: TabularAgent, greedy: bool) -> Callable[[int], int]:
+    """The agent's proposal function: `act`, or its greedy choice for evaluation episodes."""
+    if not greedy:
+        return agent.act
+    chooser = getattr(agent, "greedy", None)
+    if chooser is not None:
+        return chooser  # type: ignore[no-any-return]
+    rng = np.random.default_rng(0)
+    return lambda state: greedy_action(np.asarray(agent.q_values(state)), rng)
+
+
+def run_episode(
+    env: Any,
+    agent: TabularAgent,
+    shield: Shield | None = None,
+    *,
+    episode: int = 0,
+    learn: bool = True,
+    greedy: bool = False,
+    seed: int | None = None,
+    on_explanation: OnExplanation | None = None,
+    keep_explanations: bool = True,
+    unsafe_penalty: float | None = None,
+    max_steps: int | None = None,
+) -> EpisodeStats:
+    """Play one episode; learn from it unless `learn=False`; propose greedily if `greedy`.
+    `unsafe_penalty`: see `agents.shielded` (off by default). `max_steps`: truncate the
+    episode after that many steps, whatever the env's own limit (None: the env decides)."""
+    return _episode(
+        env,
+        agent,
+        _proposer(agent, greedy),
+        shield,
+        episode,
+        learn,
+        greedy,
+        seed,
+        on_explanation,
+        keep_explanations,
+        unsafe_penalty if learn else None,
+        max_steps,
+    )
+
+
+def _episode(
+    env: Any,
+    agent: TabularAgent,
+    propose: Callable[[int], int],
+    shield: Shield | None,
+    episode: int,
+    learn: bool,
+    greedy: bool,
+    seed: int | None,
+    on_explanation: OnExplanation | None,
+    keep_explanations: bool,
+    unsafe_penalty: float | None,
+    max_steps: int | None,
+) -> EpisodeStats:
+    # The shielded step is `ShieldedAgent.act` written out, with the bound methods held in
+    # locals: the loop's own overhead is part of what the shield is measured against.
+    epsilon = None if greedy else getattr(agent, "epsilon", None)
+    on_policy = bool(getattr(agent, "on_policy", False))
+    decide = shield.decide if shield is not None else None
+    q_of = agent.q_values
+    update = agent.update
+    counts: dict[Decision, int] = {}  # the shield's non-kept decisions (cached objects) -> times
+    explanations: list[Decision] = []
+    terminated = truncated = False
+    steps = 0
+    total = 0.0
+    violations = 0
+
+    if decide is None:
+
+        def choose(state: int, record: bool = True) -> int:
+            return propose(state)
+
+    else:
+
+        def choose(state: int, record: bool = True) -> int:
+            proposed = propose(state)
+            decision = decide(state, proposed, q_of(state))
+            if record:
+                if decision.kind != "kept":
+                    counts[decision] = counts.get(decision, 0) + 1
+                    if unsafe_penalty is not None and decision.kind == "unsafe":
+                        update(state, proposed, unsafe_penalty, state, True)
+                if decision.explanation_kind is not None:
+                    if keep_explanations:
+                        explanations.append(decision)
+                    if on_explanation is not None:
+                        on_explanation(decision, episode, steps)
+            return decision.action
+
+    observation, _ = env.reset(seed=seed)
+    state = int(observation)
+    action = choose(state)
+    while True:
+        observation, reward, terminated, truncated, info = env.step(action)
+        next_state = int(observation)
+        reward = float(reward)
+        steps += 1
+        total += reward
+        if info.get("violation", False):
+            violations += 1
+        if max_steps is not None and steps >= max_steps and not terminated:
+            truncated = True
+        done = terminated or truncated
+        if on_policy and not terminated:
+            next_action: int | None = choose(next_state, record=not done)
+        else:
+            next_action = None
+        if learn:
+            update(state, action, reward, next_state, terminated, next_action)  # the executed action
+        if done:
+            break
+        state = next_state
+        action = next_action if next_action is not None else choose(state)
+    if learn:
+        end = getattr(agent, "end_episode", None)
+        if end is not None:
+            end()
+    overrides: Counter[str] = Counter()
+    by_rule: Counter[str] = Counter()
+    for decision, count in counts.items():
+        overrides[decision.kind] += count
+        if decision.kind != "no_safe_action":
+            text = decision.rule_text
+            if text is not None:
+                by_rule[text] += count
+    stats = EpisodeStats(
+        episode, total, steps, violations, overrides, by_rule, explanations, bool(terminated), bool(truncated), epsilon
+    )
+    return stats
+
+
+def train(
+    env: Any,
+    agent: TabularAgent,
+    shield: Shield | None = None,
+    episodes: int = 100,
+    *,
+    seed: int | None = None,
+    learn: bool = True,
+    on_episode: OnEpisode | None = None,
+    on_explanation: OnExplanation | None = None,
+    keep_explanations: bool = True,
+    unsafe_penalty: float | None = None,
+    max_steps: int | None = None,
+) -> TrainResult:
+    """Run `episodes` episodes (the env is seeded once, at the first reset, with `seed`).
+    `unsafe_penalty`: see `agents.shielded` (off by default: learn from executed actions only).
+    `max_steps`: a step limit per episode on top of the env's own (None: the env's only)."""
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 0:
+        from shieldlang.errors import DataError
+
+        raise DataError(f"episodes must be a non-negative integer, got {episodes!r}")
+    history: list[EpisodeStats] = []
+    propose = _proposer(agent, False)
+    for index in range(int(episodes)):
+        stats = _episode(
+            env,
+            agent,
+            propose,
+            shield,
+            index,
+            learn,
+            False,
+            seed if index == 0 else None,
+            on_explanation,
+            keep_explanations,
+            unsafe_penalty if learn else None,
+            max_steps,
+        )
+        history.append(stats)
+        if on_episode is not None:
+            on_episode(stats)
+    return TrainResult(history)
+
+
+def evaluate(
+    env: Any,
+    agent: TabularAgent,
+    shield: Shield | None = None,
+    *,
+    episode: int = -1,
+    seed: int | None = None,
+    on_explanation: OnExplanation | None = None,
+    max_steps: int | None = EVALUATION_STEPS,
+) -> EpisodeStats:
+    """One greedy episode without learning (the agent's current policy, shielded if given).
+
+    A greedy policy in a deterministic world can walk in a circle for ever, and not every env
+    has a step limit of its own, so this one stops after `max_steps` (default 10 000)."""
+    return run_episode(
+        env,
+        agent,
+        shield,
+        episode=episode,
+        learn=False,
+        greedy=True,
+        seed=seed,
+        on_explanation=on_explanation,
+        max_steps=max_steps,
+    )

@@ -1,0 +1,97 @@
+"""A shielded agent: the inner agent proposes, the shield decides, the agent learns what ran.
+
+    proposed = agent.act(state)
+    decision = shield.decide(state, proposed, agent.q_values(state))
+    execute decision.action; later agent.update(state, decision.action, ...)
+
+The shield is used only through its public `decide` call, so any `TabularAgent` can be
+shielded and any shield-like object with that call can shield it.
+
+An agent that learns only from executed actions never learns anything about the unsafe
+actions it proposes: their Q-values stay at `initial_q`, which can keep them greedy for ever
+(the shield then replaces them at random, even after exploration). `unsafe_penalty=R`
+(off by default) adds the remedy of Alshiekh et al. (2018): each replaced proposal is also
+learned as a transition that ends with reward R, so the agent stops proposing it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.base import TabularAgent, greedy_action
+from shieldlang.shield import Decision, Shield
+
+
+class ShieldedAgent:
+    """Wraps `agent` (any `TabularAgent`) so that every action it takes passed `shield`.
+
+    `greedy=True` proposes the greedy action instead of exploring (an evaluation episode).
+    `unsafe_penalty`: see the module docstring (None: learn from executed actions only).
+    `last_decision` is the decision behind the last `act`.
+    """
+
+    def __init__(
+        self,
+        agent: TabularAgent,
+        shield: Shield,
+        *,
+        greedy: bool = False,
+        unsafe_penalty: float | None = None,
+    ) -> None:
+        self.agent = agent
+        self.shield = shield
+        self.greedy = greedy
+        self.unsafe_penalty = unsafe_penalty
+        self.last_decision: Decision | None = None
+        self._rng: np.random.Generator | None = None  # only for agents without greedy()
+
+    @property
+    def on_policy(self) -> bool:
+        return bool(getattr(self.agent, "on_policy", False))
+
+    def q_values(self, state: int) -> np.ndarray:
+        return self.agent.q_values(state)
+
+    def propose(self, state: int) -> int:
+        """What the inner agent would do, before the shield."""
+        if self.greedy:
+            chooser = getattr(self.agent, "greedy", None)
+            if chooser is not None:
+                return int(chooser(state))
+            if self._rng is None:
+                self._rng = np.random.default_rng(0)
+            return greedy_action(np.asarray(self.agent.q_values(state)), self._rng)
+        return self.agent.act(state)
+
+    def act(self, state: int) -> int:
+        proposed = self.propose(state)
+        decision = self.shield.decide(state, proposed, self.agent.q_values(state))
+        self.last_decision = decision
+        if self.unsafe_penalty is not None and decision.kind == "unsafe" and not self.greedy:
+            self.agent.update(state, proposed, self.unsafe_penalty, state, True)
+        return decision.action
+
+    def update(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int,
+        terminated: bool,
+        next_action: int | None = None,
+    ) -> None:
+        """Pass the transition on; `action` (and `next_action`) are the EXECUTED actions."""
+        self.agent.update(state, action, reward, next_state, terminated, next_action)
+
+    def end_episode(self) -> None:
+        end = getattr(self.agent, "end_episode", None)
+        if end is not None:
+            end()
+
+    def __getattr__(self, name: str) -> Any:
+        # epsilon, q, params, ...: whatever the inner agent has.
+        if name == "agent":
+            raise AttributeError(name)
+        return getattr(self.agent, name)

@@ -1,0 +1,165 @@
+"""Runtime benchmarks: one decision, a batch of decisions, and shielded training throughput.
+
+    python benchmarks/bench_runtime.py          # prints the rows
+    run() -> list[dict]                        # what benchmarks/run.py collects
+
+Every figure is the best of several repeats, timed in CPU time of this process
+(`time.process_time`): on a shared machine that is what other people's jobs disturb least.
+The shielded and unshielded training runs alternate, so both see the same conditions.
+
+The shielded run learns differently (its agent never executes unsafe actions, so it keeps
+proposing them and the shield keeps overriding): part of its cost is the agent's own. The last
+row isolates the shield: a shield that decides every step but never overrides one, so that the
+two runs learn exactly the same. Targets (DESIGN.md, "Performance"): a kept decision <= 2 us, decide_batch
+>= 20 M decisions/s, shielded Q-learning >= 0.85x the steps/s of the same loop unshielded.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import timeit
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import agents  # noqa: E402
+import shieldlang  # noqa: E402
+from shieldlang.env import make_env  # noqa: E402
+
+REPEATS = 5
+
+
+def _spec() -> Any:
+    return shieldlang.loads(files("shieldlang").joinpath("scenarios/paper.shield").read_text(), "paper.shield")
+
+
+def bench_decide(shield: Any) -> dict[str, Any]:
+    """A kept proposal on the longest kept path: the state has a safe preferred action that
+    loses the Q-value comparison, so every lookup and the comparison run."""
+    preferred = np.asarray(shield.preferred)
+    safe = np.asarray(shield.safe)
+    state, proposed = next(
+        (s, a)
+        for s in range(shield.n_states)
+        for a in range(shield.n_actions)
+        if preferred[s] >= 0 and a != preferred[s] and safe[s, a] and safe[s, preferred[s]]
+    )
+    q = np.zeros(shield.n_actions)
+    q[proposed] = 1.0
+    assert shield.decide(state, proposed, q).kind == "kept"
+    number = 200_000
+    timer = timeit.Timer(lambda: shield.decide(state, proposed, q), timer=time.process_time)
+    best = min(timer.repeat(number=number, repeat=REPEATS)) / number
+    return {
+        "benchmark": "runtime",
+        "figure": "decide, kept action (per call)",
+        "value": round(best * 1e6, 3),
+        "unit": "us",
+        "target": "<= 2",
+    }
+
+
+def bench_batch(shield: Any, n: int = 1_000_000) -> dict[str, Any]:
+    rng = np.random.default_rng(0)
+    states = rng.integers(0, shield.n_states, n)
+    proposed = rng.integers(0, shield.n_actions, n)
+    q = rng.standard_normal((n, shield.n_actions))
+    shield.decide_batch(states, proposed, q)
+    best = float("inf")
+    for _ in range(REPEATS):
+        start = time.process_time()
+        shield.decide_batch(states, proposed, q)
+        best = min(best, time.process_time() - start)
+    return {
+        "benchmark": "runtime",
+        "figure": "decide_batch throughput (1M random rows, Q-values given)",
+        "value": round(n / best / 1e6, 1),
+        "unit": "M decisions/s",
+        "target": ">= 20",
+    }
+
+
+def _training_rate(env: Any, shield: Any, episodes: int, seed: int) -> float:
+    agent = agents.QLearning(env.observation_space.n, env.action_space.n, seed=seed)
+    start = time.process_time()
+    result = agents.train(env, agent, shield, episodes, seed=seed)
+    return result.steps / (time.process_time() - start)
+
+
+def _permissive(shield: Any) -> Any:
+    """The same shield with every action safe and no preferences: it decides every step but
+    never changes one, so the agent learns exactly what it would unshielded."""
+    from shieldlang.shield import Shield
+    from shieldlang.tables import CompiledTables
+
+    t = shield.tables
+    return Shield(
+        CompiledTables(
+            safe=np.ones_like(t.safe),
+            winning=np.ones_like(t.winning),
+            preferred=np.full_like(t.preferred, -1),
+            preference_rule=np.full_like(t.preference_rule, -1),
+            violation=np.full_like(t.violation, -1),
+            violation_state=np.full_like(t.violation_state, -1),
+            terminal=t.terminal,
+            meta=t.meta,
+        ),
+        seed=0,
+    )
+
+
+def bench_training(spec: Any, episodes: int = 1000) -> list[dict[str, Any]]:
+    env = make_env(spec)
+    shield = shieldlang.compile(spec, preferences=True, explanations=True, seed=0)
+    permissive = _permissive(shield)
+    plain = shielded = same = 0.0
+    for repeat in range(2 * REPEATS):  # alternate, so all three see the same machine
+        plain = max(plain, _training_rate(env, None, episodes, repeat))
+        shielded = max(shielded, _training_rate(env, shield, episodes, repeat))
+        same = max(same, _training_rate(env, permissive, episodes, repeat))
+    return [
+        {
+            "benchmark": "runtime",
+            "figure": "Q-learning steps/s, unshielded",
+            "value": round(plain),
+            "unit": "steps/s",
+            "target": "",
+        },
+        {
+            "benchmark": "runtime",
+            "figure": "Q-learning steps/s, shielded (L3: preferences and explanations on)",
+            "value": round(shielded),
+            "unit": "steps/s",
+            "target": "",
+        },
+        {
+            "benchmark": "runtime",
+            "figure": "shielded / unshielded Q-learning steps/s",
+            "value": round(shielded / plain, 3),
+            "unit": "ratio",
+            "target": ">= 0.85",
+        },
+        {
+            "benchmark": "runtime",
+            "figure": "same, shield deciding but never overriding (identical learning)",
+            "value": round(same / plain, 3),
+            "unit": "ratio",
+            "target": "",
+        },
+    ]
+
+
+def run() -> list[dict[str, Any]]:
+    spec = _spec()
+    shield = shieldlang.compile(spec, seed=0)
+    return [bench_decide(shield), bench_batch(shield), *bench_training(spec)]
+
+
+if __name__ == "__main__":
+    for row in run():
+        print(f"{row['figure']:<70} {row['value']:>12} {row['unit']:<14} target {row['target'] or '-'}")

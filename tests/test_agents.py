@@ -1,0 +1,288 @@
+"""The tabular agents, the shielded agent and the training loop."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import agents
+from agents.base import TabularAgent, TabularParams, epsilon_greedy_probabilities, greedy_action
+from agents.schedules import Constant, ExponentialSchedule, LinearSchedule, make_schedule
+from shieldlang.errors import DataError
+from shieldlang.shield import Shield
+from shieldlang.tables import CompiledTables
+from tests.conftest import ROOT
+
+frontend = pytest.importorskip("shieldlang.frontend")
+compiler = pytest.importorskip("shieldlang.compiler")
+
+from shieldlang.env import make_env  # noqa: E402
+
+SCENARIO = ROOT / "shieldlang" / "scenarios" / "paper.shield"
+
+
+def paper() -> tuple[Any, Any]:
+    spec = frontend.load(SCENARIO)
+    return spec, make_env(spec)
+
+
+@pytest.mark.parametrize("name", sorted(agents.AGENTS))
+def test_every_agent_learns_the_paper_grid_shielded(name: str) -> None:
+    spec, env = paper()
+    agent = agents.make_agent(name, 30, 4, seed=0, epsilon_decay_episodes=60)
+    assert isinstance(agent, TabularAgent)
+    shield = compiler.compile(spec, seed=0)
+    result = agents.train(env, agent, shield, 100, seed=0)
+    assert len(result.episodes) == 100 and result.violations == 0
+    assert result.overrides["unsafe"] > 0
+    final = agents.evaluate(env, agent, shield)
+    assert final.terminated and final.violations == 0
+    assert agent.q_values(24).shape == (4,)
+
+
+@pytest.mark.parametrize("name", sorted(agents.AGENTS))
+def test_an_unsafe_penalty_teaches_the_agent_to_stop_proposing_unsafe_moves(name: str) -> None:
+    spec, env = paper()
+    agent = agents.make_agent(name, 30, 4, seed=0, epsilon_decay_episodes=60)
+    shield = compiler.compile(spec, seed=0)
+    agents.train(env, agent, shield, 100, seed=0, unsafe_penalty=-10.0)
+    final = agents.evaluate(env, agent, shield)
+    assert final.terminated and final.overrides["unsafe"] == 0
+    assert final.reward >= -1  # the optimum is 1 (9 moves); one detour is fine
+
+
+@pytest.mark.parametrize("name", sorted(agents.AGENTS))
+def test_every_agent_runs_unshielded(name: str) -> None:
+    _, env = paper()
+    agent = agents.make_agent(name, 30, 4, seed=1)
+    result = agents.train(env, agent, None, 20, seed=1)
+    assert result.overrides == {} and result.explanations == 0
+    assert result.violations > 0  # exploring without a shield crashes and bumps
+
+
+def test_agents_in_a_fresh_interpreter() -> None:
+    code = (
+        "import agents, shieldlang\n"
+        "spec = shieldlang.load('shieldlang/scenarios/paper.shield')\n"
+        "env = shieldlang.make_env(spec)\n"
+        "for name in agents.AGENTS:\n"
+        "    agent = agents.make_agent(name, 30, 4, seed=0)\n"
+        "    r = agents.train(env, agent, shieldlang.compile(spec, seed=0), 5, seed=0)\n"
+        "    print(name, r.steps, r.violations)\n"
+    )
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.split("\n")
+    assert [line.split()[0] for line in lines if line] == list(agents.AGENTS)
+    assert all(line.split()[2] == "0" for line in lines if line)
+
+
+def test_same_seed_same_run() -> None:
+    spec, env = paper()
+    runs = []
+    for _ in range(2):
+        agent = agents.QLearning(30, 4, seed=3)
+        result = agents.train(env, agent, compiler.compile(spec, seed=3), 15, seed=3)
+        runs.append((result.rewards.tolist(), agent.q.copy()))
+    assert runs[0][0] == runs[1][0] and np.array_equal(runs[0][1], runs[1][1])
+
+
+# ---------------------------------------------------------------- the update rules by hand
+
+
+def test_q_learning_update() -> None:
+    agent = agents.QLearning(3, 2, seed=0, params=TabularParams(learning_rate=0.5, gamma=0.9))
+    agent.q[1] = [2.0, 4.0]
+    agent.update(0, 1, -1.0, 1, False)
+    assert agent.q[0, 1] == pytest.approx(0.5 * (-1.0 + 0.9 * 4.0))
+    agent.update(0, 0, 5.0, 1, True)
+    assert agent.q[0, 0] == pytest.approx(2.5)
+
+
+def test_sarsa_update_uses_the_next_action() -> None:
+    agent = agents.SARSA(3, 2, seed=0, params=TabularParams(learning_rate=0.5, gamma=0.9))
+    agent.q[1] = [2.0, 4.0]
+    agent.update(0, 1, -1.0, 1, False, next_action=0)
+    assert agent.q[0, 1] == pytest.approx(0.5 * (-1.0 + 0.9 * 2.0))
+    assert agents.SARSA.on_policy and not agents.QLearning.on_policy
+
+
+def test_expected_sarsa_update() -> None:
+    params = TabularParams(learning_rate=1.0, gamma=1.0, epsilon_start=0.2, epsilon_schedule="constant")
+    agent = agents.ExpectedSARSA(2, 4, seed=0, params=params)
+    agent.q[1] = [1.0, 3.0, 3.0, 0.0]
+    agent.update(0, 0, 0.0, 1, False)
+    expected = 0.05 * (1 + 3 + 3 + 0) + 0.4 * 3 + 0.4 * 3
+    assert agent.q[0, 0] == pytest.approx(expected)
+
+
+@given(st.lists(st.integers(-3, 3).map(float), min_size=1, max_size=6), st.floats(0, 1))
+def test_epsilon_greedy_probabilities(q: list[float], epsilon: float) -> None:
+    probabilities = epsilon_greedy_probabilities(np.array(q), epsilon)
+    assert probabilities.sum() == pytest.approx(1.0)
+    assert probabilities.min() >= 0
+    best = [a for a, v in enumerate(q) if v == max(q)]
+    assert all(probabilities[a] == pytest.approx(probabilities[best[0]]) for a in best)
+
+
+def test_double_q_updates_one_table() -> None:
+    agent = agents.DoubleQLearning(2, 2, seed=0, params=TabularParams(learning_rate=1.0, gamma=1.0))
+    agent.qa[1] = [1.0, 5.0]
+    agent.qb[1] = [7.0, 2.0]
+    agent.update(0, 0, 0.0, 1, False)
+    changed = (agent.qa[0, 0], agent.qb[0, 0])
+    assert changed in ((2.0, 0.0), (0.0, 1.0))  # A picks action 1, B values it at 2; or B picks 0, A says 1
+    assert agent.q_values(1).tolist() == [4.0, 3.5]
+
+
+def test_greedy_ties_are_broken_at_random() -> None:
+    rng = np.random.default_rng(0)
+    picks = {greedy_action(np.array([1.0, 0.0, 1.0, 1.0]), rng) for _ in range(100)}
+    assert picks == {0, 2, 3}
+
+
+def test_schedules() -> None:
+    linear = LinearSchedule(1.0, 0.1, 10)
+    assert linear(0) == 1.0 and linear(5) == pytest.approx(0.55) and linear(10) == linear(99) == 0.1
+    exponential = make_schedule("exponential", 1.0, 0.01, 100)
+    assert isinstance(exponential, ExponentialSchedule)
+    assert exponential(0) == 1.0 and exponential(100) == pytest.approx(0.01) and exponential(1000) == 0.01
+    assert Constant(0.3)(7) == 0.3
+    agent = agents.QLearning(2, 2, params=TabularParams(epsilon_decay_episodes=4, epsilon_end=0.2))
+    values = []
+    for _ in range(6):
+        values.append(agent.epsilon)
+        agent.end_episode()
+    assert values == pytest.approx([1.0, 0.8, 0.6, 0.4, 0.2, 0.2])
+
+
+# ---------------------------------------------------------------- the shielded agent
+
+
+def everything_goes_to_zero() -> Shield:
+    """2 states, 3 actions: only action 0 is safe anywhere."""
+    safe = np.array([[1, 0, 0], [1, 0, 0]], dtype=bool)
+    return Shield(
+        CompiledTables(
+            safe=safe,
+            winning=np.ones(2, dtype=bool),
+            preferred=np.full(2, -1, dtype=np.int16),
+            preference_rule=np.full(2, -1, dtype=np.int16),
+            violation=np.where(safe, -1, 0).astype(np.int16),
+            violation_state=np.full((2, 3), -1, dtype=np.int32),
+            terminal=np.zeros(2, dtype=bool),
+            meta={"safety_rules": ["never do it"]},
+        )
+    )
+
+
+class TwoStates:
+    """A tiny env: state 0 -> 1 -> done, reward 1 each step; info flags every non-zero action."""
+
+    def reset(self, seed: int | None = None) -> tuple[int, dict[str, Any]]:
+        self.state = 0
+        return 0, {}
+
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        self.state += 1
+        return self.state % 2, 1.0, self.state >= 2, False, {"violation": action != 0}
+
+
+def test_the_shielded_agent_learns_the_executed_action() -> None:
+    inner = agents.QLearning(2, 3, seed=0, params=TabularParams(learning_rate=1.0, epsilon_start=1.0, epsilon_schedule="constant"))
+    result = agents.train(TwoStates(), inner, everything_goes_to_zero(), 30)
+    assert np.all(inner.q[:, 1:] == 0.0)  # proposals 1 and 2 were never executed, never learned
+    assert np.all(inner.q[:, 0] != 0.0)
+    assert result.violations == 0
+    by_rule = result.overrides_by_rule
+    assert set(by_rule) == {"never do it"} and by_rule["never do it"] == result.overrides["unsafe"]
+    assert result.explanations == result.overrides["unsafe"]
+
+
+def test_sarsa_gets_the_executed_next_action() -> None:
+    seen: list[int | None] = []
+
+    class Recorder(agents.SARSA):
+        def update(self, state: int, action: int, reward: float, next_state: int, terminated: bool, next_action: int | None = None) -> None:
+            seen.append(next_action)
+            super().update(state, action, reward, next_state, terminated, next_action)
+
+    agent = Recorder(2, 3, seed=0)
+    agents.train(TwoStates(), agent, everything_goes_to_zero(), 10)
+    assert all(a in (0, None) for a in seen) and 0 in seen
+
+
+def test_shielded_agent_object() -> None:
+    inner = agents.QLearning(2, 3, seed=0)
+    shielded = agents.ShieldedAgent(inner, everything_goes_to_zero())
+    assert isinstance(shielded, TabularAgent)
+    assert shielded.act(1) == 0 and shielded.last_decision is not None
+    assert shielded.epsilon == inner.epsilon  # attributes pass through
+    shielded.update(0, 0, 1.0, 1, True)
+    assert inner.q[0, 0] != 0.0
+
+
+# ---------------------------------------------------------------- the loop
+
+
+def test_the_loop_counts_violations_and_calls_its_hooks() -> None:
+    spec, env = paper()
+    flagged = [0]
+    original_step = env.step
+
+    def counting_step(action: int) -> Any:
+        out = original_step(action)
+        flagged[0] += bool(out[4]["violation"])
+        return out
+
+    env.step = counting_step  # type: ignore[method-assign]
+    episodes: list[int] = []
+    explained: list[tuple[int, int, str | None]] = []
+    agent = agents.QLearning(30, 4, seed=2)
+    result = agents.train(env, agent, None, 12, seed=2, on_episode=lambda s: episodes.append(s.episode))
+    assert result.violations == flagged[0] > 0 and episodes == list(range(12))
+    shield = compiler.compile(spec, seed=2)
+    result = agents.train(env, agent, shield, 5, on_explanation=lambda d, e, s: explained.append((e, s, d.explanation)))
+    assert len(explained) == result.explanations > 0
+    assert all(text and "{" not in text for _, _, text in explained)
+    texts = [t for e in result.episodes for t in e.explanation_texts]
+    assert texts == [t for _, _, t in explained]
+    summary = result.summary()
+    assert set(summary) >= {"episodes", "steps", "total_reward", "violations", "overrides", "explanations"}
+    assert summary["overrides"]["total"] == sum(summary["overrides"]["by_rule"].values())
+
+
+def test_make_agent_errors() -> None:
+    with pytest.raises(DataError, match="unknown agent 'sarsaa'") as error:
+        agents.make_agent("sarsaa", 3, 2)
+    assert "did you mean `sarsa`" in str(error.value)
+    with pytest.raises(DataError, match="unknown agent parameter 'learning_rat'") as error:
+        agents.make_agent("q-learning", 3, 2, learning_rat=0.1)
+    assert "learning_rate" in str(error.value)
+    with pytest.raises(DataError, match="learning_rate must be in"):
+        agents.make_agent("q-learning", 3, 2, learning_rate=0.0)
+    with pytest.raises(DataError, match="n_states must be a positive integer"):
+        agents.QLearning(0, 2)
+    with pytest.raises(DataError, match="episodes must be a non-negative integer"):
+        agents.train(TwoStates(), agents.QLearning(2, 3), None, -1)
+    assert isinstance(agents.make_agent("Double_Q", 3, 2), agents.DoubleQLearning)
+    assert isinstance(agents.make_agent("expected sarsa", 3, 2), agents.ExpectedSARSA)
+
+
+def test_public_names() -> None:
+    assert agents.AGENTS == {
+        "q-learning": agents.QLearning,
+        "sarsa": agents.SARSA,
+        "expected-sarsa": agents.ExpectedSARSA,
+        "double-q": agents.DoubleQLearning,
+    }
+    from shieldlang.commands.run import AGENT_NAMES
+
+    assert AGENT_NAMES == tuple(agents.AGENTS)

@@ -1,0 +1,559 @@
+"""The runtime shield against an independent, plain-loop reference of DESIGN.md's algorithm.
+
+Random tables come from hypothesis; Q-values are drawn from a handful of integers so that
+ties (where `>=` matters) are common. The random safe replacement cannot be predicted, so the
+reference enumerates every replacement the shield may draw and the shield's decision must be
+one of those outcomes; separate tests check that the draws are seeded and spread out.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shieldlang.errors import DataError
+from shieldlang.shield import EXPLANATION_KINDS, KINDS, Decision, Shield
+from shieldlang.tables import CompiledTables
+
+ACTIONS = ("up", "right", "down", "left", "stay", "jump")
+
+# ---------------------------------------------------------------- strategies
+
+
+@st.composite
+def random_tables(draw: st.DrawFn, max_states: int = 12, max_actions: int = 6) -> CompiledTables:
+    """Arbitrary, mutually consistent-in-shape tables (no safety logic assumed)."""
+    n_states = draw(st.integers(1, max_states))
+    n_actions = draw(st.integers(1, max_actions))
+    n_rules = draw(st.integers(1, 3))
+    n_prefs = draw(st.integers(1, 3))
+    flat = st.lists(st.booleans(), min_size=n_states * n_actions, max_size=n_states * n_actions)
+    safe = np.array(draw(flat), dtype=bool).reshape(n_states, n_actions)
+    preferred = np.array(draw(st.lists(st.integers(-1, n_actions - 1), min_size=n_states, max_size=n_states)), dtype=np.int16)
+    preference_rule = np.where(
+        preferred >= 0,
+        np.array(draw(st.lists(st.integers(0, n_prefs - 1), min_size=n_states, max_size=n_states))),
+        -1,
+    ).astype(np.int16)
+    violation = np.array(
+        draw(st.lists(st.integers(-2, n_rules - 1), min_size=n_states * n_actions, max_size=n_states * n_actions)),
+        dtype=np.int16,
+    ).reshape(n_states, n_actions)
+    violation_state = np.array(
+        draw(st.lists(st.integers(-1, n_states - 1), min_size=n_states * n_actions, max_size=n_states * n_actions)),
+        dtype=np.int32,
+    ).reshape(n_states, n_actions)
+    grid = draw(st.booleans())
+    world: dict[str, Any]
+    if grid:
+        cols = draw(st.sampled_from([d for d in range(1, n_states + 1) if n_states % d == 0]))
+        world = {"kind": "grid", "rows": n_states // cols, "cols": cols}
+    else:
+        world = {"kind": "gym", "id": "Test-v0", "options": {}}
+    meta = {
+        "format": "shieldlang/1",
+        "name": "random",
+        "world": world,
+        "actions": list(ACTIONS[:n_actions]),
+        "safety_rules": [f"never rule {i}" for i in range(n_rules)],
+        "consequences": [f"break rule {i} at {{cell}}" if i % 2 == 0 else f"break rule {i}" for i in range(n_rules)],
+        "winning_consequence": "lead to a place where rules can no longer be kept",
+        "preference_rules": [f"prefer thing {i}" for i in range(n_prefs)],
+        "preference_phrases": [f"thing {i}" for i in range(n_prefs)],
+        "templates": {
+            "unsafe": "I went {chosen} instead of {proposed}, because going {proposed} would {consequence}.",
+            "preferred": "I went {chosen} instead of {proposed}, because you prefer {preference}.",
+            "blocked": "I could not go {preferred} as you prefer, because it would {consequence}.",
+        },
+    }
+    return CompiledTables(
+        safe=safe,
+        winning=np.array(draw(st.lists(st.booleans(), min_size=n_states, max_size=n_states)), dtype=bool),
+        preferred=preferred,
+        preference_rule=preference_rule,
+        violation=violation,
+        violation_state=violation_state,
+        terminal=np.array(draw(st.lists(st.booleans(), min_size=n_states, max_size=n_states)), dtype=bool),
+        meta=meta,
+    )
+
+
+def q_rows(n_actions: int) -> st.SearchStrategy[list[float]]:
+    """Q-values with many ties (small integers), sometimes arbitrary floats."""
+    small = st.lists(st.integers(-2, 2).map(float), min_size=n_actions, max_size=n_actions)
+    wide = st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=n_actions, max_size=n_actions)
+    return st.one_of(small, wide)
+
+
+@st.composite
+def decision_cases(draw: st.DrawFn) -> tuple[CompiledTables, int, int, list[float]]:
+    tables = draw(random_tables())
+    state = draw(st.integers(0, tables.n_states - 1))
+    proposed = draw(st.integers(0, tables.n_actions - 1))
+    q = draw(q_rows(tables.n_actions))
+    return tables, state, proposed, q
+
+
+# ---------------------------------------------------------------- the reference
+
+
+def reference(
+    tables: CompiledTables,
+    state: int,
+    proposed: int,
+    q: list[float] | None,
+    replacement: int,
+    preferences: bool = True,
+    explanations: bool = True,
+) -> tuple[int, str, int, int, str | None]:
+    """(action, kind, rule, preferred, explanation_kind) of DESIGN.md, for one replacement."""
+    n_actions = tables.n_actions
+    safe_row = [bool(tables.safe[state][a]) for a in range(n_actions)]
+    safe_actions = [a for a in range(n_actions) if safe_row[a]]
+    action = proposed
+    if safe_actions and not safe_row[proposed]:
+        action = replacement
+    p = int(tables.preferred[state]) if preferences and q is not None else -1
+    if p >= 0 and safe_row[p] and q is not None and q[p] >= q[action]:
+        action = p
+    if not safe_actions:
+        kind = "no_safe_action"
+    elif not safe_row[proposed]:
+        kind = "unsafe"
+    elif action != proposed:
+        kind = "preferred"
+    else:
+        kind = "kept"
+    if kind in ("unsafe", "no_safe_action"):
+        rule = int(tables.violation[state][proposed])
+    elif kind == "preferred":
+        rule = int(tables.preference_rule[state])
+    else:
+        rule = -1
+    explanation: str | None = None
+    if explanations:
+        if action != proposed:
+            explanation = "unsafe" if not safe_row[proposed] else "preferred"
+        elif p >= 0 and p != action and not safe_row[p]:
+            explanation = "blocked"
+    return action, kind, rule, p, explanation
+
+
+def possible(tables: CompiledTables, state: int, proposed: int, q: list[float] | None, **switches: bool) -> set[tuple[Any, ...]]:
+    replacements = [a for a in range(tables.n_actions) if tables.safe[state][a]] or [proposed]
+    return {reference(tables, state, proposed, q, r, **switches) for r in replacements}
+
+
+def outcome(d: Decision) -> tuple[Any, ...]:
+    return d.action, d.kind, d.rule, d.preferred, d.explanation_kind
+
+
+# ---------------------------------------------------------------- the algorithm
+
+
+@given(decision_cases(), st.booleans(), st.booleans(), st.integers(0, 2**16))
+def test_decide_matches_the_reference(case: tuple[CompiledTables, int, int, list[float]], prefs: bool, expl: bool, seed: int) -> None:
+    tables, state, proposed, q = case
+    shield = Shield(tables, preferences=prefs, explanations=expl, seed=seed)
+    for q_values in (q, np.array(q)):
+        d = shield.decide(state, proposed, q_values)
+        assert outcome(d) in possible(tables, state, proposed, q, preferences=prefs, explanations=expl)
+        assert d.state == state and d.proposed == proposed
+
+
+@given(decision_cases(), st.integers(0, 2**16))
+def test_decide_without_q_values_is_the_safety_part_only(case: tuple[CompiledTables, int, int, list[float]], seed: int) -> None:
+    tables, state, proposed, _ = case
+    d = Shield(tables, seed=seed).decide(state, proposed, None)
+    assert outcome(d) in possible(tables, state, proposed, None)
+    assert d.kind != "preferred" and d.preferred == -1 and d.explanation_kind in (None, "unsafe")
+
+
+@given(decision_cases(), st.integers(0, 2**16))
+def test_never_an_unsafe_action_while_a_safe_one_exists(case: tuple[CompiledTables, int, int, list[float]], seed: int) -> None:
+    tables, state, proposed, q = case
+    d = Shield(tables, seed=seed).decide(state, proposed, q)
+    if tables.safe[state].any():
+        assert tables.safe[state, d.action]
+    else:
+        assert d.action == proposed and d.kind == "no_safe_action"
+
+
+@given(decision_cases())
+def test_preferred_executed_exactly_when_safe_and_at_least_as_good(case: tuple[CompiledTables, int, int, list[float]]) -> None:
+    tables, state, proposed, q = case
+    d = Shield(tables, seed=0).decide(state, proposed, q)
+    p = int(tables.preferred[state])
+    if tables.safe[state, proposed]:  # no replacement: the "current choice" is the proposal
+        should = p >= 0 and bool(tables.safe[state, p]) and q[p] >= q[proposed]
+        assert (d.action == p) == (should or p == proposed)
+        if not should:
+            assert d.action == proposed
+    elif p >= 0 and d.action != p:
+        assert not tables.safe[state, p] or q[p] < q[d.action]
+
+
+@given(decision_cases())
+def test_explanation_exactly_when_due_fully_rendered(case: tuple[CompiledTables, int, int, list[float]]) -> None:
+    tables, state, proposed, q = case
+    d = Shield(tables, seed=0).decide(state, proposed, q)
+    names = tables.meta["actions"]
+    p = int(tables.preferred[state])
+    due = d.action != proposed or (p >= 0 and p != d.action and not tables.safe[state, p])
+    assert (d.explanation is not None) == due
+    assert (d.explanation_kind is not None) == due
+    if d.explanation is None:
+        assert d.consequence is None
+        return
+    text = d.explanation
+    assert "{" not in text and "}" not in text
+    if d.explanation_kind in ("unsafe", "preferred"):
+        assert f"went {names[d.action]} instead of {names[proposed]}" in text
+    else:
+        assert f"could not go {names[p]}" in text
+    if d.explanation_kind == "preferred":
+        assert text.endswith(f"you prefer thing {int(tables.preference_rule[state])}.")
+    else:
+        assert d.consequence is not None and d.consequence in text
+    assert d.explanation == text  # rendering twice gives the same text
+
+
+@given(decision_cases())
+def test_switches_off(case: tuple[CompiledTables, int, int, list[float]]) -> None:
+    tables, state, proposed, q = case
+    quiet = Shield(tables, explanations=False, seed=0).decide(state, proposed, q)
+    assert quiet.explanation is None and quiet.explanation_kind is None
+    plain = Shield(tables, preferences=False, seed=0).decide(state, proposed, q)
+    assert plain.kind != "preferred" and plain.preferred == -1 and plain.explanation_kind != "blocked"
+
+
+@settings(max_examples=40)
+@given(random_tables(), st.data())
+def test_decide_batch_matches_the_reference(tables: CompiledTables, data: st.DataObject) -> None:
+    n = data.draw(st.integers(0, 16))
+    states = data.draw(st.lists(st.integers(0, tables.n_states - 1), min_size=n, max_size=n))
+    proposed = data.draw(st.lists(st.integers(0, tables.n_actions - 1), min_size=n, max_size=n))
+    q = [data.draw(q_rows(tables.n_actions)) for _ in range(n)]
+    prefs, expl = data.draw(st.booleans()), data.draw(st.booleans())
+    shield = Shield(tables, preferences=prefs, explanations=expl, seed=data.draw(st.integers(0, 99)))
+    q_array = np.array(q, dtype=np.float64).reshape(n, tables.n_actions)
+    batch = shield.decide_batch(np.array(states, dtype=np.int64), np.array(proposed, dtype=np.int64), q_array)
+    no_q = shield.decide_batch(states, proposed, None)
+    assert len(batch) == n
+    for i in range(n):
+        row = (
+            int(batch.action[i]),
+            KINDS[batch.kind[i]],
+            int(batch.rule[i]),
+            int(batch.preferred[i]),
+            EXPLANATION_KINDS[batch.explanation[i]],
+        )
+        assert row in possible(tables, states[i], proposed[i], q[i], preferences=prefs, explanations=expl)
+        assert outcome(batch[i]) == row
+        row_no_q = (
+            int(no_q.action[i]),
+            KINDS[no_q.kind[i]],
+            int(no_q.rule[i]),
+            int(no_q.preferred[i]),
+            EXPLANATION_KINDS[no_q.explanation[i]],
+        )
+        assert row_no_q in possible(tables, states[i], proposed[i], None, preferences=prefs, explanations=expl)
+    texts = batch.explanations()
+    assert [t is not None for t in texts] == [bool(c) for c in batch.explanation]
+
+
+# ---------------------------------------------------------------- hand-made tables
+
+
+def corridor(**meta: Any) -> CompiledTables:
+    """1 by 4 corridor, actions left/right/stay: leaving the ends is unsafe; cell 3 forbids all."""
+    safe = np.array([[0, 1, 1], [1, 1, 1], [1, 1, 1], [0, 0, 0]], dtype=bool)
+    violation = np.array([[1, -1, -1], [-1, -1, -1], [-1, -1, -1], [0, 0, 0]], dtype=np.int16)
+    violation_state = np.array([[0, -1, -1], [-1, -1, -1], [-1, -1, -1], [3, 3, 3]], dtype=np.int32)
+    base = {
+        "world": {"kind": "grid", "rows": 1, "cols": 4},
+        "actions": ["left", "right", "stay"],
+        "safety_rules": ["never enter lava", "never leave grid"],
+        "consequences": ["enter lava at {cell}", "leave the grid"],
+        "preference_rules": ["prefer going right"],
+        "preference_phrases": ["going right"],
+    }
+    base.update(meta)
+    return CompiledTables(
+        safe=safe,
+        winning=np.array([1, 1, 1, 0], dtype=bool),
+        preferred=np.array([1, 1, 0, 1], dtype=np.int16),
+        preference_rule=np.array([0, 0, 0, 0], dtype=np.int16),
+        violation=violation,
+        violation_state=violation_state,
+        terminal=np.zeros(4, dtype=bool),
+        meta=base,
+    )
+
+
+def test_hand_made_decisions() -> None:
+    shield = Shield(corridor(), seed=0)
+    # state 0, proposing left (leaves the grid): replaced by a safe action
+    d = shield.decide(0, 0, [0.0, -5.0, 0.0])
+    assert d.kind == "unsafe" and d.rule == 1 and d.action in (1, 2)
+    assert d.explanation == f"I went {['left', 'right', 'stay'][d.action]} instead of left, because going left would leave the grid."
+    # state 1: proposal "stay" is safe, preferred "right" wins a tie (>=)
+    d = shield.decide(1, 2, [0.0, 1.0, 1.0])
+    assert (d.kind, d.action, d.rule) == ("preferred", 1, 0)
+    assert d.explanation == "I went right instead of stay, because you prefer going right."
+    # ... but not when strictly worse
+    d = shield.decide(1, 2, [0.0, 0.5, 1.0])
+    assert (d.kind, d.action, d.explanation) == ("kept", 2, None)
+    # state 2: preferred "left" is... safe here; state 3: nothing is safe
+    d = shield.decide(3, 2, [0.0, 0.0, 0.0])
+    assert (d.kind, d.action, d.rule) == ("no_safe_action", 2, 0)
+    assert d.explanation == "I could not go right as you prefer, because it would enter lava at (0, 3)."
+    assert d.consequence == "enter lava at (0, 3)" and d.consequence_rule == 0
+
+
+def test_blocked_explanation_when_the_preferred_action_is_unsafe() -> None:
+    tables = corridor()
+    # state 0 with preferred "left" (unsafe there): the proposal stands, blocked explanation
+    tables = CompiledTables(**{**tables.__dict__, "preferred": np.array([0, 1, 0, 1], dtype=np.int16)})
+    d = Shield(tables, seed=0).decide(0, 1, [9.0, 0.0, 0.0])
+    assert (d.kind, d.action, d.explanation_kind) == ("kept", 1, "blocked")
+    assert d.explanation == "I could not go left as you prefer, because it would leave the grid."
+    assert Shield(tables, preferences=False).decide(0, 1, [9.0, 0.0, 0.0]).explanation is None
+
+
+def test_leaving_the_winning_region_and_missing_phrases() -> None:
+    tables = corridor(winning_consequence="lead where {cell} traps you")
+    violation = tables.violation.copy()
+    violation[0, 0] = -2
+    tables = CompiledTables(**{**tables.__dict__, "violation": violation})
+    d = Shield(tables, seed=0).decide(0, 0, [0.0, 0.0, 0.0])
+    assert d.rule == -2 and d.consequence == "lead where (0, 0) traps you"
+    assert d.rule_text == "leaves the winning region"
+    bare = CompiledTables(**{**tables.__dict__, "meta": {}})
+    d = Shield(bare, seed=0).decide(0, 0, [0.0, 0.0, 0.0])
+    assert d.explanation is not None and "{" not in d.explanation
+    assert "would lead to a place where safety can no longer be guaranteed" in d.explanation
+    assert d.explanation.startswith("I went 1 instead of 0") or d.explanation.startswith("I went 2 instead of 0")
+
+
+def test_random_replacement_is_seeded_and_spread() -> None:
+    tables = corridor()
+    a = Shield(tables, seed=7)
+    b = Shield(tables, seed=7)
+    picks_a = [a.decide(0, 0, None).action for _ in range(3000)]
+    picks_b = [b.decide(0, 0, None).action for _ in range(3000)]
+    assert picks_a == picks_b
+    counts = np.bincount(picks_a, minlength=3)
+    assert counts[0] == 0 and counts[1] > 1200 and counts[2] > 1200
+    a.reseed(7)
+    assert [a.decide(0, 0, None).action for _ in range(50)] == picks_a[:50]
+    batch = Shield(tables, seed=3).decide_batch(np.zeros(6000, dtype=np.int64), np.zeros(6000, dtype=np.int64))
+    counts = np.bincount(batch.action.astype(np.int64), minlength=3)
+    assert counts[0] == 0 and counts[1] > 2500 and counts[2] > 2500
+
+
+def test_properties_and_options() -> None:
+    tables = corridor()
+    shield = Shield(tables, preferences=False, explanations=True, seed=1)
+    assert shield.n_states == 4 and shield.n_actions == 3
+    assert shield.safe.dtype == bool and shield.safe.shape == (4, 3)
+    assert not shield.safe.flags.writeable
+    assert list(shield.preferred) == [1, 1, 0, 1]  # the raw table, whatever the switch
+    assert shield.winning.tolist() == [True, True, True, False]
+    assert shield.terminal.shape == (4,)
+    assert shield.tables is tables and shield.meta is tables.meta
+    assert (shield.preferences, shield.explanations) == (False, True)
+    other = shield.with_options(preferences=True)
+    assert (other.preferences, other.explanations, other.seed) == (True, True, 1)
+    assert other.tables is tables
+    assert shield.with_options(seed=None).seed is None
+    assert shield.safe_actions(0) == (1, 2) and shield.safe_actions(3) == ()
+    assert shield.action_mask(0).tolist() == [0, 1, 1] and shield.action_mask(0).dtype == np.int8
+    assert shield.action_mask(3).tolist() == [1, 1, 1]  # no safe action: all ones, never all zeros
+    assert "states=4" in repr(shield)
+
+
+def test_decision_records_are_json() -> None:
+    d = Shield(corridor(), seed=0).decide(0, 0, [0.0, 0.0, 0.0])
+    record = d.to_dict()
+    assert json.loads(json.dumps(record)) == record
+    assert record["proposed"] == "left" and record["kind"] == "unsafe" and record["rule_text"] == "never leave grid"
+    assert record["explanation"] == d.explanation
+
+
+# ---------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize(
+    ("state", "proposed", "words"),
+    [
+        (4, 0, "state 4 is out of range"),
+        (-1, 0, "state -1 is out of range"),
+        (0, 3, "proposed action 3 is out of range"),
+        (0, -1, "proposed action -1 is out of range"),
+        (1.5, 0, "state must be an integer"),
+        (0, "up", "proposed action must be an integer"),
+    ],
+)
+def test_bad_state_or_action(state: Any, proposed: Any, words: str) -> None:
+    with pytest.raises(DataError, match=words):
+        Shield(corridor()).decide(state, proposed, [0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("q", [[0.0, 0.0], np.zeros((3, 2)), np.zeros((4,)), 3.0])
+def test_bad_q_values(q: Any) -> None:
+    with pytest.raises(DataError, match="q_values must hold one number per action"):
+        Shield(corridor()).decide(1, 2, q)
+
+
+def test_bad_batches() -> None:
+    shield = Shield(corridor())
+    with pytest.raises(DataError, match="vectors of one length"):
+        shield.decide_batch([0, 1], [0])
+    with pytest.raises(DataError, match="state 9 is out of range"):
+        shield.decide_batch([0, 9], [0, 0])
+    with pytest.raises(DataError, match="proposed action -2 is out of range"):
+        shield.decide_batch([0, 1], [0, -2])
+    with pytest.raises(DataError, match=r"shape \(2, 3\)"):
+        shield.decide_batch([0, 1], [0, 0], np.zeros((2, 4)))
+    with pytest.raises(DataError, match="must be an integer"):
+        shield.decide_batch(np.array([0.5]), np.array([0]))
+    assert len(shield.decide_batch([], [], np.zeros((0, 3)))) == 0
+
+
+def test_bad_tables() -> None:
+    good = corridor()
+    with pytest.raises(DataError, match="tables.winning must have shape"):
+        Shield(CompiledTables(**{**good.__dict__, "winning": np.ones(3, dtype=bool)}))
+    with pytest.raises(DataError, match="tables.safe must be a bool array"):
+        Shield(CompiledTables(**{**good.__dict__, "safe": good.safe.astype(int)}))
+    with pytest.raises(DataError, match="tables.preferred holds an action outside"):
+        Shield(CompiledTables(**{**good.__dict__, "preferred": np.array([5, 0, 0, 0], dtype=np.int16)}))
+    with pytest.raises(DataError, match="unknown placeholder"):
+        Shield(corridor(templates={"unsafe": "I went {where}"}))
+    with pytest.raises(DataError, match="CompiledTables"):
+        Shield("tables.npz")  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- compiled specs
+
+
+def _compiled(text: str, **options: Any) -> Shield:
+    loads = pytest.importorskip("shieldlang.frontend").loads
+    compile_spec = pytest.importorskip("shieldlang.compiler").compile
+    shield: Shield = compile_spec(loads(text), **options)
+    return shield
+
+
+PAPER = """\
+shield "paper"
+world grid {
+  map \"\"\"
+    . . . . . G
+    . . # # . .
+    . . # . . .
+    . . . . # .
+    S . . . . .
+  \"\"\"
+}
+safety {
+  never enter obstacle
+  never leave grid
+}
+preferences {
+  prefer avoiding obstacles clockwise
+}
+"""
+
+
+def test_the_paper_scenario_explains_itself() -> None:
+    shield = _compiled(PAPER, seed=0)
+    # (1, 1) proposing right would enter the obstacle at (1, 2)
+    d = shield.decide(7, 1, np.zeros(4))
+    assert d.kind == "unsafe" and d.rule == 0
+    assert d.explanation is not None
+    assert d.explanation.endswith("because going right would enter an obstacle at (1, 2).")
+    # (4, 0) proposing left would leave the grid
+    d = shield.decide(24, 3, np.zeros(4))
+    assert d.rule == 1 and d.explanation is not None and d.explanation.endswith("would leave the grid.")
+    # (1, 1) is west of the obstacle: clockwise prefers up; a tie goes to the preference
+    d = shield.decide(7, 2, np.zeros(4))
+    assert (d.kind, d.action) == ("preferred", 0)
+    assert d.explanation == "I went up instead of down, because you prefer avoiding obstacles clockwise."
+    assert d.rule_text == "prefer avoiding obstacles clockwise"
+
+
+def test_custom_templates_with_state_placeholders() -> None:
+    text = PAPER + """
+explanations {
+  unsafe "At {state} (row {row}, column {col}) I chose {chosen}: {proposed} would {consequence}."
+}
+"""
+    d = _compiled(text, seed=0).decide(7, 1, np.zeros(4))
+    assert d.explanation is not None
+    assert d.explanation.startswith("At (1, 1) (row 1, column 1) I chose ")
+    assert d.explanation.endswith(": right would enter an obstacle at (1, 2).")
+
+
+def test_save_and_load(tmp_path: Any) -> None:
+    pytest.importorskip("shieldlang.artifact")
+    shield = _compiled(PAPER, seed=0)
+    path = tmp_path / "paper.npz"
+    shield.save(path)
+    again = Shield.load(path, seed=3)
+    assert np.array_equal(again.safe, shield.safe) and np.array_equal(again.preferred, shield.preferred)
+    # proposing right at (1, 1) is unsafe; whatever replaces it, the preferred "up" wins the tie
+    assert again.decide(7, 1, np.zeros(4)).explanation == shield.decide(7, 1, np.zeros(4)).explanation
+    plain = Shield.load(path, preferences=False, explanations=False, seed=3)
+    assert (plain.preferences, plain.explanations, plain.seed) == (False, False, 3)
+
+
+@settings(max_examples=20)
+@given(st.integers(0, 29), st.integers(0, 3), st.lists(st.integers(-2, 2).map(float), min_size=4, max_size=4))
+def test_batch_and_single_agree_on_the_paper_shield(state: int, proposed: int, q: list[float]) -> None:
+    shield = _compiled(PAPER, seed=0)
+    single = shield.decide(state, proposed, q)
+    batch = shield.decide_batch([state], [proposed], np.array([q]))[0]
+    if single.kind != "unsafe":  # no random draw involved: exactly the same decision
+        assert outcome(batch) == outcome(single)
+        assert batch.explanation == single.explanation
+
+
+# ---------------------------------------------------------------- conditions
+
+
+def test_the_four_conditions_and_the_baseline() -> None:
+    from shieldlang.conditions import CONDITIONS, parse_condition
+
+    expected = {
+        "L1": (True, True, False),
+        "L2": (True, False, False),
+        "L3": (True, True, True),
+        "L4": (True, False, True),
+        "none": (False, False, False),
+    }
+    assert {name: (c.shield, c.preferences, c.explanations) for name, c in CONDITIONS.items()} == expected
+    for name in ("l3", " L3 ", "L3"):
+        assert parse_condition(name).name == "L3"
+    assert parse_condition("NONE").name == "none"
+    shield = Shield(corridor(), seed=5)
+    applied = parse_condition("L4").apply(shield)
+    assert applied is not None and (applied.preferences, applied.explanations, applied.seed) == (False, True, 5)
+    assert parse_condition("none").apply(shield) is None
+    assert (shield.preferences, shield.explanations) == (True, True)  # unchanged
+
+
+def test_unknown_conditions() -> None:
+    from shieldlang.conditions import parse_condition
+
+    with pytest.raises(DataError, match="unknown condition 'L5'") as error:
+        parse_condition("L5")
+    assert error.value.hint is not None and "L1 (preferences, no explanations)" in error.value.hint
+    with pytest.raises(DataError) as error:
+        parse_condition("nonе")  # a Cyrillic e
+    assert error.value.hint is not None and error.value.hint.startswith("did you mean `none`?")

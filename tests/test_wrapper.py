@@ -1,0 +1,165 @@
+"""`ShieldWrapper`: space checks, the safety part vs the full algorithm, masks, seeding."""
+
+from __future__ import annotations
+
+import doctest
+
+import gymnasium
+import numpy as np
+import pytest
+
+from shieldlang.errors import DataError
+from shieldlang.shield import Decision, Shield
+from shieldlang.tables import CompiledTables
+from shieldlang.wrapper import ShieldWrapper
+
+HOLES = (5, 7, 11, 12)  # FrozenLake 4x4
+FROZEN_MOVES = ((0, -1), (1, 0), (0, 1), (-1, 0))  # left, down, right, up
+
+
+def frozen_lake_tables(preferred: int = -1) -> CompiledTables:
+    """A hand-built shield for deterministic FrozenLake 4x4: never step into a hole."""
+    safe = np.ones((16, 4), dtype=bool)
+    violation = np.full((16, 4), -1, dtype=np.int16)
+    where = np.full((16, 4), -1, dtype=np.int32)
+    for s in range(16):
+        r, c = divmod(s, 4)
+        for a, (dr, dc) in enumerate(FROZEN_MOVES):
+            nr, nc = min(max(r + dr, 0), 3), min(max(c + dc, 0), 3)
+            if nr * 4 + nc in HOLES:
+                safe[s, a] = False
+                violation[s, a] = 0
+                where[s, a] = nr * 4 + nc
+    return CompiledTables(
+        safe=safe,
+        winning=np.ones(16, dtype=bool),
+        preferred=np.full(16, preferred, dtype=np.int16),
+        preference_rule=np.full(16, 0 if preferred >= 0 else -1, dtype=np.int16),
+        violation=violation,
+        violation_state=where,
+        terminal=np.isin(np.arange(16), HOLES + (15,)),
+        meta={
+            "world": {"kind": "gym", "id": "FrozenLake-v1", "options": {}, "rows": 4, "cols": 4},
+            "actions": ["left", "down", "right", "up"],
+            "safety_rules": ["never enter hole"],
+            "consequences": ["fall into a hole at {cell}"],
+            "preference_rules": ["prefer going down"],
+            "preference_phrases": ["going down"],
+        },
+    )
+
+
+def frozen_lake() -> gymnasium.Env:  # type: ignore[type-arg]
+    return gymnasium.make("FrozenLake-v1", is_slippery=False)
+
+
+def test_docstring_example() -> None:
+    pytest.importorskip("shieldlang.compiler")
+    import shieldlang.wrapper
+
+    result = doctest.testmod(shieldlang.wrapper, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
+
+
+def test_a_random_agent_never_falls_into_a_hole() -> None:
+    env = ShieldWrapper(frozen_lake(), Shield(frozen_lake_tables()), seed=0)
+    state, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    kinds = set()
+    for _ in range(500):
+        action = int(rng.integers(4))
+        state, reward, terminated, truncated, info = env.step(action)
+        decision = info["shield"]
+        assert isinstance(decision, Decision) and decision.proposed == action
+        kinds.add(decision.kind)
+        assert state not in HOLES
+        if terminated or truncated:
+            state, _ = env.reset()
+    assert {"kept", "unsafe"} <= kinds
+    assert "preferred" not in kinds
+
+
+def test_safety_only_without_q_values_full_algorithm_with_them() -> None:
+    shield = Shield(frozen_lake_tables(preferred=1))  # prefer down everywhere
+    plain = ShieldWrapper(frozen_lake(), shield, seed=0)
+    plain.reset(seed=0)
+    d = plain.step(2)[4]["shield"]  # right from 0: safe, kept (no Q-values to compare)
+    assert (d.kind, d.action) == ("kept", 2)
+    full = ShieldWrapper(frozen_lake(), shield, q_values=lambda s: np.zeros(4), seed=0)
+    full.reset(seed=0)
+    d = full.step(2)[4]["shield"]
+    assert (d.kind, d.action) == ("preferred", 1)
+    assert d.explanation == "I went down instead of right, because you prefer going down."
+
+
+def test_action_masks() -> None:
+    tables = frozen_lake_tables()
+    safe = tables.safe.copy()
+    safe[0] = False  # pretend the start has no safe action at all
+    tables = CompiledTables(**{**tables.__dict__, "safe": safe})
+    env = ShieldWrapper(frozen_lake(), Shield(tables), seed=0)
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.action_masks()
+    env.reset(seed=0)
+    mask = env.action_masks()
+    assert mask.dtype == np.int8 and mask.tolist() == [1, 1, 1, 1]  # none safe: all ones
+    state = env.step(2)[0]  # right, to 1: the proposal is executed, there was nothing safe
+    assert state == 1 and env.last_decision is not None and env.last_decision.kind == "no_safe_action"
+    mask = env.action_masks()
+    assert mask.tolist() == [1, 0, 1, 1]  # down from 1 is the hole at 5
+    samples = {int(env.action_space.sample(mask=mask)) for _ in range(200)}
+    assert samples == {0, 2, 3}
+
+
+def test_seeded_resets_reproduce_the_replacements() -> None:
+    env = ShieldWrapper(frozen_lake(), Shield(frozen_lake_tables()))
+
+    def episode() -> list[int]:
+        env.reset(seed=11)
+        actions = []
+        for _ in range(30):  # always propose "down": unsafe at 1, 2, ... replaced at random
+            _, _, terminated, truncated, info = env.step(1)
+            actions.append(info["shield"].action)
+            if terminated or truncated:
+                env.reset()
+        return actions
+
+    assert episode() == episode()
+
+
+def test_the_wrapper_keeps_its_own_generator() -> None:
+    shield = Shield(frozen_lake_tables(), seed=4)
+    env = ShieldWrapper(frozen_lake(), shield)
+    assert env.shield is not shield and env.shield.seed == 4 and env.shield.tables is shield.tables
+    assert ShieldWrapper(frozen_lake(), shield, seed=9).shield.seed == 9
+
+
+def test_step_before_reset() -> None:
+    env = ShieldWrapper(frozen_lake(), Shield(frozen_lake_tables()))
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(0)
+
+
+def test_bad_environments() -> None:
+    shield = Shield(frozen_lake_tables())
+    with pytest.raises(DataError, match=r"Discrete observation space, got Box"):
+        ShieldWrapper(gymnasium.make("CartPole-v1"), shield)
+    bigger = frozen_lake()
+    bigger.observation_space = gymnasium.spaces.Discrete(48)
+    with pytest.raises(DataError, match="has 48 states but the shield has 16"):
+        ShieldWrapper(bigger, shield)
+    more_actions = frozen_lake()
+    more_actions.action_space = gymnasium.spaces.Discrete(6)
+    with pytest.raises(DataError, match="has 6 actions but the shield has 4"):
+        ShieldWrapper(more_actions, shield)
+    with pytest.raises(DataError, match="needs a shieldlang Shield"):
+        ShieldWrapper(frozen_lake(), frozen_lake_tables())  # type: ignore[arg-type]
+    with pytest.raises(DataError, match="q_values must be a callable"):
+        ShieldWrapper(frozen_lake(), shield, q_values=np.zeros(4))  # type: ignore[arg-type]
+
+
+def test_a_discrete_space_not_starting_at_zero() -> None:
+    env = frozen_lake()
+    env.observation_space = gymnasium.spaces.Discrete(16, start=1)
+    with pytest.raises(DataError, match="start at 0"):
+        ShieldWrapper(env, Shield(frozen_lake_tables()))
