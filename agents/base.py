@@ -125,3 +125,50 @@ def check_sizes(n_states: Any, n_actions: Any) -> tuple[int, int]:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise DataError(f"{what} must be a positive integer, got {value!r}")
     return int(n_states), int(n_actions)
+
+
+class EpsilonGreedyAgent:
+    """What the four algorithms share: a seeded generator, a Q-table, a decaying epsilon and
+    epsilon-greedy acting. Each algorithm adds only its `update` (Double Q-learning its two
+    tables). Read a subclass top to bottom; this is the rest of it."""
+
+    name = "tabular"
+    on_policy = False
+
+    def __init__(
+        self,
+        n_states: int,
+        n_actions: int,
+        *,
+        seed: int | None = None,
+        params: TabularParams | None = None,
+    ) -> None:
+        self.n_states, self.n_actions = check_sizes(n_states, n_actions)
+        self.params = params or TabularParams()
+        self.params.check()
+        self.rng = np.random.default_rng(seed)
+        self.reset_tables()
+        self.schedule = self.params.schedule()
+        self.episode = 0
+        self.epsilon = self.schedule(0)
+
+    q: np.ndarray
+
+    def new_table(self) -> np.ndarray:
+        return np.full((self.n_states, self.n_actions), self.params.initial_q, dtype=np.float64)
+
+    def reset_tables(self) -> None:
+        self.q = self.new_table()
+
+    def q_values(self, state: int) -> np.ndarray:
+        return self.q[state]
+
+    def act(self, state: int) -> int:
+        return epsilon_greedy(self.q[state], self.epsilon, self.rng)
+
+    def greedy(self, state: int) -> int:
+        return greedy_action(self.q[state], self.rng)
+
+    def end_episode(self) -> None:
+        self.episode += 1
+        self.epsilon = self.schedule(self.episode)

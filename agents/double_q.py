@@ -11,35 +11,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.base import TabularParams, check_sizes, epsilon_greedy, greedy_action
+from agents.base import EpsilonGreedyAgent, epsilon_greedy, greedy_action
 
 
-class DoubleQLearning:
+class DoubleQLearning(EpsilonGreedyAgent):
     """Tabular Double Q-learning with epsilon-greedy exploration on (QA + QB) / 2."""
 
     name = "double-q"
     on_policy = False
 
-    def __init__(
-        self,
-        n_states: int,
-        n_actions: int,
-        *,
-        seed: int | None = None,
-        params: TabularParams | None = None,
-    ) -> None:
-        self.n_states, self.n_actions = check_sizes(n_states, n_actions)
-        self.params = params or TabularParams()
-        self.params.check()
-        self.rng = np.random.default_rng(seed)
-        self.qa = np.full((self.n_states, self.n_actions), self.params.initial_q, dtype=np.float64)
-        self.qb = self.qa.copy()
-        self.schedule = self.params.schedule()
-        self.episode = 0
-        self.epsilon = self.schedule(0)
+    def reset_tables(self) -> None:
+        self.qa = self.new_table()
+        self.qb = self.new_table()
 
     @property
-    def q(self) -> np.ndarray:
+    def q(self) -> np.ndarray:  # type: ignore[override]
         """The Q-table the agent acts on: the mean of the two."""
         return (self.qa + self.qb) / 2.0
 
@@ -68,7 +54,3 @@ class DoubleQLearning:
             best = greedy_action(learner[next_state], self.rng)
             target = reward + self.params.gamma * critic[next_state, best]
         learner[state, action] += self.params.learning_rate * (target - learner[state, action])
-
-    def end_episode(self) -> None:
-        self.episode += 1
-        self.epsilon = self.schedule(self.episode)

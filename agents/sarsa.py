@@ -9,42 +9,14 @@ as `next_action`: SARSA then learns the value of the shielded behaviour.
 
 from __future__ import annotations
 
-import numpy as np
-
-from agents.base import TabularParams, check_sizes, epsilon_greedy, greedy_action
+from agents.base import EpsilonGreedyAgent
 
 
-class SARSA:
+class SARSA(EpsilonGreedyAgent):
     """Tabular SARSA with epsilon-greedy exploration and a decaying epsilon."""
 
     name = "sarsa"
     on_policy = True
-
-    def __init__(
-        self,
-        n_states: int,
-        n_actions: int,
-        *,
-        seed: int | None = None,
-        params: TabularParams | None = None,
-    ) -> None:
-        self.n_states, self.n_actions = check_sizes(n_states, n_actions)
-        self.params = params or TabularParams()
-        self.params.check()
-        self.rng = np.random.default_rng(seed)
-        self.q = np.full((self.n_states, self.n_actions), self.params.initial_q, dtype=np.float64)
-        self.schedule = self.params.schedule()
-        self.episode = 0
-        self.epsilon = self.schedule(0)
-
-    def q_values(self, state: int) -> np.ndarray:
-        return self.q[state]
-
-    def act(self, state: int) -> int:
-        return epsilon_greedy(self.q[state], self.epsilon, self.rng)
-
-    def greedy(self, state: int) -> int:
-        return greedy_action(self.q[state], self.rng)
 
     def update(
         self,
@@ -63,7 +35,3 @@ class SARSA:
                 next_action = self.act(next_state)
             target = reward + self.params.gamma * self.q[next_state, next_action]
         self.q[state, action] += self.params.learning_rate * (target - self.q[state, action])
-
-    def end_episode(self) -> None:
-        self.episode += 1
-        self.epsilon = self.schedule(self.episode)

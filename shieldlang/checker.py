@@ -19,18 +19,7 @@ from shieldlang import syntax as ast
 from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
 from shieldlang.spec import DEFAULT_REWARDS, DEFAULT_TEMPLATES, GridLayout, Spec
 from shieldlang.syntax import Span
-
-#: Placeholders a template may use (LANGUAGE.md, explanations).
-PLACEHOLDERS: tuple[str, ...] = (
-    "chosen",
-    "proposed",
-    "preferred",
-    "consequence",
-    "preference",
-    "state",
-    "row",
-    "col",
-)
+from shieldlang.tables import PLACEHOLDERS
 
 BUILTIN_LETTERS = {".": "free", "#": "obstacle", "S": "start", "G": "goal"}
 BUILTIN_GRID_LABELS = ("obstacle", "goal", "start", "free")

@@ -22,19 +22,8 @@ import re
 from typing import Any, Mapping, Sequence
 
 from shieldlang.errors import DataError
-from shieldlang.tables import LEAVES_WINNING, CompiledTables
+from shieldlang.tables import LEAVES_WINNING, PLACEHOLDERS, CompiledTables
 from shieldlang.world import describe_state
-
-PLACEHOLDERS: tuple[str, ...] = (
-    "chosen",
-    "proposed",
-    "preferred",
-    "consequence",
-    "preference",
-    "state",
-    "row",
-    "col",
-)
 
 #: The three explanation kinds, in the order of their codes in `BatchDecision` (code 0 is none).
 EXPLANATION_KINDS: tuple[str, ...] = ("unsafe", "preferred", "blocked")

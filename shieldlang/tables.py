@@ -13,6 +13,10 @@ import numpy as np
 
 FORMAT = "shieldlang/1"
 
+#: The placeholders an explanation template may use (LANGUAGE.md): the checker refuses others,
+#: the runtime renders these.
+PLACEHOLDERS: tuple[str, ...] = ("chosen", "proposed", "preferred", "consequence", "preference", "state", "row", "col")
+
 #: `violation` value of a pair that breaks no rule itself but leaves the winning region.
 LEAVES_WINNING = -2
 NO_VIOLATION = -1

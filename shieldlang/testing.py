@@ -32,8 +32,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
 
-from shieldlang.checker import PLACEHOLDERS
-from shieldlang.tables import LEAVES_WINNING, NO_VIOLATION
+from shieldlang.tables import LEAVES_WINNING, NO_VIOLATION, PLACEHOLDERS
 
 if TYPE_CHECKING:
     from shieldlang.compiler import CompileResult
