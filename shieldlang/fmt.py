@@ -1,5 +1,7 @@
 """Syntax tree to canonical text. Parsing the output again gives an equal tree.
 
+Printing needs no parser (no lark import), so the compiler can name rules with it cheaply.
+
 Canonical layout: the `shield` line, then the world, safety, preferences and explanations blocks
 in that order, separated by a blank line; two-space indentation; map cells separated by one
 space; directions in preferences as compass words ("prefer going north", the paper's phrasing)
@@ -9,7 +11,12 @@ and in `never go` as action words ("never go up in kitchen").
 from __future__ import annotations
 
 from shieldlang import syntax as ast
-from shieldlang.parser import quote
+
+def quote(text: str) -> str:
+    """A string literal of the language; `shieldlang.parser.unquote` reads it back."""
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n").replace("\t", "\\t")
+    return f'"{escaped}"'
+
 
 COMPASS = {
     ast.Direction.UP: "north",

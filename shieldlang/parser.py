@@ -133,12 +133,6 @@ def unquote(raw: str) -> str:
     return re.sub(r"\\(.)", lambda m: _ESCAPES.get(m.group(1), m.group(0)), body)
 
 
-def quote(text: str) -> str:
-    """The inverse of `unquote`."""
-    escaped = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n").replace("\t", "\\t")
-    return f'"{escaped}"'
-
-
 DIRECTION_WORDS: dict[str, ast.Direction] = {
     "up": ast.Direction.UP,
     "north": ast.Direction.UP,
