@@ -199,7 +199,8 @@ def _episode(
     decide = shield.decide if shield is not None else None
     q_of = agent.q_values
     update = agent.update
-    counts: dict[Decision, int] = {}  # the shield's non-kept decisions (cached objects) -> times
+    overridden: list[Decision] = []  # the shield's non-kept decisions (cached objects), counted at the end
+    note_override = overridden.append
     explanations: list[Decision] = []
     terminated = truncated = False
     steps = 0
@@ -218,7 +219,7 @@ def _episode(
             decision = decide(state, proposed, q_of(state))
             if record:
                 if decision.kind != "kept":
-                    counts[decision] = counts.get(decision, 0) + 1
+                    note_override(decision)
                     if unsafe_penalty is not None and decision.kind == "unsafe":
                         update(state, proposed, unsafe_penalty, state, True)
                 if decision.explanation_kind is not None:
@@ -258,7 +259,7 @@ def _episode(
             end()
     overrides: Counter[str] = Counter()
     by_rule: Counter[str] = Counter()
-    for decision, count in counts.items():
+    for decision, count in Counter(overridden).items():
         overrides[decision.kind] += count
         if decision.kind != "no_safe_action":
             text = decision.rule_text
