@@ -11,7 +11,7 @@ from shieldlang.frontend import load, loads
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
-FENCE = re.compile(r"^```shield\n(.*?)^```", re.S | re.M)
+FENCE = re.compile(r"^```shield(?:[ \t]+\S+)?\n(.*?)^```", re.S | re.M)
 
 
 def snippets() -> list[tuple[str, str]]:

@@ -1,12 +1,17 @@
-"""Every shell command in the docs and the README runs, as a user would type it.
+"""Every shell command and every Python block in the docs and the README runs, as a reader
+would run them: each page top to bottom, in one scratch folder, so a later block may use what an
+earlier one wrote (a file, or a Python name).
 
-Commands are read from ```sh blocks (one command per line, `#` comments stripped). `make ...`
-lines are the set-up itself and are skipped; everything else runs in a scratch folder that sees
-the repository's specs/, examples/, tests/ and docs/, so outputs never land in the checkout.
+Shell commands come from ```sh blocks (one a line, `#` comments stripped); `make ...` lines are
+the set-up itself and are skipped. Python blocks of a page share one namespace. The scratch
+folder sees the repository's specs/, examples/, tests/ and docs/, so outputs never land in the
+checkout.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
 import subprocess
@@ -18,31 +23,21 @@ import pytest
 from tests.conftest import ROOT
 
 DOCS = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
-FENCE = re.compile(r"^```sh\n(.*?)^```", re.S | re.M)
+#: ```sh, ```python and ```shield blocks; a file name after the language (```shield my_robot.shield)
+#: means "save this as", and the block is written to that file instead of being run.
+FENCE = re.compile(r"^```(sh|python|shield)(?:[ \t]+(\S+))?\n(.*?)^```", re.S | re.M)
 SKIP_PREFIXES = ("make ", "pip ", "python -m pip", "git clone", "cd ")
 
 
-def blocks() -> list[tuple[str, list[tuple[int, str]]]]:
-    """Each ```sh block with its commands and their line numbers. A block runs in order, in one
-    scratch folder, so a later command may use what an earlier one wrote."""
-    found = []
-    for doc in DOCS:
-        if not doc.exists():
-            continue
-        text = doc.read_text()
-        for match in FENCE.finditer(text):
-            start = text.count("\n", 0, match.start()) + 2
-            lines = []
-            for offset, line in enumerate(match.group(1).splitlines()):
-                command = re.sub(r"(^|\s)#.*$", "", line).strip()
-                if command and not command.startswith(SKIP_PREFIXES):
-                    lines.append((start + offset, command))
-            if lines:
-                found.append((f"{doc.name}:{start}", lines))
-    return found
+def blocks(doc: Path) -> list[tuple[str, str | None, int, str]]:
+    """(language, file to save as or None, first line, code) of each block, in page order.
+    A ```shield block without a file name is only parsed (tests/test_docs.py), not used here."""
+    text = doc.read_text()
+    found = [(m.group(1), m.group(2), text.count("\n", 0, m.start()) + 2, m.group(3)) for m in FENCE.finditer(text)]
+    return [b for b in found if b[0] != "shield" or b[1] is not None]
 
 
-BLOCKS = blocks()
+PAGES = [doc for doc in DOCS if doc.exists() and blocks(doc)]
 
 
 def _scratch(tmp_path: Path) -> Path:
@@ -51,22 +46,36 @@ def _scratch(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def test_the_docs_have_commands() -> None:
-    assert sum(len(lines) for _, lines in BLOCKS) >= 5
+def test_the_docs_have_runnable_blocks() -> None:
+    assert sum(len(blocks(doc)) for doc in PAGES) >= 20
 
 
-@pytest.mark.parametrize("where, lines", BLOCKS, ids=[w for w, _ in BLOCKS])
-def test_doc_commands_run(where: str, lines: list[tuple[int, str]], tmp_path: Path) -> None:
+@pytest.mark.parametrize("doc", PAGES, ids=lambda d: d.name)
+def test_doc_page_runs_top_to_bottom(doc: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     scratch = _scratch(tmp_path)
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
     # The interpreter's own bin first: `shieldlang`, `python` and `pytest` are the installed ones.
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
-    for line, command in lines:
-        result = subprocess.run(
-            ["bash", "-c", command], cwd=scratch, env=env, capture_output=True, text=True, timeout=300
-        )
-        doc = where.split(":")[0]
-        assert "Traceback" not in result.stderr, f"{doc}:{line}: {command}\n{result.stderr}"
-        assert result.returncode == 0, (
-            f"{doc}:{line}: {command} exited {result.returncode}\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}"
-        )
+    monkeypatch.chdir(scratch)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    namespace: dict[str, object] = {"__name__": "__doc__"}
+    for language, save_as, start, code in blocks(doc):
+        if save_as is not None:
+            (scratch / save_as).write_text(code)
+            continue
+        if language == "python":
+            with contextlib.redirect_stdout(io.StringIO()):
+                exec(compile(code, f"{doc.name}:{start}", "exec"), namespace)  # noqa: S102 - the docs' own code
+            continue
+        for offset, raw in enumerate(code.splitlines()):
+            command = re.sub(r"(^|\s)#.*$", "", raw).strip()
+            if not command or command.startswith(SKIP_PREFIXES):
+                continue
+            result = subprocess.run(
+                ["bash", "-c", command], cwd=scratch, env=env, capture_output=True, text=True, timeout=300
+            )
+            where = f"{doc.name}:{start + offset}: {command}"
+            assert "Traceback" not in result.stderr, f"{where}\n{result.stderr}"
+            assert result.returncode == 0, (
+                f"{where} exited {result.returncode}\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}"
+            )
