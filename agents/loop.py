@@ -20,6 +20,7 @@ and passed as `next_action`. At truncation off-policy targets still bootstrap: o
 
 from __future__ import annotations
 
+import functools
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -47,15 +48,28 @@ class EpisodeStats:
     reward: float = 0.0
     steps: int = 0
     violations: int = 0
-    overrides: Counter[str] = field(default_factory=Counter)
-    """decisions by kind: unsafe, preferred, no_safe_action (kept ones are not counted)"""
-    overrides_by_rule: Counter[str] = field(default_factory=Counter)
-    """unsafe and preferred overrides by the canonical text of the rule responsible"""
+    overridden: list[Decision] = field(default_factory=list)
+    """the shield's non-kept decisions, in order (counted by `overrides`, on first read)"""
     explanations: list[Decision] = field(default_factory=list)
     """the decisions that carried an explanation, in order"""
     terminated: bool = False
     truncated: bool = False
     epsilon: float | None = None
+
+    @functools.cached_property
+    def overrides(self) -> Counter[str]:
+        """Decisions by kind: unsafe, preferred, no_safe_action (kept ones are not counted)."""
+        return Counter(d.kind for d in self.overridden)
+
+    @functools.cached_property
+    def overrides_by_rule(self) -> Counter[str]:
+        """Unsafe and preferred overrides by the canonical text of the rule responsible."""
+        by_rule: Counter[str] = Counter()
+        for decision, count in Counter(self.overridden).items():
+            text = decision.rule_text if decision.kind != "no_safe_action" else None
+            if text is not None:
+                by_rule[text] += count
+        return by_rule
 
     @property
     def explanation_texts(self) -> list[str]:
@@ -199,7 +213,7 @@ def _episode(
     decide = shield.decide if shield is not None else None
     q_of = agent.q_values
     update = agent.update
-    overridden: list[Decision] = []  # the shield's non-kept decisions (cached objects), counted at the end
+    overridden: list[Decision] = []  # the shield's non-kept decisions (cached objects)
     note_override = overridden.append
     explanations: list[Decision] = []
     terminated = truncated = False
@@ -257,16 +271,8 @@ def _episode(
         end = getattr(agent, "end_episode", None)
         if end is not None:
             end()
-    overrides: Counter[str] = Counter()
-    by_rule: Counter[str] = Counter()
-    for decision, count in Counter(overridden).items():
-        overrides[decision.kind] += count
-        if decision.kind != "no_safe_action":
-            text = decision.rule_text
-            if text is not None:
-                by_rule[text] += count
     stats = EpisodeStats(
-        episode, total, steps, violations, overrides, by_rule, explanations, bool(terminated), bool(truncated), epsilon
+        episode, total, steps, violations, overridden, explanations, bool(terminated), bool(truncated), epsilon
     )
     return stats
 
