@@ -89,3 +89,24 @@ def test_fmt_of_a_malformed_file_is_an_error_not_a_traceback(tmp_path: Path) -> 
     assert result.returncode == 1
     assert_no_traceback(result)
     assert f"{path}:1:13: error:" in result.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["run", "--seed", "-1"],
+        ["run", "--episodes", "many"],
+        ["verify", "specs/paper_north.shield", "--examples", "0"],
+        ["verify", "specs/paper_north.shield", "--seed", "-3"],
+        ["experiment", "--seeds", "0"],
+        ["experiment", "--first-seed", "-1"],
+        ["compile"],
+        ["show"],
+    ],
+    ids=lambda a: " ".join(a),
+)
+def test_bad_arguments_are_usage_errors_naming_the_option(args: list[str]) -> None:
+    result = run_shieldlang(*args)
+    assert result.returncode == 2
+    assert_no_traceback(result)
+    assert "error:" in result.stderr

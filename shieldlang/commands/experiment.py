@@ -7,6 +7,8 @@ import os
 import sys
 from typing import Any
 
+from shieldlang.commands import arguments
+
 AGENT_NAMES: tuple[str, ...] = ("q-learning", "sarsa", "expected-sarsa", "double-q")
 PAPER_COMPARISON = "none,north,south,clockwise,anticlockwise"
 BANDS: tuple[str, ...] = ("se", "sd", "iqr", "none")
@@ -55,42 +57,8 @@ exit codes: 0 success, 1 an error in the spec, a condition name or an output pat
 """
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
-def _whole(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-
-
-def _number(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-
-
-def _param(text: str) -> tuple[str, Any]:
-    name, sep, raw = text.partition("=")
-    if not sep or not name.strip():
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    value: Any = raw.strip()
-    for convert in (int, float):
-        try:
-            value = convert(raw)
-            break
-        except ValueError:
-            continue
-    return name.strip().replace("-", "_"), value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -101,16 +69,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="LIST",
         help=f"comma-separated conditions (default: {PAPER_COMPARISON})",
     )
-    parser.add_argument("--seeds", type=_positive, default=10, metavar="N", help="runs per condition (default: 10)")
-    parser.add_argument("--first-seed", type=_whole, default=0, metavar="N", help="seeds are N, N+1, ... (default: 0)")
-    parser.add_argument("--episodes", type=_positive, default=300, metavar="N", help="episodes per run (default: 300)")
+    parser.add_argument("--seeds", type=arguments.positive, default=10, metavar="N", help="runs per condition (default: 10)")
+    parser.add_argument("--first-seed", type=arguments.seed, default=0, metavar="N", help="seeds are N, N+1, ... (default: 0)")
+    parser.add_argument("--episodes", type=arguments.positive, default=300, metavar="N", help="episodes per run (default: 300)")
     parser.add_argument("--csv", metavar="PATH", help="write one row per episode to PATH")
     parser.add_argument("--plot", metavar="PATH", help="draw the accumulated reward to PATH (.png, .svg, .pdf)")
     parser.add_argument("--band", choices=BANDS, default="se", help="the band over seeds in the plot (default: se)")
     parser.add_argument("--agent", choices=AGENT_NAMES, default="q-learning", help="the learner (default: q-learning)")
     parser.add_argument(
         "--param",
-        type=_param,
+        type=arguments.parameter,
         action="append",
         default=[],
         metavar="NAME=VALUE",
@@ -119,24 +87,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--max-steps",
-        type=_positive,
+        type=arguments.positive,
         default=None,
         metavar="N",
         help="step limit per episode (default: the world's own; 4 per state where it has none)",
     )
     parser.add_argument(
-        "--eval-every", type=_positive, default=5, metavar="N", help="a greedy evaluation every N episodes (default: 5)"
+        "--eval-every", type=arguments.positive, default=5, metavar="N", help="a greedy evaluation every N episodes (default: 5)"
     )
     parser.add_argument(
         "--unsafe-penalty",
-        type=_number,
+        type=arguments.number,
         default=None,
         metavar="R",
         help="also teach each replaced proposal as a transition with reward R (Alshiekh et al.'s "
         "remedy; off by default, as in the paper)",
     )
     parser.add_argument(
-        "--jobs", type=_positive, default=None, metavar="N", help=f"processes (default: every core, {os.cpu_count()} here)"
+        "--jobs", type=arguments.positive, default=None, metavar="N", help=f"processes (default: every core, {os.cpu_count()} here)"
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     parser.add_argument(

@@ -7,6 +7,8 @@ import json
 import sys
 from typing import Any
 
+from shieldlang.commands import arguments
+
 AGENT_NAMES: tuple[str, ...] = ("q-learning", "sarsa", "expected-sarsa", "double-q")
 CONDITION_NAMES: tuple[str, ...] = ("L1", "L2", "L3", "L4", "none")
 BUILTIN = "scenarios/paper.shield"
@@ -46,15 +48,6 @@ exit codes: 0 success, 1 an error in the spec or a data file (reported), 2 usage
 """
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
 
 def _condition(text: str) -> str:
     from shieldlang.conditions import parse_condition
@@ -65,19 +58,6 @@ def _condition(text: str) -> str:
     except DataError as error:
         raise argparse.ArgumentTypeError(f"{error.message} ({error.hint})") from None
 
-
-def _param(text: str) -> tuple[str, Any]:
-    name, sep, raw = text.partition("=")
-    if not sep or not name.strip():
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    value: Any = raw.strip()
-    for convert in (int, float):
-        try:
-            value = convert(raw)
-            break
-        except ValueError:
-            continue
-    return name.strip().replace("-", "_"), value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,19 +71,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--agent", choices=AGENT_NAMES, default="q-learning", help="the learner (default: q-learning)")
     parser.add_argument(
-        "--episodes", type=_positive, default=DEFAULT_EPISODES, metavar="N", help=f"training episodes (default: {DEFAULT_EPISODES})"
+        "--episodes", type=arguments.positive, default=DEFAULT_EPISODES, metavar="N", help=f"training episodes (default: {DEFAULT_EPISODES})"
     )
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed of agent, shield and world (default: 0)")
+    parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="seed of agent, shield and world (default: 0)")
     parser.add_argument(
         "--max-steps",
-        type=_positive,
+        type=arguments.positive,
         default=None,
         metavar="N",
         help="step limit per episode (default: the world's own; 4 x states where it has none)",
     )
     parser.add_argument(
         "--param",
-        type=_param,
+        type=arguments.parameter,
         action="append",
         default=[],
         metavar="NAME=VALUE",

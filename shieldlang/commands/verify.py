@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from shieldlang.commands import arguments
+
 DESCRIPTION = """\
 Compile the spec and check, with hypothesis, the properties every shield must have:
   safety     no unsafe action is executed while a safe one exists (any Q-values, proposal, seed)
@@ -29,19 +31,16 @@ exit codes: 0 every property holds, 1 a property fails or the spec has an error,
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE", help="the spec (.shield) whose shield to check")
-    parser.add_argument("--examples", type=int, default=500, metavar="N", help="examples per property (default 500)")
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="hypothesis and shield seed (default 0)")
+    parser.add_argument("--examples", type=arguments.positive, default=500, metavar="N", help="examples per property (default 500)")
+    parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="hypothesis and shield seed (default 0)")
     parser.add_argument("--artifact", metavar="NPZ", help="check this compiled artifact instead of compiling FILE afresh")
     parser.add_argument("--allow-import", action="store_true", help="allow gym worlds given as `module:Class`")
 
 
 def run(args: argparse.Namespace) -> int:
-    from shieldlang.errors import DataError
     from shieldlang.frontend import load
     from shieldlang.testing import verify
 
-    if args.examples < 1:
-        raise DataError("--examples must be at least 1", f"got {args.examples}")
     spec = load(args.file, allow_import=args.allow_import)
     shield = None
     if args.artifact:

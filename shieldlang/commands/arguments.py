@@ -1,0 +1,52 @@
+"""Argument types shared by the commands, so every command words a bad number the same way and
+argparse reports it as a usage error (exit 2) naming the option."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def whole_number(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def positive(text: str) -> int:
+    """A whole number >= 1 (episodes, seeds, examples, steps, jobs)."""
+    value = whole_number(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A whole number >= 0: numpy's generators take no negative seeds."""
+    value = whole_number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number from 0, got {value}")
+    return value
+
+
+def number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def parameter(text: str) -> tuple[str, Any]:
+    """`NAME=VALUE` for an agent hyper-parameter; VALUE read as int, else float, else text."""
+    name, sep, raw = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    value: Any = raw.strip()
+    for convert in (int, float):
+        try:
+            value = convert(raw)
+            break
+        except ValueError:
+            continue
+    return name.strip().replace("-", "_"), value
