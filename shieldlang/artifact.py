@@ -261,11 +261,12 @@ def check_matches(tables: CompiledTables, spec: Any, where: str = "artifact") ->
                 where,
             )
     if meta.get("spec_sha256") != spec.sha256:
-        raise DataError(
-            f"the artifact was compiled from a different version of {spec.filename}",
-            _RECOMPILE,
-            where,
-        )
+        compiled_from = meta.get("name")
+        if compiled_from and compiled_from != spec.name:
+            message = f"the artifact was compiled from the spec `{compiled_from}`, not from {spec.filename} (`{spec.name}`)"
+        else:
+            message = f"the artifact was compiled from a different version of {spec.filename}"
+        raise DataError(message, _RECOMPILE, where)
 
 
 def _world_text(world: Mapping[str, Any]) -> str:
