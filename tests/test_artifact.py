@@ -203,6 +203,8 @@ def test_spec_mismatch(saved) -> None:  # type: ignore[no-untyped-def]
     assert "5 x 6 grid" in error_of(path, other_world).message
     same_world = make_spec(grid_from_rows([".....G", "..##..", "..#...", "....#.", "S....."]), RULES)
     object.__setattr__(same_world, "source", "never enter obstacle\n")  # another version of the text
+    assert "compiled from the spec `paper`, not from" in error_of(path, same_world).message
+    object.__setattr__(same_world, "name", "paper")
     assert "different version" in error_of(path, same_world).message
 
 
