@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 demo: $(STAMP)
 	$(BIN)/shieldlang check specs/*.shield
-	$(BIN)/shieldlang run --condition L3 --episodes 150 --seed 0
+	$(BIN)/shieldlang run --condition L3 --episodes 150 --seed 0 --explain first
 
 test: $(STAMP)
 	$(BIN)/python -m mypy
