@@ -19,7 +19,6 @@ from __future__ import annotations
 import sys
 import time
 import timeit
-from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -30,12 +29,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import agents  # noqa: E402
 import shieldlang  # noqa: E402
 from shieldlang.env import make_env  # noqa: E402
+from shieldlang.frontend import load_builtin  # noqa: E402
 
 REPEATS = 5
 
 
 def _spec() -> Any:
-    return shieldlang.loads(files("shieldlang").joinpath("scenarios/paper.shield").read_text(), "paper.shield")
+    return load_builtin("paper")
 
 
 def bench_decide(shield: Any) -> dict[str, Any]:

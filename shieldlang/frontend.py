@@ -28,6 +28,17 @@ def load(path: str | os.PathLike[str], *, allow_import: bool = False) -> Spec:
     return loads(read_spec_text(path), str(path), allow_import=allow_import)
 
 
+def load_builtin(name: str = "paper") -> Spec:
+    """A scenario shipped with shieldlang (`shieldlang/scenarios/NAME.shield`); `run` and
+    `experiment` use "paper", the paper's gridworld with the clockwise preference, without FILE."""
+    from importlib.resources import files
+
+    resource = files("shieldlang").joinpath("scenarios", f"{name}.shield")
+    if not resource.is_file():
+        raise DataError(f"no built-in scenario {name!r}", "the built-in scenario is `paper`")
+    return loads(resource.read_text(encoding="utf-8"), f"<built-in scenarios/{name}.shield>")
+
+
 def read_spec_text(path: str | os.PathLike[str]) -> str:
     name = str(path)
     file = Path(path)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+import shieldlang
+
 from shieldlang import syntax as ast
 from shieldlang.errors import SpecError
 from shieldlang.frontend import loads
@@ -243,3 +245,12 @@ def test_comments_everywhere() -> None:
         "# head\n\n# more\nworld grid { # after brace\n  # inside\n  map \"\"\"\n S # G\n  \"\"\" # after map\n}\n# tail"
     )
     assert spec.world.obstacles.sum() == 1  # type: ignore[union-attr]
+
+
+def test_the_built_in_scenario_loads() -> None:
+    from shieldlang.frontend import load_builtin
+
+    spec = load_builtin()
+    assert spec.name == "paper" and spec.is_grid
+    with pytest.raises(shieldlang.DataError, match="no built-in scenario"):
+        load_builtin("nope")

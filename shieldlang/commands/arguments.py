@@ -50,3 +50,18 @@ def parameter(text: str) -> tuple[str, Any]:
         except ValueError:
             continue
     return name.strip().replace("-", "_"), value
+
+
+def load_spec(path: str | None, allow_import: bool = False) -> Any:
+    """The spec at `path`, or the built-in paper scenario when no FILE was given."""
+    from shieldlang.frontend import load, load_builtin
+
+    return load(path, allow_import=allow_import) if path is not None else load_builtin()
+
+
+def add_allow_import(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--allow-import",
+        action="store_true",
+        help="allow gym worlds given as `module:Class` (this imports and runs that module)",
+    )

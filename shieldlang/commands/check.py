@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+
+from shieldlang.commands import arguments
 import sys
 
 DESCRIPTION = """\
@@ -23,11 +25,7 @@ exit codes: 0 every file is fine, 1 some file has an error, 2 usage.
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE", help="spec files (.shield) to check")
     parser.add_argument("-q", "--quiet", action="store_true", help="print only errors")
-    parser.add_argument(
-        "--allow-import",
-        action="store_true",
-        help="allow gym worlds given as `module:Class` (this imports and runs that module)",
-    )
+    arguments.add_allow_import(parser)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,6 +7,8 @@ import os
 import sys
 import time
 
+from shieldlang.commands import arguments
+
 DESCRIPTION = """\
 Compile a spec into a shield artifact: one .npz file holding the safe actions of every state,
 the winning region, the preferred action of every state, and which safety rule each unsafe move
@@ -35,11 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--strict", action="store_true", help="treat compiler warnings as errors")
     parser.add_argument("-q", "--quiet", action="store_true", help="print no summary, only warnings")
-    parser.add_argument(
-        "--allow-import",
-        action="store_true",
-        help="allow gym worlds given as `module:Class` (this imports and runs that module)",
-    )
+    arguments.add_allow_import(parser)
 
 
 def default_output(path: str) -> str:

@@ -107,24 +107,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--jobs", type=arguments.positive, default=None, metavar="N", help=f"processes (default: every core, {os.cpu_count()} here)"
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    parser.add_argument(
-        "--allow-import",
-        action="store_true",
-        help="allow gym worlds given as `module:Class` (this imports and runs that module)",
-    )
+    arguments.add_allow_import(parser)
 
-
-def load_spec(path: str | None, allow_import: bool = False) -> Any:
-    """The spec at `path`, or the built-in paper scenario."""
-    from importlib.resources import files
-
-    from shieldlang.frontend import load, loads
-
-    if path is not None:
-        return load(path, allow_import=allow_import)
-    builtin = "scenarios/paper.shield"
-    text = files("shieldlang").joinpath(builtin).read_text(encoding="utf-8")
-    return loads(text, filename=f"<built-in {builtin}>")
 
 
 def check_output(path: str, what: str) -> None:
@@ -153,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
         check_output(args.plot, "plot")
     if args.csv:
         check_output(args.csv, "csv")
-    spec = load_spec(args.file, args.allow_import)
+    spec = arguments.load_spec(args.file, args.allow_import)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     tqdm.monitor_interval = 0  # no monitor thread: the worker processes are forked after this
     bar = tqdm(

@@ -11,7 +11,6 @@ from shieldlang.commands import arguments
 
 AGENT_NAMES: tuple[str, ...] = ("q-learning", "sarsa", "expected-sarsa", "double-q")
 CONDITION_NAMES: tuple[str, ...] = ("L1", "L2", "L3", "L4", "none")
-BUILTIN = "scenarios/paper.shield"
 DEFAULT_EPISODES = 200
 
 DESCRIPTION = """\
@@ -108,23 +107,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--summary-json", metavar="PATH", help="also write the summary as JSON to PATH")
     parser.add_argument("--no-final", action="store_true", help="skip the final greedy episode")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no explanations, only the summary")
-    parser.add_argument(
-        "--allow-import",
-        action="store_true",
-        help="allow gym worlds given as `module:Class` (this imports and runs that module)",
-    )
+    arguments.add_allow_import(parser)
 
-
-def load_spec(path: str | None, allow_import: bool = False) -> Any:
-    """The spec at `path`, or the built-in paper scenario."""
-    from shieldlang.frontend import load, loads
-
-    if path is not None:
-        return load(path, allow_import=allow_import)
-    from importlib.resources import files
-
-    text = files("shieldlang").joinpath(BUILTIN).read_text(encoding="utf-8")
-    return loads(text, filename=f"<built-in {BUILTIN}>")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -136,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     from shieldlang.env import make_env
     from shieldlang.errors import DataError
 
-    spec = load_spec(args.file, args.allow_import)
+    spec = arguments.load_spec(args.file, args.allow_import)
     condition = parse_condition(args.condition)
     shield = None
     if condition.shield:

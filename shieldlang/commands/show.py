@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from shieldlang.commands import arguments
+
 DESCRIPTION = """\
 Draw a shield: obstacles (#), start (S), goal (G), the preferred move of every cell (↑ → ↓ ←),
 cells outside the winning region (x), preferred moves the shield overrides (!), and the list of
@@ -32,11 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="list the unsafe moves of at most N cells (default 40; 0 none, -1 all)",
     )
-    parser.add_argument(
-        "--allow-import",
-        action="store_true",
-        help="allow gym worlds given as `module:Class` (this imports and runs that module)",
-    )
+    arguments.add_allow_import(parser)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--examples", type=arguments.positive, default=500, metavar="N", help="examples per property (default 500)")
     parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="hypothesis and shield seed (default 0)")
     parser.add_argument("--artifact", metavar="NPZ", help="check this compiled artifact instead of compiling FILE afresh")
-    parser.add_argument("--allow-import", action="store_true", help="allow gym worlds given as `module:Class`")
+    arguments.add_allow_import(parser)
 
 
 def run(args: argparse.Namespace) -> int:
