@@ -153,7 +153,22 @@ def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> dict[str,
     }
     if isinstance(spec.world, GridLayout):
         meta["cells"] = grid_cells(spec.world)
+        meta["labels"] = labelled_states(spec.world, region_names(spec))
     return meta
+
+
+#: Labels every grid has; `show` draws them as cell kinds, not as labels.
+BUILTIN_LABELS = frozenset({"obstacle", "goal", "start", "free"})
+
+
+def labelled_states(layout: GridLayout, regions: frozenset[str]) -> dict[str, list[int]]:
+    """The states of each user label (legend letters, `label` lines; regions left out, they
+    are areas rather than things), so `show` can mark where the human or the kitchen is."""
+    return {
+        name: np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1)).tolist()
+        for name, mask in layout.labels.items()
+        if name not in BUILTIN_LABELS and name not in regions and np.asarray(mask).any()
+    }
 
 
 def grid_cells(layout: GridLayout) -> list[str]:

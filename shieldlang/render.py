@@ -86,10 +86,28 @@ def render_text(tables: CompiledTables, *, limit: int = 40, title: str | None = 
         else:
             lines.extend(_grid_lines(tables, cells, rows, cols))
             lines.append(LEGEND)
+            lines.extend(_label_lines(tables))
     else:
         lines.extend(_state_lines(tables, limit))
     lines.extend(_unsafe_lines(tables, limit))
     return "\n".join(lines)
+
+
+def labels_of(tables: CompiledTables) -> dict[str, list[int]]:
+    """The user labels stored by the compiler (`meta["labels"]`): name -> states."""
+    labels = tables.meta.get("labels")
+    if not isinstance(labels, dict):
+        return {}
+    return {str(k): [int(s) for s in v] for k, v in labels.items() if isinstance(v, list)}
+
+
+def _label_lines(tables: CompiledTables, per_label: int = 6) -> list[str]:
+    lines = []
+    for name, states in labels_of(tables).items():
+        cells = ", ".join(describe_state(s, tables.shape) for s in states[:per_label])
+        more = f" and {len(states) - per_label} more" if len(states) > per_label else ""
+        lines.append(f"        {name}: {cells}{more}")
+    return ["labels:" + lines[0][7:], *lines[1:]] if lines else []
 
 
 def _grid_lines(tables: CompiledTables, cells: Sequence[str], rows: int, cols: int) -> list[str]:
@@ -223,6 +241,10 @@ def render_png(tables: CompiledTables, path: str | os.PathLike[str], *, title: s
                 segments.extend(zip(zip(cx - hx, cy - hy), zip(cx + hx, cy + hy)))
             if segments:
                 ax.add_collection(LineCollection(segments, colors="#c01010", linewidths=2.0))
+            for name, labelled in labels_of(tables).items():
+                for state in labelled:
+                    y0, x0 = divmod(state, cols)
+                    ax.text(x0 - 0.44, y0 - 0.44, name[:3], fontsize=6.5, color="#6a2c91", ha="left", va="top")
         ax.set_xticks(range(cols) if cols <= 30 else [])
         ax.set_yticks(range(rows) if rows <= 30 else [])
         ax.set_xticks(np.arange(-0.5, cols, 1), minor=True)
@@ -240,6 +262,8 @@ def render_png(tables: CompiledTables, path: str | os.PathLike[str], *, title: s
             Patch(color="#d08000", label="preferred move, unsafe"),
             Patch(color="#c01010", label="unsafe move (red side)"),
         ]
+        if labels_of(tables):
+            handles.append(Patch(color="#6a2c91", label="labelled cell (first letters of the label)"))
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
         fig.tight_layout()
         try:

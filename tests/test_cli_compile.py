@@ -118,3 +118,17 @@ def test_help_teaches_by_example() -> None:
         result = run_shieldlang(command, "--help")
         assert result.returncode == 0
         assert "examples:" in result.stdout and f"shieldlang {command} specs/" in result.stdout
+
+
+def test_show_marks_labelled_cells_but_not_regions(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from tests.conftest import run_shieldlang
+
+    result = run_shieldlang("show", "specs/household.shield", "--limit", "0")
+    assert result.returncode == 0, result.stderr
+    assert "labels: human: (3, 6)" in result.stdout
+    assert "kitchen: (1, 1), (1, 2), (2, 1)" in result.stdout
+    assert "doorway" not in result.stdout.split("labels:")[1]  # a region, not a thing
+    artifact = tmp_path / "household.npz"
+    assert run_shieldlang("compile", "specs/household.shield", "-o", str(artifact), "-q").returncode == 0
+    from_artifact = run_shieldlang("show", str(artifact), "--limit", "0")
+    assert "labels: human: (3, 6)" in from_artifact.stdout
