@@ -19,8 +19,8 @@ from shieldlang.shield import Shield
 from shieldlang.tables import CompiledTables
 from tests.conftest import ROOT
 
-frontend = pytest.importorskip("shieldlang.frontend")
-compiler = pytest.importorskip("shieldlang.compiler")
+from shieldlang import frontend
+from shieldlang import compiler
 
 from shieldlang.env import make_env  # noqa: E402
 

@@ -10,8 +10,6 @@ import pytest
 
 from tests.conftest import ROOT, assert_no_traceback, run_shieldlang
 
-pytestmark = pytest.mark.skipif(not (ROOT / "shieldlang" / "frontend.py").exists(), reason="needs the front end")
-
 PAPER = ROOT / "specs" / "paper_clockwise.shield"
 TRAP = '''shield "trap"
 world grid {

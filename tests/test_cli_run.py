@@ -11,9 +11,6 @@ import pytest
 
 from tests.conftest import ROOT, assert_no_traceback, run_shieldlang
 
-pytest.importorskip("shieldlang.frontend")
-pytest.importorskip("shieldlang.compiler")
-
 KEYS = {"episodes", "steps", "total_reward", "violations", "overrides", "explanations"}
 LINE = re.compile(r"^episode +(\d+), step +(\d+): (.+)$")
 
@@ -98,8 +95,6 @@ def test_quiet_prints_only_the_summary() -> None:
 
 def test_a_spec_file_and_options(tmp_path: Path) -> None:
     spec = ROOT / "specs" / "paper_north.shield"
-    if not spec.exists():
-        pytest.skip("specs/paper_north.shield is not there yet")
     _, summary = summary_of(
         tmp_path, str(spec), "--episodes", "10", "--max-steps", "15", "--param", "learning_rate=0.5", "--quiet"
     )

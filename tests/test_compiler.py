@@ -121,7 +121,7 @@ safety {
   never go left in free
 }
 '''
-    frontend = pytest.importorskip("shieldlang.frontend")
+    from shieldlang import frontend
     spec = frontend.loads(text, "t.shield")
     result = compile_tables(spec)
     stuck = [d for d in result.diagnostics if "no safe action" in d.message]
@@ -132,7 +132,6 @@ safety {
 
 
 def test_strict_compile_raises_spec_error() -> None:
-    pytest.importorskip("shieldlang.shield")
     from shieldlang.compiler import compile
 
     grid = grid_from_rows(["S..", "###", "..G"])
@@ -147,7 +146,7 @@ def test_strict_compile_raises_spec_error() -> None:
 
 @pytest.mark.parametrize("path", SPECS, ids=[p.name for p in SPECS])
 def test_every_example_spec_compiles(path: Path) -> None:
-    frontend = pytest.importorskip("shieldlang.frontend")
+    from shieldlang import frontend
     spec = frontend.load(path)
     result = compile_tables(spec)
     tables = result.tables
@@ -164,8 +163,6 @@ def test_every_example_spec_compiles(path: Path) -> None:
 
 
 def test_compile_accepts_a_path() -> None:
-    pytest.importorskip("shieldlang.shield")
-    pytest.importorskip("shieldlang.frontend")
     from shieldlang.compiler import compile
 
     shield = compile(ROOT / "specs" / "paper_clockwise.shield")

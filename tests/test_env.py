@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-frontend = pytest.importorskip("shieldlang.frontend")
+from shieldlang import frontend
 
 from shieldlang.env import ENV_ID, GridWorldEnv, make_env, violation_table  # noqa: E402
 from shieldlang.errors import DataError  # noqa: E402
@@ -137,7 +137,7 @@ def test_violation_flag_matches_a_plain_reference(case: tuple[str, list[list[str
 @settings(max_examples=40)
 @given(grid_specs())
 def test_violation_flag_agrees_with_the_compiled_shield(case: tuple[str, list[list[str]], list[str], Any]) -> None:
-    compile_spec = pytest.importorskip("shieldlang.compiler").compile
+    from shieldlang.compiler import compile as compile_spec
     text, cells, rules, _ = case
     spec = frontend.loads(text)
     shield = compile_spec(spec)

@@ -245,7 +245,6 @@ def test_unknown_label_and_direction_are_spec_errors() -> None:
 
 
 def test_probabilistic_rule_on_a_deterministic_grid_is_the_qualitative_one() -> None:
-    pytest.importorskip("shieldlang.probabilistic")
     grid = grid_from_rows(["S..", ".#.", "..G"])
     world = grid_world_model(make_spec(grid).world)
     qualitative = compile_safety(world, (ast.NeverEnter("obstacle"), ast.NeverLeaveGrid()))
@@ -258,7 +257,6 @@ def test_probabilistic_rule_on_a_deterministic_grid_is_the_qualitative_one() -> 
 
 @given(mdps(), st.sampled_from([0.0, 0.2, 0.5, 1.0]))
 def test_probabilistic_rules_only_narrow_the_qualitative_shield(world, threshold) -> None:  # type: ignore[no-untyped-def]
-    pytest.importorskip("shieldlang.probabilistic")
     base = (ast.NeverTake("cliff"),)
     qualitative = compile_safety(world, base)
     got = compile_safety(world, (*base, ast.NeverEnter("hole", threshold)))

@@ -444,8 +444,8 @@ def test_bad_tables() -> None:
 
 
 def _compiled(text: str, **options: Any) -> Shield:
-    loads = pytest.importorskip("shieldlang.frontend").loads
-    compile_spec = pytest.importorskip("shieldlang.compiler").compile
+    from shieldlang.frontend import loads
+    from shieldlang.compiler import compile as compile_spec
     shield: Shield = compile_spec(loads(text), **options)
     return shield
 
@@ -501,7 +501,6 @@ explanations {
 
 
 def test_save_and_load(tmp_path: Any) -> None:
-    pytest.importorskip("shieldlang.artifact")
     shield = _compiled(PAPER, seed=0)
     path = tmp_path / "paper.npz"
     shield.save(path)

@@ -16,8 +16,8 @@ from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-frontend = pytest.importorskip("shieldlang.frontend")
-compiler = pytest.importorskip("shieldlang.compiler")
+from shieldlang import frontend
+from shieldlang import compiler
 
 from shieldlang.env import make_env  # noqa: E402
 from shieldlang.wrapper import ShieldWrapper  # noqa: E402

@@ -54,7 +54,6 @@ def frozen_lake() -> gymnasium.Env:  # type: ignore[type-arg]
 
 
 def test_docstring_example() -> None:
-    pytest.importorskip("shieldlang.compiler")
     import shieldlang.wrapper
 
     result = doctest.testmod(shieldlang.wrapper, optionflags=doctest.ELLIPSIS)
