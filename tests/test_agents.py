@@ -283,6 +283,6 @@ def test_public_names() -> None:
         "expected-sarsa": agents.ExpectedSARSA,
         "double-q": agents.DoubleQLearning,
     }
-    from shieldlang.commands.run import AGENT_NAMES
+    from shieldlang.commands.arguments import AGENT_NAMES
 
     assert AGENT_NAMES == tuple(agents.AGENTS)

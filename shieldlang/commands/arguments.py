@@ -52,6 +52,39 @@ def parameter(text: str) -> tuple[str, Any]:
     return name.strip().replace("-", "_"), value
 
 
+#: The learners of `agents.make_agent` (listed here so `--help` needs no import of agents).
+AGENT_NAMES: tuple[str, ...] = ("q-learning", "sarsa", "expected-sarsa", "double-q")
+
+
+def add_learning_options(parser: argparse.ArgumentParser) -> None:
+    """--agent, --param, --max-steps, --unsafe-penalty: how the agent learns (`run`, `experiment`)."""
+    parser.add_argument("--agent", choices=AGENT_NAMES, default="q-learning", help="the learner (default: q-learning)")
+    parser.add_argument(
+        "--param",
+        type=parameter,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an agent hyper-parameter (learning_rate, gamma, epsilon_start, epsilon_end, "
+        "epsilon_decay_episodes (default: 2/3 of the episodes), epsilon_schedule, initial_q)",
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=positive,
+        default=None,
+        metavar="N",
+        help="step limit per episode (default: the world's own; 4 per state where it has none)",
+    )
+    parser.add_argument(
+        "--unsafe-penalty",
+        type=number,
+        default=None,
+        metavar="R",
+        help="also teach the agent reward R for each proposal the shield replaced "
+        "(Alshiekh et al.'s remedy; default: off, as in the paper: it learns from executed actions only)",
+    )
+
+
 def load_spec(path: str | None, allow_import: bool = False) -> Any:
     """The spec at `path`, or the built-in paper scenario when no FILE was given."""
     from shieldlang.frontend import load, load_builtin

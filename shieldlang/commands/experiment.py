@@ -9,7 +9,6 @@ from typing import Any
 
 from shieldlang.commands import arguments
 
-AGENT_NAMES: tuple[str, ...] = ("q-learning", "sarsa", "expected-sarsa", "double-q")
 PAPER_COMPARISON = "none,north,south,clockwise,anticlockwise"
 BANDS: tuple[str, ...] = ("se", "sd", "iqr", "none")
 
@@ -75,40 +74,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--csv", metavar="PATH", help="write one row per episode to PATH")
     parser.add_argument("--plot", metavar="PATH", help="draw the accumulated reward to PATH (.png, .svg, .pdf)")
     parser.add_argument("--band", choices=BANDS, default="se", help="the band over seeds in the plot (default: se)")
-    parser.add_argument("--agent", choices=AGENT_NAMES, default="q-learning", help="the learner (default: q-learning)")
-    parser.add_argument(
-        "--param",
-        type=arguments.parameter,
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="an agent hyper-parameter, the same for every condition (learning_rate, gamma, "
-        "epsilon_start, epsilon_end, epsilon_decay_episodes, epsilon_schedule, initial_q)",
-    )
-    parser.add_argument(
-        "--max-steps",
-        type=arguments.positive,
-        default=None,
-        metavar="N",
-        help="step limit per episode (default: the world's own; 4 per state where it has none)",
-    )
+    arguments.add_learning_options(parser)
     parser.add_argument(
         "--eval-every", type=arguments.positive, default=5, metavar="N", help="a greedy evaluation every N episodes (default: 5)"
-    )
-    parser.add_argument(
-        "--unsafe-penalty",
-        type=arguments.number,
-        default=None,
-        metavar="R",
-        help="also teach each replaced proposal as a transition with reward R (Alshiekh et al.'s "
-        "remedy; off by default, as in the paper)",
     )
     parser.add_argument(
         "--jobs", type=arguments.positive, default=None, metavar="N", help=f"processes (default: every core, {os.cpu_count()} here)"
     )
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     arguments.add_allow_import(parser)
-
 
 
 def check_output(path: str, what: str) -> None:

@@ -9,7 +9,6 @@ from typing import Any
 
 from shieldlang.commands import arguments
 
-AGENT_NAMES: tuple[str, ...] = ("q-learning", "sarsa", "expected-sarsa", "double-q")
 CONDITION_NAMES: tuple[str, ...] = ("L1", "L2", "L3", "L4", "none")
 DEFAULT_EPISODES = 200
 
@@ -68,35 +67,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="{L1,L2,L3,L4,none}",
         help="which of the paper's conditions (default: L3)",
     )
-    parser.add_argument("--agent", choices=AGENT_NAMES, default="q-learning", help="the learner (default: q-learning)")
+    arguments.add_learning_options(parser)
     parser.add_argument(
         "--episodes", type=arguments.positive, default=DEFAULT_EPISODES, metavar="N", help=f"training episodes (default: {DEFAULT_EPISODES})"
     )
     parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="seed of agent, shield and world (default: 0)")
-    parser.add_argument(
-        "--max-steps",
-        type=arguments.positive,
-        default=None,
-        metavar="N",
-        help="step limit per episode (default: the world's own; 4 x states where it has none)",
-    )
-    parser.add_argument(
-        "--param",
-        type=arguments.parameter,
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="an agent hyper-parameter (learning_rate, gamma, epsilon_start, epsilon_end, "
-        "epsilon_decay_episodes (default: 2/3 of the episodes), epsilon_schedule, initial_q)",
-    )
-    parser.add_argument(
-        "--unsafe-penalty",
-        type=float,
-        default=None,
-        metavar="R",
-        help="also teach the agent reward R for each proposal the shield replaced "
-        "(Alshiekh et al.; default: off, the agent learns from executed actions only)",
-    )
     parser.add_argument(
         "--explain",
         choices=("episode", "first", "off"),
@@ -108,7 +83,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-final", action="store_true", help="skip the final greedy episode")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no explanations, only the summary")
     arguments.add_allow_import(parser)
-
 
 
 def run(args: argparse.Namespace) -> int:
