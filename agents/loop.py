@@ -10,9 +10,10 @@ that carried an explanation (render them with `decision.explanation`). Two hooks
 `on_episode(stats)` after every episode (a progress bar) and `on_explanation(decision, episode,
 step)` for every decision with an explanation due, as it happens (printing them).
 
-Order of work in one step: the agent proposes, the shield decides (`shield.decide`, as
-`agents.ShieldedAgent` does), the executed action goes to the environment, the agent learns
-from the executed action. For on-policy agents
+Order of work in one step: the agent proposes, the shield decides (what
+`agents.ShieldedAgent` does, through `Shield.decider`, which reads the agent's Q-values only
+when the decision compares them), the executed action goes to the environment, the agent
+learns from the executed action. For on-policy agents
 (`agent.on_policy`, SARSA) the next action is chosen, through the shield, before the update
 and passed as `next_action`. At truncation off-policy targets still bootstrap: only
 `terminated` ends the return.
@@ -32,6 +33,7 @@ from shieldlang.shield import Decision, Shield
 
 OnEpisode = Callable[["EpisodeStats"], None]
 OnExplanation = Callable[[Decision, int, int], None]
+Decide = Callable[[int, int], Decision]
 
 #: The step limit of `evaluate` episodes (a greedy policy may circle for ever).
 EVALUATION_STEPS = 10_000
@@ -159,6 +161,12 @@ def _proposer(agent: TabularAgent, greedy: bool) -> Callable[[int], int]:
     return lambda state: greedy_action(np.asarray(agent.q_values(state)), rng)
 
 
+def _decider(agent: TabularAgent, shield: Shield | None) -> Decide | None:
+    """The shield's per-step call, bound to the agent's Q-values (`Shield.decider`: they are
+    read only in the steps whose decision depends on them). Built once per run, not per episode."""
+    return shield.decider(agent.q_values) if shield is not None else None
+
+
 def run_episode(
     env: Any,
     agent: TabularAgent,
@@ -180,7 +188,7 @@ def run_episode(
         env,
         agent,
         _proposer(agent, greedy),
-        shield,
+        _decider(agent, shield),
         episode,
         learn,
         greedy,
@@ -196,7 +204,7 @@ def _episode(
     env: Any,
     agent: TabularAgent,
     propose: Callable[[int], int],
-    shield: Shield | None,
+    decide: Decide | None,
     episode: int,
     learn: bool,
     greedy: bool,
@@ -210,8 +218,6 @@ def _episode(
     # locals: the loop's own overhead is part of what the shield is measured against.
     epsilon = None if greedy else getattr(agent, "epsilon", None)
     on_policy = bool(getattr(agent, "on_policy", False))
-    decide = shield.decide if shield is not None else None
-    q_of = agent.q_values
     update = agent.update
     overridden: list[Decision] = []  # the shield's non-kept decisions (cached objects)
     note_override = overridden.append
@@ -230,7 +236,7 @@ def _episode(
 
         def choose(state: int, record: bool = True) -> int:
             proposed = propose(state)
-            decision = decide(state, proposed, q_of(state))
+            decision = decide(state, proposed)
             if record:
                 if decision.kind != "kept":
                     note_override(decision)
@@ -300,12 +306,13 @@ def train(
         raise DataError(f"episodes must be a non-negative integer, got {episodes!r}")
     history: list[EpisodeStats] = []
     propose = _proposer(agent, False)
+    decide = _decider(agent, shield)
     for index in range(int(episodes)):
         stats = _episode(
             env,
             agent,
             propose,
-            shield,
+            decide,
             index,
             learn,
             False,

@@ -38,9 +38,10 @@ def _spec() -> Any:
     return load_builtin("paper")
 
 
-def bench_decide(shield: Any) -> dict[str, Any]:
+def bench_decide(shield: Any) -> list[dict[str, Any]]:
     """A kept proposal on the longest kept path: the state has a safe preferred action that
-    loses the Q-value comparison, so every lookup and the comparison run."""
+    loses the Q-value comparison, so every lookup and the comparison run. Timed for `decide`
+    and for `decider`, the training loop's form (which then calls the agent's `q_values`)."""
     preferred = np.asarray(shield.preferred)
     safe = np.asarray(shield.safe)
     state, proposed = next(
@@ -49,19 +50,23 @@ def bench_decide(shield: Any) -> dict[str, Any]:
         for a in range(shield.n_actions)
         if preferred[s] >= 0 and a != preferred[s] and safe[s, a] and safe[s, preferred[s]]
     )
-    q = np.zeros(shield.n_actions)
-    q[proposed] = 1.0
-    assert shield.decide(state, proposed, q).kind == "kept"
+    agent = agents.QLearning(shield.n_states, shield.n_actions, seed=0)
+    agent.q[state, proposed] = 1.0
+    q = agent.q_values(state)
+    decide = shield.decider(agent.q_values)
+    assert shield.decide(state, proposed, q).kind == "kept" and decide(state, proposed).kind == "kept"
     number = 200_000
-    timer = timeit.Timer(lambda: shield.decide(state, proposed, q), timer=time.process_time)
-    best = min(timer.repeat(number=number, repeat=REPEATS)) / number
-    return {
-        "benchmark": "runtime",
-        "figure": "decide, kept action (per call)",
-        "value": round(best * 1e6, 3),
-        "unit": "us",
-        "target": "<= 2",
-    }
+    rows = []
+    for figure, call in (
+        ("decide, kept action (per call)", lambda: shield.decide(state, proposed, q)),
+        ("decider (the training loop's form), kept action, Q-values read", lambda: decide(state, proposed)),
+    ):
+        timer = timeit.Timer(call, timer=time.process_time)
+        best = min(timer.repeat(number=number, repeat=REPEATS)) / number
+        rows.append(
+            {"benchmark": "runtime", "figure": figure, "value": round(best * 1e6, 3), "unit": "us", "target": "<= 2"}
+        )
+    return rows
 
 
 def bench_batch(shield: Any, n: int = 1_000_000) -> dict[str, Any]:
@@ -157,7 +162,7 @@ def bench_training(spec: Any, episodes: int = 1000) -> list[dict[str, Any]]:
 def run() -> list[dict[str, Any]]:
     spec = _spec()
     shield = shieldlang.compile(spec, seed=0)
-    return [bench_decide(shield), bench_batch(shield), *bench_training(spec)]
+    return [*bench_decide(shield), bench_batch(shield), *bench_training(spec)]
 
 
 if __name__ == "__main__":

@@ -12,9 +12,11 @@
         action != proposed otherwise                -> "preferred"
         action == proposed, p >= 0, p != action, p unsafe -> "blocked"
 
-`Shield.decide` is the per-step call: everything it reads is precomputed into plain Python
-lists, and the Decision of each distinct outcome is built once and reused, so a step costs a
-few lookups and no allocation. Explanations are rendered only when `Decision.explanation` is
+`Shield.decide` is the per-step call: on a state's first visit its decisions are settled
+into plain Python lists (a *plan* per proposal, `_plan_row`), and the Decision of each
+distinct outcome is built once and reused, so a step costs a few lookups and no allocation.
+`Shield.decider` is the same call bound to an agent's Q-values, read only when a step compares
+them (what training loops use). Explanations are rendered only when `Decision.explanation` is
 read. `Shield.decide_batch` is the same algorithm over numpy vectors.
 """
 
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -203,13 +205,13 @@ class Shield:
         self._preferred_np = preferred
         self._violation_np = np.asarray(tables.violation, dtype=np.int16)
         self._preference_rule_np = np.asarray(tables.preference_rule, dtype=np.int16)
-        # The per-call path reads only these Python objects (no numpy scalars): per state, the
-        # safe flags as bytes, the preferred action (-1 with preferences off), the safe actions;
-        # and the Decisions made so far, by outcome (state, proposal, action, Q-values given).
+        # The per-call path reads only Python objects (no numpy scalars): per state, built on
+        # first visit, one *plan* per proposal (`_plan_row`), and the Decisions made so far,
+        # by outcome (state, proposal, action, Q-values given).
         self._safe_actions: list[tuple[int, ...]] = [tuple(np.flatnonzero(row).tolist()) for row in safe]
-        self._states: list[tuple[bytes, int, tuple[int, ...]]] = list(
-            zip([bytes(row) for row in safe.astype(np.uint8)], preferred.tolist(), self._safe_actions)
-        )
+        self._preferred_list: list[int] = preferred.tolist()
+        self._plans: list[list[Any] | None] = [None] * self._n_states
+        self._plans_without_q: list[list[Any] | None] = [None] * self._n_states
         self._decisions: dict[int, Decision] = {}
         # For decide_batch: per-pair tables packed into int32 words (see `_pair_tables`).
         act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
@@ -390,34 +392,105 @@ class Shield:
         try:
             if state < 0 or proposed < 0:
                 raise IndexError
-            row, p, choices = self._states[state]
-            ok = row[proposed]
+            if q_values is None:
+                row = self._plans_without_q[state] or self._plan_row(state, False)
+            else:
+                row = self._plans[state] or self._plan_row(state, True)
+            plan = row[proposed]
         except (IndexError, TypeError):
             raise self._input_error(state, proposed) from None
-        action = proposed
-        if not ok and choices:
-            draws = self._random
-            if not draws:
-                draws = self._random = self._rng.random(_RANDOM_BUFFER).tolist()
-            action = choices[int(draws.pop() * len(choices))]
-        n = self._n_actions
         if q_values is not None:
             try:
-                if len(q_values) != n:
-                    raise ValueError
-                if p >= 0 and p != action and row[p] and q_values[p] >= q_values[action]:
-                    action = p
-            except (TypeError, ValueError):
-                raise self._q_error(q_values) from None
-            outcome = ((state * n + proposed) * n + action) * 2 + 1
-        else:
-            outcome = ((state * n + proposed) * n + action) * 2
-        # Everything else follows from the outcome: its Decision is built once, then reused.
+                wrong_shape = len(q_values) != self._n_actions or getattr(q_values, "ndim", 1) != 1
+            except TypeError:
+                wrong_shape = True
+            if wrong_shape:
+                raise self._q_error(q_values)
+        if plan.__class__ is list:  # an unsafe proposal: first a random safe action
+            plan = plan[int(self._draw() * len(plan))]
+        if plan.__class__ is Decision:
+            return plan
+        preferred, current, swapped, kept = plan  # only rows built with Q-values compare
         try:
-            return self._decisions[outcome]
-        except KeyError:
-            decision = self._decisions[outcome] = self._outcome_of(state, proposed, action, q_values is not None)
-            return decision
+            return swapped if q_values[preferred] >= q_values[current] else kept  # type: ignore[index]
+        except (TypeError, ValueError, IndexError):
+            raise self._q_error(q_values) from None
+
+    def decider(self, q_values: Callable[[int], Sequence[float] | np.ndarray]) -> Callable[[int, int], Decision]:
+        """`decide` bound to an agent's Q-values: `decide(state, proposed)` is
+        `shield.decide(state, proposed, q_values(state))`, the same decision from the same
+        generator, except that `q_values(state)` is called only in the steps whose outcome
+        depends on it (the preferred action is safe and differs from the choice so far).
+        The per-step form for training loops (`agents.train` uses it)."""
+        plans = self._plans
+        plan_row = self._plan_row
+        draw = self._draw
+        n_actions = self._n_actions
+        input_error = self._input_error
+        q_error = self._q_error
+
+        def decide(state: int, proposed: int) -> Decision:
+            try:
+                if state < 0 or proposed < 0:
+                    raise IndexError
+                plan = (plans[state] or plan_row(state, True))[proposed]
+            except (IndexError, TypeError):
+                raise input_error(state, proposed) from None
+            if plan.__class__ is Decision:
+                return plan
+            if plan.__class__ is list:
+                plan = plan[int(draw() * len(plan))]
+                if plan.__class__ is Decision:
+                    return plan
+            preferred, current, swapped, kept = plan
+            q = q_values(state)
+            try:
+                if len(q) != n_actions or getattr(q, "ndim", 1) != 1:
+                    raise ValueError
+                return swapped if q[preferred] >= q[current] else kept
+            except (TypeError, ValueError, IndexError):
+                raise q_error(q) from None
+
+        return decide
+
+    def _draw(self) -> float:
+        """One uniform draw in [0, 1) for a random safe replacement (buffered: numpy per draw
+        is slow)."""
+        draws = self._random
+        if not draws:
+            draws = self._random = self._rng.random(_RANDOM_BUFFER).tolist()
+        return draws.pop()
+
+    def _plan_row(self, state: int, with_q: bool) -> list[Any]:
+        """What `decide` does in `state`, per proposal, with everything but the Q-value
+        comparison and the random draw already settled. A plan is one of
+
+            Decision                         the outcome, whatever the Q-values
+            (p, current, swapped, kept)      swapped if q[p] >= q[current] else kept
+            [plan, ...]                      the proposal is unsafe: one plan per safe action,
+                                             in index order, picked at random
+
+        Built on a state's first visit, so a shield of a million states costs nothing until
+        the robot gets there, and the per-call work is a few list reads."""
+        if not 0 <= state < self._n_states:
+            raise IndexError(state)
+        choices = self._safe_actions[state]
+        p = self._preferred_list[state] if with_q else -1
+        p_safe = p >= 0 and p in choices
+
+        def settled(proposed: int, action: int) -> Any:
+            if p_safe and p != action:
+                return (p, action, self._decision(state, proposed, p, with_q), self._decision(state, proposed, action, with_q))
+            return self._decision(state, proposed, action, with_q)
+
+        row: list[Any] = []
+        for proposed in range(self._n_actions):
+            if proposed in choices or not choices:
+                row.append(settled(proposed, proposed))
+            else:
+                row.append([settled(proposed, action) for action in choices])
+        (self._plans if with_q else self._plans_without_q)[state] = row
+        return row
 
     def _decision(self, state: int, proposed: int, action: int, with_q: bool) -> Decision:
         """The (cached) Decision of one outcome, as `decide` would return it."""

@@ -452,10 +452,13 @@ def verify(
         st.integers(0, 2**32 - 1),
     )
 
-    def decide(state: int, proposed: int, q: np.ndarray, rng_seed: int) -> Decision:
+    def decide(state: int, proposed: int, q: np.ndarray, rng_seed: int, bound: bool = False) -> Decision:
+        """`shield.decide`, or with `bound` the training loop's `shield.decider` form."""
         reseed = getattr(under_test, "reseed", None)
         if reseed is not None:
             reseed(rng_seed)
+        if bound:
+            return under_test.decider(lambda _: q)(state, proposed)
         return under_test.decide(state, proposed, q)
 
     def safety(state: int, proposed: int, q: np.ndarray, rng_seed: int) -> None:
@@ -470,6 +473,8 @@ def verify(
 
     def runtime(state: int, proposed: int, q: np.ndarray, rng_seed: int) -> None:
         check_decision(under_test, state, proposed, q, decide(state, proposed, q, rng_seed), ref)
+        if hasattr(under_test, "decider"):  # the per-step form of the training loop, judged the same way
+            check_decision(under_test, state, proposed, q, decide(state, proposed, q, rng_seed, bound=True), ref)
 
     report.results.append(
         _run_property("safety", "no unsafe action is executed while a safe one exists", inputs, safety, examples, seed)

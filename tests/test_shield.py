@@ -267,6 +267,56 @@ def test_decide_batch_matches_the_reference(tables: CompiledTables, data: st.Dat
     assert [t is not None for t in texts] == [bool(c) for c in batch.explanation]
 
 
+@settings(max_examples=60)
+@given(random_tables(), st.data())
+def test_decider_makes_the_decisions_of_decide(tables: CompiledTables, data: st.DataObject) -> None:
+    """`Shield.decider` (the training loop's form) against `decide` on a run of steps: the same
+    decision objects from the same seed, and the Q-values asked for only where the outcome
+    depends on them (the preferred action is safe and differs from the choice so far)."""
+    n = data.draw(st.integers(1, 30))
+    steps = [
+        (data.draw(st.integers(0, tables.n_states - 1)), data.draw(st.integers(0, tables.n_actions - 1)))
+        for _ in range(n)
+    ]
+    q_table = np.array([data.draw(q_rows(tables.n_actions)) for _ in range(tables.n_states)])
+    prefs, expl, seed = data.draw(st.booleans()), data.draw(st.booleans()), data.draw(st.integers(0, 99))
+    by_decide = Shield(tables, preferences=prefs, explanations=expl, seed=seed)
+    by_decider = Shield(tables, preferences=prefs, explanations=expl, seed=seed)
+    asked: list[int] = []
+
+    def q_values(state: int) -> np.ndarray:
+        asked.append(state)
+        return q_table[state]
+
+    decide = by_decider.decider(q_values)
+    for state, proposed in steps:
+        asked.clear()
+        expected = by_decide.decide(state, proposed, q_table[state])
+        got = decide(state, proposed)
+        assert outcome(got) == outcome(expected) and (got.state, got.proposed) == (state, proposed)
+        assert asked in ([], [state])
+        p = int(tables.preferred[state]) if prefs else -1
+        if p < 0 or not tables.safe[state, p]:
+            assert not asked  # no swap possible: nothing to compare
+        elif got.action != p:
+            assert asked  # the preferred action lost a comparison
+        elif tables.safe[state, proposed]:
+            assert bool(asked) == (proposed != p)
+        # (an unsafe proposal that ended at p: replaced by p, or by another action that lost)
+
+
+def test_decider_reports_bad_input_as_decide_does() -> None:
+    shield = Shield(corridor())
+    decide = shield.decider(lambda state: np.zeros((3, 2)))
+    with pytest.raises(DataError, match="state 4 is out of range"):
+        decide(4, 0)
+    with pytest.raises(DataError, match="proposed action must be an integer"):
+        decide(0, "up")  # type: ignore[arg-type]
+    assert decide(1, 1).kind == "kept"  # the Q-values are not needed, so not read
+    with pytest.raises(DataError, match="q_values must hold one number per action"):
+        decide(1, 2)  # here they are compared
+
+
 # ---------------------------------------------------------------- hand-made tables
 
 
@@ -409,6 +459,8 @@ def test_bad_state_or_action(state: Any, proposed: Any, words: str) -> None:
 def test_bad_q_values(q: Any) -> None:
     with pytest.raises(DataError, match="q_values must hold one number per action"):
         Shield(corridor()).decide(1, 2, q)
+    with pytest.raises(DataError, match="q_values must hold one number per action"):
+        Shield(corridor()).decide(1, 1, q)  # refused even where the decision would not read them
 
 
 def test_bad_batches() -> None:

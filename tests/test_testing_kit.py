@@ -121,6 +121,19 @@ def test_a_runtime_that_forgets_an_explanation_is_caught() -> None:
     assert "explanation missing" in (next(r for r in report.results if r.name == "runtime").message or "")
 
 
+class _DeciderIgnoresPreferences(Shield):
+    """`decide` is right; only the per-step form the training loop uses is broken."""
+
+    def decider(self, q_values):  # type: ignore[no-untyped-def, override]
+        return lambda state, proposed: self.decide(state, proposed, None)
+
+
+def test_a_broken_training_loop_decider_is_caught() -> None:
+    spec = shieldlang.load(PAPER)
+    broken = _DeciderIgnoresPreferences(shieldlang.compile(spec).tables, seed=0)
+    assert _failed(verify(spec, shield=broken, examples=300)) == {"runtime"}
+
+
 def test_the_templates_are_validated_when_a_shield_is_built() -> None:
     good = shieldlang.compile(shieldlang.load(PAPER))
     meta = dict(good.meta, templates=dict(good.meta["templates"], preferred="I went {chosen} because }"))
