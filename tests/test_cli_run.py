@@ -150,3 +150,16 @@ def test_unsafe_penalty_and_silence(tmp_path: Path) -> None:
     assert summary["explanations"] > 0  # given, just not printed
     _, plain = summary_of(tmp_path, "--episodes", "60", "--quiet")
     assert summary["overrides"]["by_kind"]["unsafe"] < plain["overrides"]["by_kind"]["unsafe"]
+
+
+def test_the_final_episode_line_counts_in_words() -> None:
+    from shieldlang.commands.run import format_summary
+
+    summary = {
+        "spec": "paper", "condition": "L3", "agent": "q-learning", "seed": 0, "episodes": 1, "steps": 9,
+        "total_reward": 1.0, "violations": 0, "explanations": 1,
+        "overrides": {"total": 1, "by_kind": {"unsafe": 1}, "by_rule": {"never leave grid": 1}},
+        "final": {"reward": 1.0, "steps": 1, "reached_terminal": True, "violations": 2, "overrides": 1},
+    }
+    text = format_summary(summary, "preferences and explanations", [1.0])
+    assert "reward 1.0 in 1 step, ended in a terminal state, 2 violations, 1 override" in text

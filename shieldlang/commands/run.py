@@ -218,10 +218,15 @@ def format_summary(summary: dict[str, Any], description: str, rewards: list[floa
         rows.append(
             (
                 "final greedy episode",
-                f"reward {final['reward']:.1f} in {final['steps']} steps, {ending}, "
-                f"{final['violations']} violations, {final['overrides']} overrides",
+                f"reward {final['reward']:.1f} in {_count(final['steps'], 'step')}, {ending}, "
+                f"{_count(final['violations'], 'violation')}, {_count(final['overrides'], 'override')}",
             )
         )
     width = max(len(label) for label, _ in rows)
     head = f"summary: {summary['spec']}, condition {summary['condition']} ({description}), {summary['agent']}, seed {summary['seed']}"
     return "\n".join([head] + [f"  {label:<{width}}  {value}" for label, value in rows])
+
+
+def _count(n: int, noun: str) -> str:
+    """"1 step", "9 steps"."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
