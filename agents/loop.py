@@ -163,8 +163,15 @@ def _proposer(agent: TabularAgent, greedy: bool) -> Callable[[int], int]:
 
 def _decider(agent: TabularAgent, shield: Shield | None) -> Decide | None:
     """The shield's per-step call, bound to the agent's Q-values (`Shield.decider`: they are
-    read only in the steps whose decision depends on them). Built once per run, not per episode."""
-    return shield.decider(agent.q_values) if shield is not None else None
+    read only in the steps whose decision depends on them). Built once per run, not per episode.
+    A shield-like object with only `decide` is called through that."""
+    if shield is None:
+        return None
+    bind = getattr(shield, "decider", None)
+    if bind is not None:
+        return bind(agent.q_values)  # type: ignore[no-any-return]
+    q_values = agent.q_values
+    return lambda state, proposed: shield.decide(state, proposed, q_values(state))
 
 
 def run_episode(

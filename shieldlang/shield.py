@@ -421,7 +421,11 @@ class Shield:
         `shield.decide(state, proposed, q_values(state))`, the same decision from the same
         generator, except that `q_values(state)` is called only in the steps whose outcome
         depends on it (the preferred action is safe and differs from the choice so far).
-        The per-step form for training loops (`agents.train` uses it)."""
+        The per-step form for training loops (`agents.train` uses it). A subclass that
+        overrides `decide` gets its own `decide` here, Q-values read every step."""
+        if type(self).decide is not Shield.decide:
+            overridden = self.decide
+            return lambda state, proposed: overridden(state, proposed, q_values(state))
         plans = self._plans
         plan_row = self._plan_row
         draw = self._draw

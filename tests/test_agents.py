@@ -229,6 +229,32 @@ def test_shielded_agent_object() -> None:
     assert inner.q[0, 0] != 0.0
 
 
+def test_the_loop_uses_a_subclass_decide_and_a_shield_like_object() -> None:
+    """`agents.train` goes through `Shield.decider`, which must not bypass an overridden
+    `decide`; an object with only `decide` shields a run too."""
+    calls: list[tuple[int, int]] = []
+
+    class Counting(Shield):
+        def decide(self, state: int, proposed: int, q_values: Any = None) -> Any:
+            calls.append((state, proposed))
+            return super().decide(state, proposed, q_values)
+
+    tables = everything_goes_to_zero().tables
+    result = agents.train(TwoStates(), agents.QLearning(2, 3, seed=0), Counting(tables), 5)
+    assert len(calls) == result.steps == 10
+
+    class OnlyDecide:
+        def __init__(self) -> None:
+            self.inner = Shield(tables)
+
+        def decide(self, state: int, proposed: int, q_values: Any = None) -> Any:
+            assert q_values is not None and len(q_values) == 3
+            return self.inner.decide(state, proposed, q_values)
+
+    result = agents.train(TwoStates(), agents.QLearning(2, 3, seed=0), OnlyDecide(), 5)  # type: ignore[arg-type]
+    assert result.violations == 0 and result.steps == 10
+
+
 # ---------------------------------------------------------------- the loop
 
 
