@@ -476,8 +476,6 @@ class Shield:
 
         Built on a state's first visit, so a shield of a million states costs nothing until
         the robot gets there, and the per-call work is a few list reads."""
-        if not 0 <= state < self._n_states:
-            raise IndexError(state)
         choices = self._safe_actions[state]
         p = self._preferred_list[state] if with_q else -1
         p_safe = p >= 0 and p in choices
