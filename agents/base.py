@@ -85,9 +85,7 @@ class TabularParams:
         if self.epsilon_decay_episodes < 0:
             raise DataError(f"epsilon_decay_episodes must be >= 0, got {self.epsilon_decay_episodes}")
         if self.epsilon_schedule not in ("linear", "exponential", "constant"):
-            raise DataError(
-                f"unknown epsilon_schedule {self.epsilon_schedule!r}", hint="linear, exponential or constant"
-            )
+            raise DataError(f"unknown epsilon_schedule {self.epsilon_schedule!r}", hint="linear, exponential or constant")
 
 
 def greedy_action(q: np.ndarray, rng: np.random.Generator) -> int:

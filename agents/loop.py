@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import functools
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from agents.base import TabularAgent, greedy_action
-from shieldlang.shield import Decision, Shield
+from shieldlang.runtime.shield import Decision, Shield
 
 OnEpisode = Callable[["EpisodeStats"], None]
 OnExplanation = Callable[[Decision, int, int], None]
@@ -284,9 +285,7 @@ def _episode(
         end = getattr(agent, "end_episode", None)
         if end is not None:
             end()
-    stats = EpisodeStats(
-        episode, total, steps, violations, overridden, explanations, bool(terminated), bool(truncated), epsilon
-    )
+    stats = EpisodeStats(episode, total, steps, violations, overridden, explanations, bool(terminated), bool(truncated), epsilon)
     return stats
 
 

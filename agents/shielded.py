@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import TabularAgent, greedy_action
-from shieldlang.shield import Decision, Shield
+from shieldlang.runtime.shield import Decision, Shield
 
 
 class ShieldedAgent:

@@ -15,8 +15,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -94,9 +95,9 @@ def bench_command(folder: Path) -> list[dict[str, Any]]:
         _row("shieldlang compile, 1000x1000 map, 5% obstacles", "peak RSS", peak_mb, "MB", "<= 1024 MB"),
     ]
     # Where the time goes, in process: reading and checking the map, compiling, writing.
-    from shieldlang.artifact import save_tables
-    from shieldlang.compiler import compile_tables
-    from shieldlang.frontend import load
+    from shieldlang.lang.loading import load
+    from shieldlang.synthesis.compiler import compile_tables
+    from shieldlang.tables.artifact import save_tables
 
     load_s = best(lambda: load(spec))
     loaded = load(spec)
@@ -109,19 +110,17 @@ def bench_command(folder: Path) -> list[dict[str, Any]]:
 
 
 def bench_per_cell(folder: Path) -> list[dict[str, Any]]:
-    from shieldlang.compiler import compile_tables
-    from shieldlang.frontend import loads
+    from shieldlang.lang.loading import loads
+    from shieldlang.synthesis.compiler import compile_tables
 
     rows = []
     per_cell = {}
     for side in (100, 300, 1000):
         spec = loads(grid_spec(random_map(side, seed=side), PAPER_RULES, PAPER_PREFS), f"map{side}.shield")
-        seconds = best(lambda: compile_tables(spec))
+        seconds = best(lambda spec=spec: compile_tables(spec))
         per_cell[side] = seconds / (side * side) * 1e6
         rows.append(_row(f"compile_tables, {side}x{side} map", "time per cell", per_cell[side], "us", "flat"))
-    rows.append(
-        _row("compile_tables, 1000^2 vs 100^2", "ratio of time per cell", per_cell[1000] / per_cell[100], "x", "~1 (linear)")
-    )
+    rows.append(_row("compile_tables, 1000^2 vs 100^2", "ratio of time per cell", per_cell[1000] / per_cell[100], "x", "~1 (linear)"))
     return rows
 
 
@@ -129,22 +128,20 @@ def bench_corridor(folder: Path) -> list[dict[str, Any]]:
     """A one-way corridor (`never go left`) ending in a dead end: the whole corridor leaves the
     winning region, one state per worklist frontier; 10 times deeper should cost about 10 times
     as much."""
-    from shieldlang.compiler import compile_tables
-    from shieldlang.frontend import loads
+    from shieldlang.lang.loading import loads
+    from shieldlang.synthesis.compiler import compile_tables
 
     rules = ["never enter obstacle", "never leave grid", "never go left in free"]
     rows = []
     timings = {}
     for depth in (1000, 10000):
         trap = loads(grid_spec(["S" + "." * depth, "G" + "#" * depth], rules, []), "corridor.shield")
-        timings[depth] = best(lambda: compile_tables(trap))
+        timings[depth] = best(lambda trap=trap: compile_tables(trap))
         tables = compile_tables(trap).tables
         lost = int((~tables.winning & ~tables.terminal).sum())
         rows.append(_row(f"one-way corridor, dead end {depth} deep", "compile_tables", timings[depth], "s", ""))
         rows.append(_row(f"one-way corridor, dead end {depth} deep", "states lost (one frontier each)", lost, "states", ""))
-    rows.append(
-        _row("corridor 10000 vs 1000 deep", "ratio of compile time", timings[10000] / timings[1000], "x", "~10 (linear)")
-    )
+    rows.append(_row("corridor 10000 vs 1000 deep", "ratio of compile time", timings[10000] / timings[1000], "x", "~10 (linear)"))
     per_state = timings[10000] / 10000 * 1e6
     rows.append(_row("one-way corridor, dead end 10000 deep", "time per lost state", per_state, "us", ""))
     return rows

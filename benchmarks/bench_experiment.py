@@ -65,9 +65,21 @@ def run() -> list[dict[str, Any]]:
     serial, _ = _time(1)
     episodes = _episodes(folder)
     return [
-        {"benchmark": label, "figure": f"wall time, {cores} processes (best of {REPEATS})", "value": round(parallel, 2), "unit": "s", "target": TARGET_SECONDS},
+        {
+            "benchmark": label,
+            "figure": f"wall time, {cores} processes (best of {REPEATS})",
+            "value": round(parallel, 2),
+            "unit": "s",
+            "target": TARGET_SECONDS,
+        },
         {"benchmark": label, "figure": f"wall time, --jobs 1 (best of {REPEATS})", "value": round(serial, 2), "unit": "s", "target": None},
-        {"benchmark": label, "figure": "training episodes per second, all processes", "value": round(episodes / parallel), "unit": "episodes/s", "target": None},
+        {
+            "benchmark": label,
+            "figure": "training episodes per second, all processes",
+            "value": round(episodes / parallel),
+            "unit": "episodes/s",
+            "target": None,
+        },
     ]
 
 

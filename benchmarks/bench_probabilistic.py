@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from shieldlang.probabilistic import probabilistic_shield
-from shieldlang.world import WorldModel
+from shieldlang.synthesis.probabilistic import probabilistic_shield
+from shieldlang.worlds.model import WorldModel
 
 N_STATES = 100_000
 N_ACTIONS = 4

@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import agents  # noqa: E402
 import shieldlang  # noqa: E402
-from shieldlang.env import make_env  # noqa: E402
-from shieldlang.frontend import load_builtin  # noqa: E402
+from shieldlang.envs.grid_env import make_env  # noqa: E402
+from shieldlang.lang.loading import load_builtin  # noqa: E402
 
 REPEATS = 5
 
@@ -63,9 +63,7 @@ def bench_decide(shield: Any) -> list[dict[str, Any]]:
     ):
         timer = timeit.Timer(call, timer=time.process_time)
         best = min(timer.repeat(number=number, repeat=REPEATS)) / number
-        rows.append(
-            {"benchmark": "runtime", "figure": figure, "value": round(best * 1e6, 3), "unit": "us", "target": "<= 2"}
-        )
+        rows.append({"benchmark": "runtime", "figure": figure, "value": round(best * 1e6, 3), "unit": "us", "target": "<= 2"})
     return rows
 
 
@@ -99,8 +97,8 @@ def _training_rate(env: Any, shield: Any, episodes: int, seed: int) -> float:
 def _permissive(shield: Any) -> Any:
     """The same shield with every action safe and no preferences: it decides every step but
     never changes one, so the agent learns exactly what it would unshielded."""
-    from shieldlang.shield import Shield
-    from shieldlang.tables import CompiledTables
+    from shieldlang.runtime.shield import Shield
+    from shieldlang.tables.compiled import CompiledTables
 
     t = shield.tables
     return Shield(

@@ -94,8 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         goals = np.array([r["goals"] for r in runs], dtype=float)
         rate = np.array([r["goal_rate_last_10pct"] for r in runs], dtype=float)
         print(
-            f"{condition:<16} {holes.mean():>11.1f} ± {holes.std():<6.1f} {goals.mean():>11.1f} ± {goals.std():<6.1f}"
-            f" {rate.mean():>19.1%}"
+            f"{condition:<16} {holes.mean():>11.1f} ± {holes.std():<6.1f} {goals.mean():>11.1f} ± {goals.std():<6.1f} {rate.mean():>19.1%}"
         )
     print(f"({elapsed:.0f} s)")
     if args.json:

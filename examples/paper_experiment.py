@@ -14,8 +14,8 @@ import argparse
 from importlib.resources import files
 
 import shieldlang
-from shieldlang.experiment import PAPER_CONDITIONS, condition, run_experiment, variant_text
-from shieldlang.plots import plot_experiment
+from shieldlang.experiment.compare import PAPER_CONDITIONS, condition, run_experiment, variant_text
+from shieldlang.experiment.plots import plot_experiment
 
 
 def main() -> None:

@@ -11,30 +11,18 @@ lark is loaded on the first `load`, gymnasium on the first `make_env` or `Shield
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from shieldlang._lazy import lazy_exports
 from shieldlang.errors import DataError, ShieldlangError, SpecError
 
 if TYPE_CHECKING:
-    from shieldlang.compiler import compile
-    from shieldlang.frontend import load, loads, parse_preference
-    from shieldlang.env import make_env
-    from shieldlang.shield import Decision, Shield
-    from shieldlang.spec import Spec
-    from shieldlang.wrapper import ShieldWrapper
-
-_LAZY = {
-    "load": "shieldlang.frontend",
-    "loads": "shieldlang.frontend",
-    "parse_preference": "shieldlang.frontend",
-    "compile": "shieldlang.compiler",
-    "Shield": "shieldlang.shield",
-    "Decision": "shieldlang.shield",
-    "make_env": "shieldlang.env",
-    "ShieldWrapper": "shieldlang.wrapper",
-    "Spec": "shieldlang.spec",
-}
+    from shieldlang.envs.grid_env import make_env
+    from shieldlang.envs.wrapper import ShieldWrapper
+    from shieldlang.lang.loading import load, loads, parse_preference
+    from shieldlang.lang.spec import Spec
+    from shieldlang.runtime.build import compile
+    from shieldlang.runtime.shield import Decision, Shield
 
 __all__ = [
     "DataError",
@@ -51,11 +39,17 @@ __all__ = [
     "parse_preference",
 ]
 
-
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'shieldlang' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(
+    "shieldlang",
+    {
+        "load": "lang.loading",
+        "loads": "lang.loading",
+        "parse_preference": "lang.loading",
+        "Spec": "lang.spec",
+        "compile": "runtime.build",
+        "Shield": "runtime.shield",
+        "Decision": "runtime.shield",
+        "make_env": "envs.grid_env",
+        "ShieldWrapper": "envs.wrapper",
+    },
+)

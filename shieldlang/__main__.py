@@ -1,3 +1,3 @@
-from shieldlang.cli import entry_point
+from shieldlang.cli.app import entry_point
 
 entry_point()

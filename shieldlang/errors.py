@@ -10,10 +10,23 @@ A diagnostic formats as LANGUAGE.md fixes it::
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Literal, Sequence
+from typing import Literal
 
-from shieldlang.syntax import Span
+
+@dataclass(frozen=True, slots=True)
+class Span:
+    """Where a node stands in its source: 1-based line and column, end exclusive."""
+
+    line: int = 1
+    column: int = 1
+    end_line: int = 1
+    end_column: int = 1
+
+
+NO_SPAN = Span()
+
 
 Severity = Literal["error", "warning"]
 

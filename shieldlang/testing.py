@@ -24,20 +24,22 @@ from __future__ import annotations
 import os
 import re
 import weakref
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
 
-from shieldlang.tables import LEAVES_WINNING, NO_VIOLATION, PLACEHOLDERS
+from shieldlang.lang.spec import PLACEHOLDERS
+from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION
 
 if TYPE_CHECKING:
-    from shieldlang.compiler import CompileResult
-    from shieldlang.shield import Decision, Shield
-    from shieldlang.spec import Spec
+    from shieldlang.lang.spec import Spec
+    from shieldlang.runtime.shield import Decision, Shield
+    from shieldlang.synthesis.compiler import CompileResult
 
 # ------------------------------------------------------------------ strategies: worlds and specs
 
@@ -82,23 +84,21 @@ def safety_rules(labels: Sequence[str] = DEFAULT_LABELS) -> st.SearchStrategy[st
     """One line of a safety block, any grid form of the language."""
     label = st.sampled_from(["obstacle", *labels])
     return st.one_of(
-        label.map(lambda l: f"never enter {l}"),
+        label.map(lambda name: f"never enter {name}"),
         st.just("never leave grid"),
         st.tuples(st.sampled_from(DIRECTION_WORDS), label).map(lambda t: f"never go {t[0]} in {t[1]}"),
-        st.tuples(st.integers(0, 2), st.sampled_from(list(labels) or ["obstacle"])).map(
-            lambda t: f"never come within {t[0]} of {t[1]}"
-        ),
+        st.tuples(st.integers(0, 2), st.sampled_from(list(labels) or ["obstacle"])).map(lambda t: f"never come within {t[0]} of {t[1]}"),
     )
 
 
 def preference_rules(labels: Sequence[str] = DEFAULT_LABELS) -> st.SearchStrategy[str]:
     """One line of a preferences block, any form of the language, sometimes scoped."""
-    scope = st.one_of(st.just(""), st.sampled_from(["free", *labels]).map(lambda l: f" in {l}"))
+    scope = st.one_of(st.just(""), st.sampled_from(["free", *labels]).map(lambda name: f" in {name}"))
     body = st.one_of(
         st.sampled_from(DIRECTION_WORDS).map(lambda d: f"prefer going {d}"),
         st.sampled_from(["clockwise", "anticlockwise"]).map(lambda r: f"prefer avoiding obstacles {r}"),
         st.just("prefer going towards goal"),
-        st.sampled_from(["obstacle", *labels]).map(lambda l: f"prefer staying away from {l}"),
+        st.sampled_from(["obstacle", *labels]).map(lambda name: f"prefer staying away from {name}"),
     )
     return st.tuples(body, scope).map(lambda t: t[0] + t[1])
 
@@ -126,7 +126,7 @@ def spec_texts(
 
 def specs(**options: Any) -> st.SearchStrategy[Spec]:
     """Checked `Spec` objects drawn through the language itself (see `spec_texts`)."""
-    from shieldlang.frontend import loads
+    from shieldlang.lang.loading import loads
 
     return spec_texts(**options).map(lambda text: loads(text, "<hypothesis>"))
 
@@ -162,7 +162,7 @@ _REFERENCES: weakref.WeakKeyDictionary[Spec, CompileResult] = weakref.WeakKeyDic
 
 def reference(spec: Spec) -> CompileResult:
     """The spec compiled afresh: tables and world model the checks judge against."""
-    from shieldlang.compiler import compile_tables
+    from shieldlang.synthesis.compiler import compile_tables
 
     found = _REFERENCES.get(spec)
     if found is None:
@@ -234,7 +234,9 @@ def check_decision(
     if p_safe and proposal_safe:
         should = q[preferred] >= q[proposed]
         if should and action != preferred:
-            _fail(f"the preferred {names[preferred]} is safe with Q {q[preferred]} >= {q[proposed]}, yet {names[action]} was executed ({where})")
+            _fail(
+                f"the preferred {names[preferred]} is safe with Q {q[preferred]} >= {q[proposed]}, yet {names[action]} was executed ({where})"
+            )
         if not should and action != proposed:
             _fail(f"the preferred {names[preferred]} has lower Q than the proposal, yet {names[action]} was executed ({where})")
     elif p_safe and not proposal_safe and action != preferred and q[preferred] >= q[action]:
@@ -321,8 +323,8 @@ def _can_reach(world: Any, allowed: np.ndarray, targets: np.ndarray) -> np.ndarr
 
 def check_roundtrip(spec: Spec) -> None:
     """Printing the parsed spec and parsing it again gives the same spec."""
-    from shieldlang.fmt import format_spec
-    from shieldlang.parser import parse
+    from shieldlang.lang.parser import parse
+    from shieldlang.lang.printer import format_spec
 
     again = parse(format_spec(spec.tree), "<fmt>")
     original = parse(spec.source, spec.filename)
@@ -426,9 +428,9 @@ def verify(
     """Run the standard properties of DESIGN.md on `spec`'s shield (or on `shield`, a shield
     claimed to implement `spec`: then the checks catch tables or a runtime that were tampered
     with). Conditions: preferences and explanations as the shield has them."""
-    from shieldlang.compiler import compile as compile_shield
-    from shieldlang.frontend import load
-    from shieldlang.spec import Spec as SpecType
+    from shieldlang.lang.loading import load
+    from shieldlang.lang.spec import Spec as SpecType
+    from shieldlang.runtime.build import compile as compile_shield
 
     if not isinstance(spec, SpecType):
         spec = load(spec)
@@ -476,16 +478,16 @@ def verify(
         if hasattr(under_test, "decider"):  # the per-step form of the training loop, judged the same way
             check_decision(under_test, state, proposed, q, decide(state, proposed, q, rng_seed, bound=True), ref)
 
-    report.results.append(
-        _run_property("safety", "no unsafe action is executed while a safe one exists", inputs, safety, examples, seed)
-    )
+    report.results.append(_run_property("safety", "no unsafe action is executed while a safe one exists", inputs, safety, examples, seed))
     if probabilistic:
         report.results.append(
             PropertyResult("winning", "", True, 0, skipped="a probabilistic shield bounds risk instead of keeping a winning region")
         )
     else:
         report.results.append(
-            _run_property("winning", "from a winning state every executed action stays in the winning region", inputs, winning, examples, seed)
+            _run_property(
+                "winning", "from a winning state every executed action stays in the winning region", inputs, winning, examples, seed
+            )
         )
     report.results.append(
         _run_property(
@@ -498,7 +500,11 @@ def verify(
         )
     )
     for name, description, check in (
-        ("goal", "the goal stays reachable under the shield wherever it was reachable safely", lambda: check_goal_reachable(under_test, ref)),
+        (
+            "goal",
+            "the goal stays reachable under the shield wherever it was reachable safely",
+            lambda: check_goal_reachable(under_test, ref),
+        ),
         ("roundtrip", "printing the spec and parsing it again gives the same spec", lambda: check_roundtrip(spec)),  # type: ignore[arg-type]
     ):
         try:

@@ -5,7 +5,7 @@ deterministic policy, of that policy's reachability probability, each found by s
 policy's linear system with `numpy.linalg.solve`. For minimum reachability such a policy is
 optimal in every state at once (a standard result), so the element-wise minimum is `Pmin`.
 
-Conventions, as DESIGN.md and shieldlang.probabilistic fix them: `bad` states have value 1;
+Conventions, as DESIGN.md and shieldlang.synthesis.probabilistic fix them: `bad` states have value 1;
 terminal states outside `bad` value 0 (the episode is over); a non-terminal state with no
 allowed action value 1 (no policy obeys the rules there).
 
@@ -30,7 +30,7 @@ class SmallMDP:
     terminal: list[bool]
 
     @staticmethod
-    def from_arrays(next_state: np.ndarray, probability: np.ndarray, terminal: np.ndarray) -> "SmallMDP":
+    def from_arrays(next_state: np.ndarray, probability: np.ndarray, terminal: np.ndarray) -> SmallMDP:
         n_states, n_actions, n_slots = next_state.shape
         succ: list[list[list[tuple[int, float]]]] = []
         for s in range(n_states):

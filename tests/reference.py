@@ -1,6 +1,6 @@
 """A brute-force reference of the compiler, written from DESIGN.md with plain Python loops.
 
-It shares no code with `shieldlang.grid_world`, `safety`, `preferences` or `compiler`: its own
+It shares no code with `shieldlang.worlds.grid`, `safety`, `preferences` or `compiler`: its own
 move function, its own fixed point (repeated sweeps until nothing changes), its own distances
 (a minimum over every cell), its own preference rules (the words of DESIGN.md turned into
 if-statements). Slow and obvious on purpose; the tests compare it with the compiler on small
@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from shieldlang import syntax as ast
+from shieldlang.lang import syntax as ast
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
 ACTIONS = ("up", "right", "down", "left")
@@ -234,12 +234,24 @@ def safety(world: RefWorld, rules: tuple[ast.SafetyRule, ...], lookahead: int | 
 
 #: Where the robot is relative to the obstacle, -> the move (DESIGN.md's two lists).
 CLOCKWISE = {
-    "west": UP, "north": RIGHT, "east": DOWN, "south": LEFT,
-    "north-west": RIGHT, "north-east": DOWN, "south-east": LEFT, "south-west": UP,
+    "west": UP,
+    "north": RIGHT,
+    "east": DOWN,
+    "south": LEFT,
+    "north-west": RIGHT,
+    "north-east": DOWN,
+    "south-east": LEFT,
+    "south-west": UP,
 }
 ANTICLOCKWISE = {
-    "west": DOWN, "north": LEFT, "east": UP, "south": RIGHT,
-    "north-west": DOWN, "north-east": LEFT, "south-east": UP, "south-west": RIGHT,
+    "west": DOWN,
+    "north": LEFT,
+    "east": UP,
+    "south": RIGHT,
+    "north-west": DOWN,
+    "north-east": LEFT,
+    "south-east": UP,
+    "south-west": RIGHT,
 }
 
 
@@ -367,7 +379,7 @@ def make_spec(
     """A checked `Spec` of `grid` with these rules, as the checker would build it."""
     import numpy as np
 
-    from shieldlang.spec import DEFAULT_REWARDS, DEFAULT_TEMPLATES, GridLayout, Spec
+    from shieldlang.lang.spec import DEFAULT_REWARDS, DEFAULT_TEMPLATES, GridLayout, Spec
 
     def mask(cells: set[tuple[int, int]]) -> np.ndarray:
         m = np.zeros((grid.rows, grid.cols), dtype=bool)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from hypothesis import strategies as st
 
-from shieldlang import syntax as ast
-from shieldlang.parser import keyword_terminals
+from shieldlang.lang import syntax as ast
+from shieldlang.lang.parser import keyword_terminals
 
 KEYWORDS = set(keyword_terminals().values())
 
@@ -14,7 +14,7 @@ names = st.from_regex(r"[a-z_][a-z0-9_]{0,8}", fullmatch=True).filter(lambda n: 
 label_words = st.one_of(names, st.sampled_from(["goal", "obstacle", "obstacles", "start"]))
 small = st.integers(min_value=0, max_value=200)
 numbers = st.one_of(
-    st.integers(min_value=-10**6, max_value=10**6).map(float),
+    st.integers(min_value=-(10**6), max_value=10**6).map(float),
     st.floats(allow_nan=False, allow_infinity=False, width=64),
 )
 text = st.text(st.characters(codec="utf-8", exclude_categories=["Cc", "Cs"]), max_size=40)

@@ -14,15 +14,13 @@ from hypothesis import strategies as st
 import agents
 from agents.base import TabularAgent, TabularParams, epsilon_greedy_probabilities, greedy_action
 from agents.schedules import Constant, ExponentialSchedule, LinearSchedule, make_schedule
+from shieldlang.envs.grid_env import make_env  # noqa: E402
 from shieldlang.errors import DataError
-from shieldlang.shield import Shield
-from shieldlang.tables import CompiledTables
+from shieldlang.lang import loading as frontend
+from shieldlang.runtime import build
+from shieldlang.runtime.shield import Shield
+from shieldlang.tables.compiled import CompiledTables
 from tests.conftest import ROOT
-
-from shieldlang import frontend
-from shieldlang import compiler
-
-from shieldlang.env import make_env  # noqa: E402
 
 SCENARIO = ROOT / "shieldlang" / "scenarios" / "paper.shield"
 
@@ -37,7 +35,7 @@ def test_every_agent_learns_the_paper_grid_shielded(name: str) -> None:
     spec, env = paper()
     agent = agents.make_agent(name, 30, 4, seed=0, epsilon_decay_episodes=60)
     assert isinstance(agent, TabularAgent)
-    shield = compiler.compile(spec, seed=0)
+    shield = build.compile(spec, seed=0)
     result = agents.train(env, agent, shield, 100, seed=0)
     assert len(result.episodes) == 100 and result.violations == 0
     assert result.overrides["unsafe"] > 0
@@ -50,7 +48,7 @@ def test_every_agent_learns_the_paper_grid_shielded(name: str) -> None:
 def test_an_unsafe_penalty_teaches_the_agent_to_stop_proposing_unsafe_moves(name: str) -> None:
     spec, env = paper()
     agent = agents.make_agent(name, 30, 4, seed=0, epsilon_decay_episodes=60)
-    shield = compiler.compile(spec, seed=0)
+    shield = build.compile(spec, seed=0)
     agents.train(env, agent, shield, 100, seed=0, unsafe_penalty=-10.0)
     final = agents.evaluate(env, agent, shield)
     assert final.terminated and final.overrides["unsafe"] == 0
@@ -89,7 +87,7 @@ def test_same_seed_same_run() -> None:
     runs = []
     for _ in range(2):
         agent = agents.QLearning(30, 4, seed=3)
-        result = agents.train(env, agent, compiler.compile(spec, seed=3), 15, seed=3)
+        result = agents.train(env, agent, build.compile(spec, seed=3), 15, seed=3)
         runs.append((result.rewards.tolist(), agent.q.copy()))
     assert runs[0][0] == runs[1][0] and np.array_equal(runs[0][1], runs[1][1])
 
@@ -274,7 +272,7 @@ def test_the_loop_counts_violations_and_calls_its_hooks() -> None:
     agent = agents.QLearning(30, 4, seed=2)
     result = agents.train(env, agent, None, 12, seed=2, on_episode=lambda s: episodes.append(s.episode))
     assert result.violations == flagged[0] > 0 and episodes == list(range(12))
-    shield = compiler.compile(spec, seed=2)
+    shield = build.compile(spec, seed=2)
     result = agents.train(env, agent, shield, 5, on_explanation=lambda d, e, s: explained.append((e, s, d.explanation)))
     assert len(explained) == result.explanations > 0
     assert all(text and "{" not in text for _, _, text in explained)
@@ -309,6 +307,6 @@ def test_public_names() -> None:
         "expected-sarsa": agents.ExpectedSARSA,
         "double-q": agents.DoubleQLearning,
     }
-    from shieldlang.commands.arguments import AGENT_NAMES
+    from shieldlang.cli.arguments import AGENT_NAMES
 
     assert AGENT_NAMES == tuple(agents.AGENTS)

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shieldlang import syntax as ast
-from shieldlang.artifact import ARRAYS, CHECKSUM_KEY, load_tables, save_tables
-from shieldlang.compiler import compile_tables
 from shieldlang.errors import DataError
-from shieldlang.tables import CompiledTables
+from shieldlang.lang import syntax as ast
+from shieldlang.synthesis.compiler import compile_tables
+from shieldlang.tables.artifact import ARRAYS, CHECKSUM_KEY, load_tables, save_tables
+from shieldlang.tables.compiled import CompiledTables
 from tests.reference import grid_from_rows, make_spec
 
 RULES = (ast.NeverEnter("obstacle"), ast.NeverLeaveGrid())
@@ -87,7 +87,7 @@ def test_missing_file_and_directory(tmp_path: Path) -> None:
     "content, words",
     [
         (b"", "empty"),
-        (b"shield \"x\"\nworld grid {}\n", "not an .npz"),
+        (b'shield "x"\nworld grid {}\n', "not an .npz"),
         (b"PK\x03\x04garbage that is no zip", "not a readable"),
     ],
 )
@@ -218,7 +218,7 @@ def test_write_errors(tmp_path: Path) -> None:
 
 
 def test_world_model_mismatch(saved) -> None:  # type: ignore[no-untyped-def]
-    from shieldlang.grid_world import grid_world_model
+    from shieldlang.worlds.grid import grid_world_model
 
     path, _ = saved
     same = grid_world_model(paper_spec().world)

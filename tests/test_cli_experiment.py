@@ -118,7 +118,7 @@ def test_a_missing_matplotlib_names_the_extra_and_runs_nothing(tmp_path: Path) -
 
     code = (
         "import sys; sys.modules['matplotlib'] = None\n"
-        "from shieldlang.cli import main\n"
+        "from shieldlang.cli.app import main\n"
         f"sys.exit(main(['experiment', '--seeds', '1', '--episodes', '1', '--plot', {str(tmp_path / 'p.png')!r}]))\n"
     )
     result = subprocess.run(

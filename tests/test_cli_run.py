@@ -95,9 +95,7 @@ def test_quiet_prints_only_the_summary() -> None:
 
 def test_a_spec_file_and_options(tmp_path: Path) -> None:
     spec = ROOT / "specs" / "paper_north.shield"
-    _, summary = summary_of(
-        tmp_path, str(spec), "--episodes", "10", "--max-steps", "15", "--param", "learning_rate=0.5", "--quiet"
-    )
+    _, summary = summary_of(tmp_path, str(spec), "--episodes", "10", "--max-steps", "15", "--param", "learning_rate=0.5", "--quiet")
     assert summary["episodes"] == 10 and summary["steps"] <= 150
 
 
@@ -153,11 +151,18 @@ def test_unsafe_penalty_and_silence(tmp_path: Path) -> None:
 
 
 def test_the_final_episode_line_counts_in_words() -> None:
-    from shieldlang.commands.run import format_summary
+    from shieldlang.cli.run import format_summary
 
     summary = {
-        "spec": "paper", "condition": "L3", "agent": "q-learning", "seed": 0, "episodes": 1, "steps": 9,
-        "total_reward": 1.0, "violations": 0, "explanations": 1,
+        "spec": "paper",
+        "condition": "L3",
+        "agent": "q-learning",
+        "seed": 0,
+        "episodes": 1,
+        "steps": 9,
+        "total_reward": 1.0,
+        "violations": 0,
+        "explanations": 1,
         "overrides": {"total": 1, "by_kind": {"unsafe": 1}, "by_rule": {"never leave grid": 1}},
         "final": {"reward": 1.0, "steps": 1, "reached_terminal": True, "violations": 2, "overrides": 1},
     }

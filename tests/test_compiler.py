@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from shieldlang import syntax as ast
-from shieldlang.compiler import CompileResult, compile_tables, name_states
 from shieldlang.errors import SpecError
-from shieldlang.tables import FORMAT
+from shieldlang.lang import syntax as ast
+from shieldlang.synthesis.compiler import CompileResult, compile_tables, name_states
+from shieldlang.tables.compiled import FORMAT
 from tests import reference as ref
 from tests.reference import grid_from_rows, make_spec, strategies
 
@@ -51,7 +51,9 @@ def test_tables_match_reference(grid, safety, lookahead, preferences) -> None:  
 
 def test_meta_of_the_paper_spec() -> None:
     grid = grid_from_rows([".....G", "..##..", "..#...", "....#.", "S....."])
-    spec = make_spec(grid, (ast.NeverEnter("obstacle"), ast.NeverLeaveGrid()), None, (ast.PreferAvoiding(ast.Rotation.CLOCKWISE),), name="paper")
+    spec = make_spec(
+        grid, (ast.NeverEnter("obstacle"), ast.NeverLeaveGrid()), None, (ast.PreferAvoiding(ast.Rotation.CLOCKWISE),), name="paper"
+    )
     meta = compile_tables(spec).tables.meta
     assert meta["name"] == "paper"
     assert meta["spec_sha256"] == spec.sha256
@@ -121,7 +123,8 @@ safety {
   never go left in free
 }
 '''
-    from shieldlang import frontend
+    from shieldlang.lang import loading as frontend
+
     spec = frontend.loads(text, "t.shield")
     result = compile_tables(spec)
     stuck = [d for d in result.diagnostics if "no safe action" in d.message]
@@ -132,7 +135,7 @@ safety {
 
 
 def test_strict_compile_raises_spec_error() -> None:
-    from shieldlang.compiler import compile
+    from shieldlang.runtime.build import compile
 
     grid = grid_from_rows(["S..", "###", "..G"])
     spec = make_spec(grid, (ast.NeverEnter("obstacle"), ast.NeverLeaveGrid()))
@@ -146,7 +149,8 @@ def test_strict_compile_raises_spec_error() -> None:
 
 @pytest.mark.parametrize("path", SPECS, ids=[p.name for p in SPECS])
 def test_every_example_spec_compiles(path: Path) -> None:
-    from shieldlang import frontend
+    from shieldlang.lang import loading as frontend
+
     spec = frontend.load(path)
     result = compile_tables(spec)
     tables = result.tables
@@ -163,7 +167,7 @@ def test_every_example_spec_compiles(path: Path) -> None:
 
 
 def test_compile_accepts_a_path() -> None:
-    from shieldlang.compiler import compile
+    from shieldlang.runtime.build import compile
 
     shield = compile(ROOT / "specs" / "paper_clockwise.shield")
     assert shield.n_states == 30

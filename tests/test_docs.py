@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from shieldlang.frontend import load, loads
+from shieldlang.lang.loading import load, loads
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]

@@ -71,11 +71,7 @@ def test_doc_page_runs_top_to_bottom(doc: Path, tmp_path: Path, monkeypatch: pyt
             command = re.sub(r"(^|\s)#.*$", "", raw).strip()
             if not command or command.startswith(SKIP_PREFIXES):
                 continue
-            result = subprocess.run(
-                ["bash", "-c", command], cwd=scratch, env=env, capture_output=True, text=True, timeout=300
-            )
+            result = subprocess.run(["bash", "-c", command], cwd=scratch, env=env, capture_output=True, text=True, timeout=300)
             where = f"{doc.name}:{start + offset}: {command}"
             assert "Traceback" not in result.stderr, f"{where}\n{result.stderr}"
-            assert result.returncode == 0, (
-                f"{where} exited {result.returncode}\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}"
-            )
+            assert result.returncode == 0, f"{where} exited {result.returncode}\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}"

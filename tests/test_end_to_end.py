@@ -10,8 +10,8 @@ import pytest
 
 import agents
 import shieldlang
-from shieldlang.conditions import CONDITIONS
-from shieldlang.env import make_env
+from shieldlang.envs.grid_env import make_env
+from shieldlang.runtime.conditions import CONDITIONS
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = sorted((ROOT / "specs").glob("*.shield")) + [ROOT / "shieldlang" / "scenarios" / "paper.shield"]

@@ -11,10 +11,9 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shieldlang import frontend
-
-from shieldlang.env import ENV_ID, GridWorldEnv, make_env, violation_table  # noqa: E402
+from shieldlang.envs.grid_env import ENV_ID, GridWorldEnv, make_env, violation_table  # noqa: E402
 from shieldlang.errors import DataError  # noqa: E402
+from shieldlang.lang import loading as frontend
 
 MOVES = ((-1, 0), (0, 1), (1, 0), (0, -1))
 DIRECTIONS = ("up", "right", "down", "left")
@@ -137,7 +136,8 @@ def test_violation_flag_matches_a_plain_reference(case: tuple[str, list[list[str
 @settings(max_examples=40)
 @given(grid_specs())
 def test_violation_flag_agrees_with_the_compiled_shield(case: tuple[str, list[list[str]], list[str], Any]) -> None:
-    from shieldlang.compiler import compile as compile_spec
+    from shieldlang.runtime.build import compile as compile_spec
+
     text, cells, rules, _ = case
     spec = frontend.loads(text)
     shield = compile_spec(spec)
@@ -166,7 +166,7 @@ def paper_env(**options: Any) -> GridWorldEnv:
 
 def test_passes_the_gymnasium_checker() -> None:
     for mode in (None, "ansi", "rgb_array"):
-        env = gymnasium.make(f"shieldlang.env:{ENV_ID}", spec=frontend.loads(PAPER), render_mode=mode)
+        env = gymnasium.make(f"shieldlang.envs.grid_env:{ENV_ID}", spec=frontend.loads(PAPER), render_mode=mode)
         check_env(env.unwrapped, skip_render_check=mode is None)
 
 
@@ -226,7 +226,7 @@ def test_rendering() -> None:
 
 
 def test_registered_id() -> None:
-    env = gymnasium.make(f"shieldlang.env:{ENV_ID}", path="shieldlang/scenarios/paper.shield", max_steps=7)
+    env = gymnasium.make(f"shieldlang.envs.grid_env:{ENV_ID}", path="shieldlang/scenarios/paper.shield", max_steps=7)
     state, _ = env.reset(seed=0)
     assert state == 24 and env.unwrapped.max_steps == 7  # type: ignore[attr-defined]
     with pytest.raises(DataError, match="exactly one of spec= or path="):
@@ -254,7 +254,7 @@ def test_bad_input() -> None:
 def test_gym_worlds_are_delegated() -> None:
     spec = frontend.loads('world gym "FrozenLake-v1" {\n  label hole = tile "H"\n}\nsafety {\n  never enter hole\n}\n')
     try:
-        import shieldlang.gym_env  # noqa: F401
+        import shieldlang.envs.gym_env  # noqa: F401
     except ModuleNotFoundError:
         with pytest.raises(DataError, match="not available"):
             make_env(spec)
@@ -267,6 +267,6 @@ def test_importing_shieldlang_does_not_import_gymnasium() -> None:
     import subprocess
     import sys
 
-    code = "import sys, shieldlang, shieldlang.shield, shieldlang.conditions; print('gymnasium' in sys.modules)"
+    code = "import sys, shieldlang, shieldlang.runtime.shield, shieldlang.runtime.conditions; print('gymnasium' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from shieldlang.errors import DataError, SpecError
-from shieldlang.frontend import load, loads
+from shieldlang.lang.loading import load, loads
 
 HERE = Path(__file__).resolve().parent / "errors"
 CASES = sorted(HERE.glob("*.shield"))

@@ -1,4 +1,4 @@
-"""`shieldlang.experiment`: conditions, variant specs, runs, the CSV, the summary and the plot data."""
+"""`shieldlang.experiment.compare`: conditions, variant specs, runs, the CSV, the summary and the plot data."""
 
 from __future__ import annotations
 
@@ -13,10 +13,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shieldlang import syntax as ast
-from shieldlang.compiler import compile_tables
 from shieldlang.errors import DataError
-from shieldlang.experiment import (
+from shieldlang.experiment.compare import (
     CONDITION_NAMES,
     CSV_COLUMNS,
     PAPER_CONDITIONS,
@@ -33,7 +31,9 @@ from shieldlang.experiment import (
     variant_spec,
     variant_text,
 )
-from shieldlang.frontend import load, loads
+from shieldlang.lang import syntax as ast
+from shieldlang.lang.loading import load, loads
+from shieldlang.synthesis.compiler import compile_tables
 from shieldlang.testing import specs
 from tests.conftest import ROOT
 
@@ -158,7 +158,7 @@ def test_csv_schema_and_one_row_per_episode(paper, tmp_path: Path) -> None:  # t
     assert len(rows) == 2 * 2 * 6
     keys = [(r["condition"], int(r["seed"]), int(r["episode"])) for r in rows]
     assert keys == [(c, s, e) for c in ("none", "north") for s in (0, 1) for e in range(1, 7)]
-    for (name, seed), group in _groups(rows).items():
+    for (name, _seed), group in _groups(rows).items():
         total = 0.0
         for row in group:
             total += float(row["reward"])
@@ -204,6 +204,7 @@ def test_a_tiny_run_of_every_condition(paper) -> None:  # type: ignore[no-untype
         assert run.rewards.shape == (4,) and run.violations.shape == (4,)
         if name != "none":
             assert run.violations.sum() == 0 and run.crashes == 0
+
     # Explanations never change an action: L1 = L3 = spec and L2 = L4, row for row.
     def curve(name: str) -> list[tuple[object, ...]]:
         return [row[1:] for row in rows if row[0] == name]
@@ -300,7 +301,7 @@ def grid_specs(draw: st.DrawFn):  # type: ignore[no-untyped-def]
 def test_shortest_safe_path_matches_a_breadth_first_walk_of_the_environment(spec) -> None:  # type: ignore[no-untyped-def]
     """Reference: breadth-first search with a plain queue, one `env.step` per move, a move
     allowed when its `info["violation"]` is false."""
-    from shieldlang.env import make_env
+    from shieldlang.envs.grid_env import make_env
 
     env = make_env(spec)
     n = int(env.observation_space.n)  # type: ignore[attr-defined]
@@ -347,7 +348,7 @@ def test_summary_statistics_by_hand(paper) -> None:  # type: ignore[no-untyped-d
 
 
 def test_band_of_by_hand() -> None:
-    from shieldlang.plots import band_of
+    from shieldlang.experiment.plots import band_of
 
     data = np.array([[1.0, 2.0], [3.0, 6.0], [5.0, 10.0], [7.0, 14.0]])
     mean, low, high = band_of(data, "se")
@@ -366,7 +367,7 @@ def test_band_of_by_hand() -> None:
 
 def test_plot_experiment_writes_a_png(paper, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     pytest.importorskip("matplotlib")
-    from shieldlang.plots import plot_experiment
+    from shieldlang.experiment.plots import plot_experiment
 
     result = run_experiment(paper, ["none", "clockwise"], seeds=2, episodes=5, jobs=1)
     path = tmp_path / "curve.png"
@@ -377,7 +378,7 @@ def test_plot_experiment_writes_a_png(paper, tmp_path: Path) -> None:  # type: i
 
 
 def test_a_missing_matplotlib_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
-    from shieldlang.plots import require_matplotlib
+    from shieldlang.experiment.plots import require_matplotlib
 
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # `import matplotlib` now fails
     with pytest.raises(DataError) as caught:

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from shieldlang.errors import DataError
-from shieldlang.explain import (
+from shieldlang.runtime.explain import (
     DEFAULT_TEMPLATES,
     FALLBACK_CONSEQUENCE,
     PLACEHOLDERS,
@@ -18,7 +18,7 @@ from shieldlang.explain import (
     compile_template,
     render_template,
 )
-from shieldlang.tables import CompiledTables
+from shieldlang.tables.compiled import CompiledTables
 
 
 def tables(meta: dict[str, Any], n_states: int = 6, n_actions: int = 4) -> CompiledTables:
@@ -98,7 +98,7 @@ def test_preference_phrases_from_rules_when_phrases_are_missing() -> None:
 
 
 def test_default_templates_match_the_spec_defaults() -> None:
-    from shieldlang.spec import DEFAULT_TEMPLATES as SPEC_DEFAULTS
+    from shieldlang.lang.spec import DEFAULT_TEMPLATES as SPEC_DEFAULTS
 
     assert {kind.value: text for kind, text in SPEC_DEFAULTS.items()} == dict(DEFAULT_TEMPLATES)
 

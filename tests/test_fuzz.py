@@ -7,11 +7,11 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.lark import from_lark
+from lark import Lark
 
 from shieldlang.errors import SpecError
-from shieldlang.frontend import loads
-from shieldlang.parser import grammar_text
-from lark import Lark
+from shieldlang.lang.loading import loads
+from shieldlang.lang.parser import grammar_text
 
 ROOT = Path(__file__).resolve().parent.parent
 SEEDS = [p.read_text() for p in sorted((ROOT / "specs").glob("*.shield"))]
@@ -35,7 +35,32 @@ def mutated_specs(draw: st.DrawFn) -> str:
             end = min(len(text), position + draw(st.integers(1, 12)))
             text = text[:position] + text[end:]
         elif action == "insert":
-            piece = draw(st.sampled_from(['"', '"""', "{", "}", "(", ")", "\n", ";", "#", "..", "-", "1.5", "never", "prefer", "\x00", "é", "\t", "world grid {", "=", ","]))
+            piece = draw(
+                st.sampled_from(
+                    [
+                        '"',
+                        '"""',
+                        "{",
+                        "}",
+                        "(",
+                        ")",
+                        "\n",
+                        ";",
+                        "#",
+                        "..",
+                        "-",
+                        "1.5",
+                        "never",
+                        "prefer",
+                        "\x00",
+                        "é",
+                        "\t",
+                        "world grid {",
+                        "=",
+                        ",",
+                    ]
+                )
+            )
             text = text[:position] + piece + text[position:]
         elif action == "duplicate":
             end = min(len(text), position + draw(st.integers(1, 40)))

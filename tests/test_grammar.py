@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import time
-
-from shieldlang.parser import TERMINAL_NAMES, keyword_terminals, lark_parser, parse
+from shieldlang.lang.parser import TERMINAL_NAMES, keyword_terminals, lark_parser, parse
 
 
 def test_grammar_builds_in_strict_mode() -> None:

@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from shieldlang.grid_world import action_moves, action_of, grid_moves, grid_world_model, manhattan_distance
-from shieldlang.spec import ACTION_NAMES, GridLayout
-from shieldlang.syntax import Direction
+from shieldlang.lang.spec import ACTION_NAMES, GridLayout
+from shieldlang.lang.syntax import Direction
+from shieldlang.worlds.grid import action_moves, action_of, grid_moves, grid_world_model, manhattan_distance
 from tests.reference import grid_from_rows, grid_world, make_spec, strategies
 
 GRIDS, _, _ = strategies()
@@ -41,8 +41,15 @@ def test_rewards_step_goal_obstacle_and_labels() -> None:
     spec = make_spec(grid)
     layout = spec.world
     assert isinstance(layout, GridLayout)
-    layout = GridLayout(layout.rows, layout.cols, layout.start, layout.obstacles, layout.goals, layout.labels,
-                        {"step": -1.0, "goal": 10.0, "obstacle": -10.0, "kitchen": -2.0})
+    layout = GridLayout(
+        layout.rows,
+        layout.cols,
+        layout.start,
+        layout.obstacles,
+        layout.goals,
+        layout.labels,
+        {"step": -1.0, "goal": 10.0, "obstacle": -10.0, "kitchen": -2.0},
+    )
     world = grid_world_model(layout)
     r = world.reward[:, :, 0]
     # (0, 1) -> right ends in the kitchen, down crashes into the obstacle, up bumps.

@@ -16,12 +16,10 @@ from gymnasium.envs.toy_text.frozen_lake import FrozenLakeEnv
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from shieldlang.envs.gym_env import make_gym_env
 from shieldlang.errors import SpecError
-from shieldlang.gym_env import make_gym_env
-from shieldlang.gym_world import gym_table, gym_world_model, table_from_env, validate_gym_world
-from shieldlang.probabilistic import probabilistic_shield
-from shieldlang.spec import Spec
-from shieldlang.syntax import (
+from shieldlang.lang.spec import Spec
+from shieldlang.lang.syntax import (
     GymOption,
     GymWorld,
     NeverEnter,
@@ -33,6 +31,8 @@ from shieldlang.syntax import (
     SpecFile,
     TileLabel,
 )
+from shieldlang.synthesis.probabilistic import probabilistic_shield
+from shieldlang.worlds.gym import gym_table, gym_world_model, table_from_env, validate_gym_world
 from tests.mdp_reference import pmin_value_iteration_naive, small_mdp_from_gym_table
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -91,7 +91,6 @@ def test_world_model_is_the_transition_table(env_id: str, options: dict[str, Any
             for key, prob in expected.items():
                 assert got[key] == pytest.approx(prob, abs=1e-12)
 
-
     # A state is terminal exactly when some transition flagged `terminated` enters it.
     entered = np.zeros(world.n_states, dtype=bool)
     entered[world.next_state[terminated & (world.probability > 0)]] = True
@@ -147,7 +146,7 @@ def test_random_lakes_pmin_against_the_plain_reference(env: FrozenLakeEnv, thres
 
 
 def gym_world_model_from(table: Any, labels: dict[str, np.ndarray]) -> Any:
-    from shieldlang.world import WorldModel
+    from shieldlang.worlds.model import WorldModel
 
     return WorldModel(
         next_state=table.next_state,
@@ -359,7 +358,7 @@ def test_worlds_without_a_table() -> None:
 
 
 def test_the_checker_reports_each_problem_once_at_its_line() -> None:
-    from shieldlang.frontend import loads
+    from shieldlang.lang.loading import loads
 
     text = 'world gym "FrozenLake-v1" {\n  option map_nam "8x8"\n  label hole = tile "H"\n  label hole = tile "G"\n}\n'
     with pytest.raises(SpecError) as caught:
@@ -440,8 +439,8 @@ EXAMPLES = ["frozenlake_4x4", "frozenlake_8x8_slippery", "cliffwalking", "cliffw
 
 @pytest.mark.parametrize("name", EXAMPLES)
 def test_example_specs_check_and_compile(name: str) -> None:
-    from shieldlang.compiler import compile_tables
-    from shieldlang.frontend import load
+    from shieldlang.lang.loading import load
+    from shieldlang.synthesis.compiler import compile_tables
 
     spec = load(ROOT / "specs" / f"{name}.shield")
     assert isinstance(spec.world, GymWorld)

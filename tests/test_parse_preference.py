@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 import shieldlang
-from shieldlang import syntax as ast
 from shieldlang.errors import SpecError
+from shieldlang.lang import syntax as ast
 
 UP, DOWN = ast.Direction.UP, ast.Direction.DOWN
 CW, ACW = ast.Rotation.CLOCKWISE, ast.Rotation.ANTICLOCKWISE

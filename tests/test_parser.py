@@ -5,11 +5,10 @@ from __future__ import annotations
 import pytest
 
 import shieldlang
-
-from shieldlang import syntax as ast
 from shieldlang.errors import SpecError
-from shieldlang.frontend import loads
-from shieldlang.parser import parse
+from shieldlang.lang import syntax as ast
+from shieldlang.lang.loading import loads
+from shieldlang.lang.parser import parse
 
 GRID = 'world grid {\n  map """\n    S . K H\n    . # . G\n  """\n  legend K = kitchen\n  legend H = human\n}\n'
 
@@ -39,10 +38,7 @@ def test_map_form() -> None:
 
 
 def test_coordinate_form() -> None:
-    spec = loads(
-        "world grid 5 by 6 {\n  start (4, 0)\n  goal (0, 5)\n  obstacle (1, 2), (1, 3), (2, 2)\n"
-        "  label human (3, 3)\n}\n"
-    )
+    spec = loads("world grid 5 by 6 {\n  start (4, 0)\n  goal (0, 5)\n  obstacle (1, 2), (1, 3), (2, 2)\n  label human (3, 3)\n}\n")
     grid = spec.world
     assert (grid.rows, grid.cols, grid.start) == (5, 6, (4, 0))  # type: ignore[union-attr]
     assert grid.obstacles.sum() == 3 and grid.labels["human"][3, 3]  # type: ignore[union-attr]
@@ -231,7 +227,7 @@ def test_a_stray_closing_brace_is_an_error() -> None:
 
 
 def test_blocks_in_any_order_and_header_optional() -> None:
-    spec = loads('safety {\n  never enter obstacle\n}\n' + GRID + 'shield "late"\n')
+    spec = loads("safety {\n  never enter obstacle\n}\n" + GRID + 'shield "late"\n')
     assert spec.name == "late" and spec.safety_rules == (ast.NeverEnter("obstacle"),)
 
 
@@ -241,14 +237,12 @@ def test_duplicate_block_is_an_error() -> None:
 
 
 def test_comments_everywhere() -> None:
-    spec = loads(
-        "# head\n\n# more\nworld grid { # after brace\n  # inside\n  map \"\"\"\n S # G\n  \"\"\" # after map\n}\n# tail"
-    )
+    spec = loads('# head\n\n# more\nworld grid { # after brace\n  # inside\n  map """\n S # G\n  """ # after map\n}\n# tail')
     assert spec.world.obstacles.sum() == 1  # type: ignore[union-attr]
 
 
 def test_the_built_in_scenario_loads() -> None:
-    from shieldlang.frontend import load_builtin
+    from shieldlang.lang.loading import load_builtin
 
     spec = load_builtin()
     assert spec.name == "paper" and spec.is_grid

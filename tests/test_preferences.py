@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given
 
-from shieldlang import syntax as ast
-from shieldlang.grid_world import grid_world_model
-from shieldlang.preferences import compile_preferences
-from shieldlang.safety import compile_safety
-from shieldlang.world import WorldModel
+from shieldlang.lang import syntax as ast
+from shieldlang.synthesis.preferences import compile_preferences
+from shieldlang.synthesis.safety import compile_safety
+from shieldlang.worlds.grid import grid_world_model
+from shieldlang.worlds.model import WorldModel
 from tests import reference as ref
 from tests.reference import grid_from_rows, make_spec, strategies
 

@@ -11,6 +11,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from shieldlang.synthesis.probabilistic import (
+    TOLERANCE,
+    min_reach_probability,
+    probabilistic_shield,
+    reach_probability,
+    zero_set,
+)
+from shieldlang.worlds.model import WorldModel
 from tests.mdp_reference import (
     SmallMDP,
     pmin_by_enumeration,
@@ -19,14 +27,6 @@ from tests.mdp_reference import (
     risk_naive,
     zero_set_naive,
 )
-from shieldlang.probabilistic import (
-    TOLERANCE,
-    min_reach_probability,
-    probabilistic_shield,
-    reach_probability,
-    zero_set,
-)
-from shieldlang.world import WorldModel
 
 
 @st.composite
@@ -107,7 +107,9 @@ def test_shield_follows_its_definition(case: tuple[WorldModel, np.ndarray, np.nd
             assert not result.winning[s]
             if allowed[s].any():
                 least = result.risk[s][allowed[s]].min()
-                assert result.safe[s].tolist() == [bool(allowed[s, a] and result.risk[s, a] <= least + TOLERANCE) for a in range(world.n_actions)]
+                assert result.safe[s].tolist() == [
+                    bool(allowed[s, a] and result.risk[s, a] <= least + TOLERANCE) for a in range(world.n_actions)
+                ]
             else:
                 assert not result.safe[s].any()
 

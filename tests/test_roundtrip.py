@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 
-from shieldlang import syntax as ast
-from shieldlang.fmt import format_spec
-from shieldlang.frontend import load, loads
-from shieldlang.parser import parse
+from shieldlang.lang import syntax as ast
+from shieldlang.lang.loading import load, loads
+from shieldlang.lang.parser import parse
+from shieldlang.lang.printer import format_spec
 from tests.syntax_strategies import spec_files
 
 ROOT = Path(__file__).resolve().parent.parent

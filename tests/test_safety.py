@@ -7,11 +7,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from shieldlang import syntax as ast
 from shieldlang.errors import SpecError
-from shieldlang.grid_world import grid_world_model
-from shieldlang.safety import PredecessorIndex, compile_safety, consequence, winning_consequence, winning_region
-from shieldlang.world import WorldModel
+from shieldlang.lang import syntax as ast
+from shieldlang.synthesis.safety import compile_safety, consequence, winning_consequence, winning_region
+from shieldlang.worlds.graph import PredecessorIndex
+from shieldlang.worlds.grid import grid_world_model
+from shieldlang.worlds.model import WorldModel
 from tests import reference as ref
 from tests.reference import grid_from_rows, make_spec, strategies
 
@@ -132,7 +133,7 @@ def mdps(draw):  # type: ignore[no-untyped-def]
     next_state = next_state.reshape(n, n_actions, k).astype(np.int32)
     weights = np.array(draw(st.lists(st.integers(0, 3), min_size=n * n_actions * k, max_size=n * n_actions * k)))
     weights = weights.reshape(n, n_actions, k).astype(float)
-    weights[:, :, 0] += (weights.sum(axis=2) == 0)
+    weights[:, :, 0] += weights.sum(axis=2) == 0
     probability = weights / weights.sum(axis=2, keepdims=True)
     next_state = np.where(probability > 0, next_state, np.arange(n)[:, None, None]).astype(np.int32)
     terminal = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))

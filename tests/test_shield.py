@@ -17,8 +17,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shieldlang.errors import DataError
-from shieldlang.shield import EXPLANATION_KINDS, KINDS, Decision, Shield
-from shieldlang.tables import CompiledTables
+from shieldlang.runtime.shield import EXPLANATION_KINDS, KINDS, Decision, Shield
+from shieldlang.tables.compiled import CompiledTables
 
 ACTIONS = ("up", "right", "down", "left", "stay", "jump")
 
@@ -274,10 +274,7 @@ def test_decider_makes_the_decisions_of_decide(tables: CompiledTables, data: st.
     decision objects from the same seed, and the Q-values asked for only where the outcome
     depends on them (the preferred action is safe and differs from the choice so far)."""
     n = data.draw(st.integers(1, 30))
-    steps = [
-        (data.draw(st.integers(0, tables.n_states - 1)), data.draw(st.integers(0, tables.n_actions - 1)))
-        for _ in range(n)
-    ]
+    steps = [(data.draw(st.integers(0, tables.n_states - 1)), data.draw(st.integers(0, tables.n_actions - 1))) for _ in range(n)]
     q_table = np.array([data.draw(q_rows(tables.n_actions)) for _ in range(tables.n_states)])
     prefs, expl, seed = data.draw(st.booleans()), data.draw(st.booleans()), data.draw(st.integers(0, 99))
     by_decide = Shield(tables, preferences=prefs, explanations=expl, seed=seed)
@@ -496,8 +493,9 @@ def test_bad_tables() -> None:
 
 
 def _compiled(text: str, **options: Any) -> Shield:
-    from shieldlang.frontend import loads
-    from shieldlang.compiler import compile as compile_spec
+    from shieldlang.lang.loading import loads
+    from shieldlang.runtime.build import compile as compile_spec
+
     shield: Shield = compile_spec(loads(text), **options)
     return shield
 
@@ -541,11 +539,14 @@ def test_the_paper_scenario_explains_itself() -> None:
 
 
 def test_custom_templates_with_state_placeholders() -> None:
-    text = PAPER + """
+    text = (
+        PAPER
+        + """
 explanations {
   unsafe "At {state} (row {row}, column {col}) I chose {chosen}: {proposed} would {consequence}."
 }
 """
+    )
     d = _compiled(text, seed=0).decide(7, 1, np.zeros(4))
     assert d.explanation is not None
     assert d.explanation.startswith("At (1, 1) (row 1, column 1) I chose ")
@@ -579,7 +580,7 @@ def test_batch_and_single_agree_on_the_paper_shield(state: int, proposed: int, q
 
 
 def test_the_four_conditions_and_the_baseline() -> None:
-    from shieldlang.conditions import CONDITIONS, parse_condition
+    from shieldlang.runtime.conditions import CONDITIONS, parse_condition
 
     expected = {
         "L1": (True, True, False),
@@ -600,7 +601,7 @@ def test_the_four_conditions_and_the_baseline() -> None:
 
 
 def test_unknown_conditions() -> None:
-    from shieldlang.conditions import parse_condition
+    from shieldlang.runtime.conditions import parse_condition
 
     with pytest.raises(DataError, match="unknown condition 'L5'") as error:
         parse_condition("L5")

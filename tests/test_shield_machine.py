@@ -11,16 +11,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from shieldlang import frontend
-from shieldlang import compiler
-
-from shieldlang.env import make_env  # noqa: E402
-from shieldlang.wrapper import ShieldWrapper  # noqa: E402
+from shieldlang.envs.grid_env import make_env  # noqa: E402
+from shieldlang.envs.wrapper import ShieldWrapper  # noqa: E402
+from shieldlang.lang import loading as frontend
+from shieldlang.runtime import build
 from tests.test_env import grid_specs  # noqa: E402
 
 Q_VALUES = st.lists(st.integers(-3, 3).map(float), min_size=4, max_size=4)
@@ -37,10 +35,14 @@ class ShieldedEpisodes(RuleBasedStateMachine):
     def build(self, case: tuple[str, Any, list[str], Any], preferences: bool, explanations: bool, seed: int) -> None:
         text = case[0]
         if "never enter obstacle" not in text:  # crashes count as violations; let the shield know
-            text = text.replace("safety {\n", "safety {\n  never enter obstacle\n") if "safety {" in text else text + "safety {\n  never enter obstacle\n}\n"
+            text = (
+                text.replace("safety {\n", "safety {\n  never enter obstacle\n")
+                if "safety {" in text
+                else text + "safety {\n  never enter obstacle\n}\n"
+            )
             text = text.replace("never enter obstacle\n  lookahead 1\n", "lookahead 1\n  never enter obstacle\n")
         spec = frontend.loads(text)
-        self.shield = compiler.compile(spec, preferences=preferences, explanations=explanations, seed=seed)
+        self.shield = build.compile(spec, preferences=preferences, explanations=explanations, seed=seed)
         self.env = ShieldWrapper(make_env(spec, max_steps=25), self.shield, q_values=lambda s: self.q, seed=seed)
         self.state, _ = self.env.reset(seed=seed)
         self.safe = np.asarray(self.shield.safe)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 import shieldlang
 from shieldlang import cli
-from shieldlang.shield import Decision, Shield
+from shieldlang.runtime.shield import Decision, Shield
 from shieldlang.testing import (
     check_decision,
     check_goal_reachable,
@@ -152,10 +152,10 @@ def test_a_shield_that_cuts_off_the_goal_is_caught() -> None:
 
 
 def test_verify_command_prints_the_counterexample_and_exits_1(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    import shieldlang.compiler
+    import shieldlang.runtime.build
 
-    real = shieldlang.compiler.compile
-    monkeypatch.setattr(shieldlang.compiler, "compile", lambda spec, **kw: _IgnoresSafety(real(spec).tables, seed=0))
+    real = shieldlang.runtime.build.compile
+    monkeypatch.setattr(shieldlang.runtime.build, "compile", lambda spec, **kw: _IgnoresSafety(real(spec).tables, seed=0))
     assert cli.main(["verify", str(PAPER), "--examples", "200"]) == 1
     out = capsys.readouterr().out
     assert "FAIL safety" in out and "counterexample: (" in out

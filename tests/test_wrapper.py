@@ -8,10 +8,10 @@ import gymnasium
 import numpy as np
 import pytest
 
+from shieldlang.envs.wrapper import ShieldWrapper
 from shieldlang.errors import DataError
-from shieldlang.shield import Decision, Shield
-from shieldlang.tables import CompiledTables
-from shieldlang.wrapper import ShieldWrapper
+from shieldlang.runtime.shield import Decision, Shield
+from shieldlang.tables.compiled import CompiledTables
 
 HOLES = (5, 7, 11, 12)  # FrozenLake 4x4
 FROZEN_MOVES = ((0, -1), (1, 0), (0, 1), (-1, 0))  # left, down, right, up
@@ -54,9 +54,9 @@ def frozen_lake() -> gymnasium.Env:  # type: ignore[type-arg]
 
 
 def test_docstring_example() -> None:
-    import shieldlang.wrapper
+    import shieldlang.envs.wrapper
 
-    result = doctest.testmod(shieldlang.wrapper, optionflags=doctest.ELLIPSIS)
+    result = doctest.testmod(shieldlang.envs.wrapper, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
 
 

@@ -1,0 +1,124 @@
+"""The `shieldlang` command: argument parsing and error reporting, nothing else.
+
+Each command lives in `shieldlang.cli.<name>` as `add_arguments(parser)` and `run(args)`.
+Command modules import only the standard library at top level, so `shieldlang --help` and
+`shieldlang check` start fast; heavy packages are imported inside `run`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from shieldlang.errors import ShieldlangError
+
+#: (name, one-line help) in the order `--help` lists them.
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("check", "parse and check spec files; report every error"),
+    ("fmt", "print a spec in canonical layout"),
+    ("compile", "compile a spec into a shield artifact (.npz)"),
+    ("show", "draw a spec's grid: obstacles, goal, preferred arrows, unsafe moves"),
+    ("run", "train a shielded agent and watch it explain itself"),
+    ("experiment", "compare preferences by accumulated reward (the paper's figure)"),
+    ("verify", "run property-based checks on a spec's shield"),
+)
+
+DESCRIPTION = """\
+shieldlang: say what a learning robot must never do and how you would like it to behave,
+compile that into a shield, and let the shield keep any tabular agent safe and explain itself.
+"""
+
+EPILOG = """\
+examples:
+  shieldlang check specs/*.shield          check every spec, report every error
+  shieldlang fmt specs/paper_clockwise.shield
+  shieldlang compile specs/paper_clockwise.shield -o clockwise.npz
+  shieldlang show specs/paper_clockwise.shield
+  shieldlang run --condition L3            the paper's scenario, preferences and explanations on
+  shieldlang verify specs/paper_clockwise.shield
+
+exit codes: 0 success, 1 an error in a spec or data file (reported), 2 a usage error.
+Run `shieldlang COMMAND --help` for each command's options and examples.
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="shieldlang",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action=_VersionAction, help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in COMMANDS:
+        module = _command_module(name)
+        if module is None:
+            continue
+        command = sub.add_parser(
+            name,
+            help=help_text,
+            description=getattr(module, "DESCRIPTION", help_text),
+            epilog=getattr(module, "EPILOG", None),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        module.add_arguments(command)
+        command.set_defaults(_module=module)
+    return parser
+
+
+def _command_module(name: str):  # type: ignore[no-untyped-def]
+    try:
+        return importlib.import_module(f"shieldlang.cli.{name}")
+    except ModuleNotFoundError as error:
+        if error.name == f"shieldlang.cli.{name}":
+            return None
+        raise
+
+
+class _VersionAction(argparse.Action):
+    """`--version`, reading the installed version only when asked (importlib.metadata is slow)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=str(kwargs.get("help", "")))
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: object, values: object, option_string: str | None = None) -> None:
+        print(f"shieldlang {_version()}")
+        parser.exit()
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("shieldlang")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args._module.run(args) or 0)
+    except ShieldlangError as error:
+        print(error, file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+def entry_point() -> None:
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry_point()

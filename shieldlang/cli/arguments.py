@@ -1,0 +1,100 @@
+"""Argument types shared by the commands, so every command words a bad number the same way and
+argparse reports it as a usage error (exit 2) naming the option."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def whole_number(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def positive(text: str) -> int:
+    """A whole number >= 1 (episodes, seeds, examples, steps, jobs)."""
+    value = whole_number(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A whole number >= 0: numpy's generators take no negative seeds."""
+    value = whole_number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number from 0, got {value}")
+    return value
+
+
+def number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def parameter(text: str) -> tuple[str, Any]:
+    """`NAME=VALUE` for an agent hyper-parameter; VALUE read as int, else float, else text."""
+    name, sep, raw = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    value: Any = raw.strip()
+    for convert in (int, float):
+        try:
+            value = convert(raw)
+            break
+        except ValueError:
+            continue
+    return name.strip().replace("-", "_"), value
+
+
+#: The learners of `agents.make_agent` (listed here so `--help` needs no import of agents).
+AGENT_NAMES: tuple[str, ...] = ("q-learning", "sarsa", "expected-sarsa", "double-q")
+
+
+def add_learning_options(parser: argparse.ArgumentParser) -> None:
+    """--agent, --param, --max-steps, --unsafe-penalty: how the agent learns (`run`, `experiment`)."""
+    parser.add_argument("--agent", choices=AGENT_NAMES, default="q-learning", help="the learner (default: q-learning)")
+    parser.add_argument(
+        "--param",
+        type=parameter,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an agent hyper-parameter (learning_rate, gamma, epsilon_start, epsilon_end, "
+        "epsilon_decay_episodes (default: 2/3 of the episodes), epsilon_schedule, initial_q)",
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=positive,
+        default=None,
+        metavar="N",
+        help="step limit per episode (default: the world's own; 4 per state where it has none)",
+    )
+    parser.add_argument(
+        "--unsafe-penalty",
+        type=number,
+        default=None,
+        metavar="R",
+        help="also teach the agent reward R for each proposal the shield replaced "
+        "(Alshiekh et al.'s remedy; default: off, as in the paper: it learns from executed actions only)",
+    )
+
+
+def load_spec(path: str | None, allow_import: bool = False) -> Any:
+    """The spec at `path`, or the built-in paper scenario when no FILE was given."""
+    from shieldlang.lang.loading import load, load_builtin
+
+    return load(path, allow_import=allow_import) if path is not None else load_builtin()
+
+
+def add_allow_import(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--allow-import",
+        action="store_true",
+        help="allow gym worlds given as `module:Class` (this imports and runs that module)",
+    )

@@ -1,0 +1,98 @@
+"""`shieldlang compile FILE [-o OUT] [--strict]`: write a spec's shield artifact (.npz)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from shieldlang.cli import arguments
+
+DESCRIPTION = """\
+Compile a spec into a shield artifact: one .npz file holding the safe actions of every state,
+the winning region, the preferred action of every state, and which safety rule each unsafe move
+would break. `shieldlang run`, `shieldlang.Shield.load(PATH)` and `numpy.load(PATH)` read it.
+
+Warnings (reachable states with no safe action, a start outside the winning region, a goal that
+cannot be reached safely, preferences that never apply or choose unsafe moves) go to stderr in
+the same FILE:LINE:COL form as errors; --strict turns them into errors.
+"""
+
+EPILOG = """\
+examples:
+  shieldlang compile specs/paper_clockwise.shield            writes specs/paper_clockwise.npz
+  shieldlang compile specs/household.shield -o household.npz
+  shieldlang compile specs/household.shield --strict         exit 1 if the compiler warns
+  python -c "import numpy; print(numpy.load('household.npz')['safe'].shape)"
+
+exit codes: 0 written, 1 an error in the spec (or a warning with --strict), 2 usage.
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="the spec (.shield) to compile")
+    parser.add_argument("-o", "--output", metavar="OUT", help="where to write the artifact (default: FILE with .npz)")
+    parser.add_argument("--strict", action="store_true", help="treat compiler warnings as errors")
+    parser.add_argument("-q", "--quiet", action="store_true", help="print no summary, only warnings")
+    arguments.add_allow_import(parser)
+
+
+def default_output(path: str) -> str:
+    root, ext = os.path.splitext(path)
+    return (root if ext == ".shield" else path) + ".npz"
+
+
+def run(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
+    from shieldlang.errors import format_all
+    from shieldlang.lang.loading import load
+    from shieldlang.synthesis.compiler import compile_tables, strict_error
+    from shieldlang.tables.artifact import save_tables
+
+    spec = load(args.file, allow_import=args.allow_import)
+    result = compile_tables(spec)
+    if result.diagnostics:
+        if args.strict:
+            raise strict_error(result.diagnostics)
+        print(format_all(result.diagnostics), file=sys.stderr)
+    output = args.output or default_output(args.file)
+    save_tables(result.tables, output)
+    elapsed = time.perf_counter() - started
+    if not args.quiet:
+        print(summary(result, args.file, output, elapsed))
+    return 0
+
+
+def summary(result: object, source: str, output: str, seconds: float) -> str:
+    """The lines `compile` prints: states, actions, unsafe pairs, winning, preferences, time."""
+    from shieldlang.synthesis.compiler import CompileResult
+    from shieldlang.synthesis.preferences import eligible_states
+
+    assert isinstance(result, CompileResult)
+    tables, world = result.tables, result.world
+    n, a = tables.n_states, tables.n_actions
+    moving = ~tables.terminal
+    pairs = int(moving.sum()) * a
+    unsafe = int((~tables.safe[moving]).sum())
+    eligible = eligible_states(world)
+    free = int(eligible.sum())
+    covered = int((tables.preferred[eligible] >= 0).sum())
+    size = f"{world.shape[0]} x {world.shape[1]} grid, " if world.shape else ""
+    rows = [
+        ("states", f"{n} ({size}{int(tables.terminal.sum())} terminal)"),
+        ("actions", f"{a}: {', '.join(tables.action_names)}"),
+        ("unsafe pairs", f"{unsafe} of {pairs} in non-terminal states"),
+        ("winning", f"{int(tables.winning.sum())} of {n} states"),
+        ("preferences", f"{covered} of {free} free states have a preferred action ({_percent(covered, free)})"),
+        ("warnings", str(len(result.diagnostics))),
+        ("time", f"{seconds:.2f} s"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    lines = [f"compiled {source} -> {output}"]
+    lines.extend(f"  {key:<{width}}  {value}" for key, value in rows)
+    return "\n".join(lines)
+
+
+def _percent(part: int, whole: int) -> str:
+    return f"{100.0 * part / whole:.0f}%" if whole else "-"

@@ -1,0 +1,52 @@
+"""`shieldlang verify FILE`: the standard property-based checks of a spec's shield."""
+
+from __future__ import annotations
+
+import argparse
+
+from shieldlang.cli import arguments
+
+DESCRIPTION = """\
+Compile the spec and check, with hypothesis, the properties every shield must have:
+  safety     no unsafe action is executed while a safe one exists (any Q-values, proposal, seed)
+  winning    from a winning state every executed action stays in the winning region
+  runtime    the preferred action is executed exactly when it is safe and its Q-value is at least
+             the current choice's; an explanation is given exactly when due, fully rendered,
+             naming both actions it contrasts
+  goal       the goal stays reachable under the shield wherever it was reachable safely
+  roundtrip  printing the spec and parsing it again gives the same spec
+Decisions are judged against a fresh reference compilation of the spec. On a failure the shrunk
+counterexample is printed and the exit code is 1.
+"""
+
+EPILOG = """\
+examples:
+  shieldlang verify specs/paper_clockwise.shield
+  shieldlang verify specs/household.shield --examples 2000 --seed 7
+  shieldlang verify my_robot.shield --artifact my_robot.npz    check a compiled artifact
+
+exit codes: 0 every property holds, 1 a property fails or the spec has an error, 2 usage.
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="the spec (.shield) whose shield to check")
+    parser.add_argument("--examples", type=arguments.positive, default=500, metavar="N", help="examples per property (default 500)")
+    parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="hypothesis and shield seed (default 0)")
+    parser.add_argument("--artifact", metavar="NPZ", help="check this compiled artifact instead of compiling FILE afresh")
+    arguments.add_allow_import(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from shieldlang.lang.loading import load
+    from shieldlang.testing import verify
+
+    spec = load(args.file, allow_import=args.allow_import)
+    shield = None
+    if args.artifact:
+        from shieldlang.runtime.shield import Shield
+
+        shield = Shield.load(args.artifact, spec=spec, seed=args.seed)
+    report = verify(spec, shield=shield, examples=args.examples, seed=args.seed)
+    print(report.format())
+    return 0 if report.ok else 1

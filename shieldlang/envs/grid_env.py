@@ -1,0 +1,291 @@
+"""A gymnasium environment of a spec's world, which reports every safety violation.
+
+    env = make_env(spec)                       # grid spec -> GridWorldEnv
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(1)
+    info["violation"]                          # this move broke a safety rule of the spec
+
+A grid world: `Discrete(rows * cols)` observations (state `row * cols + col`), `Discrete(4)`
+actions (up, right, down, left), moves as `shieldlang.worlds.grid` builds them (a bump stays, a
+crash ends in the obstacle), rewards from the spec's `reward` lines, `terminated` on reaching a
+goal or crashing, `truncated` after `max_steps` moves (default `4 * rows * cols`).
+
+`info["violation"]` is true when the move crashed into an obstacle, or broke one of the spec's
+safety rules: ended in a cell a `never enter` or `never come within` rule forbids, bumped the
+edge under `never leave grid`, or was a move a `never go` rule forbids. It is computed here from
+the rules directly (not from the compiled shield), so the shield's claims can be checked
+against it. A move that merely leaves the winning region is not a violation.
+
+Also registered as `shieldlang/GridWorld-v0`:
+`gymnasium.make("shieldlang.envs.grid_env:shieldlang/GridWorld-v0", path="specs/paper_clockwise.shield")`
+(the `module:` prefix makes gymnasium import this module, which registers the id), or `spec=`.
+
+A gym-world spec (`world gym "FrozenLake-v1"`) is delegated to `shieldlang.envs.gym_env`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from typing import Any, SupportsFloat
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from shieldlang.errors import DataError
+from shieldlang.lang.spec import GridLayout, Spec
+from shieldlang.lang.syntax import GymWorld, NeverComeWithin, NeverEnter, NeverGo, NeverLeaveGrid, NeverTake
+from shieldlang.worlds.grid import action_of, grid_world_model, manhattan_distance
+from shieldlang.worlds.model import WorldModel, describe_state
+
+ENV_ID = "shieldlang/GridWorld-v0"
+
+# Colours of `render_mode="rgb_array"`.
+_FREE = (245, 245, 240)
+_OBSTACLE = (60, 60, 66)
+_GOAL = (80, 170, 90)
+_START = (170, 200, 235)
+_ROBOT = (220, 60, 50)
+_LABELLED = (235, 215, 150)
+_GRID_LINE = (200, 200, 200)
+_CELL_PIXELS = 32
+
+
+def make_env(
+    spec: Spec,
+    *,
+    max_steps: int | None = None,
+    render_mode: str | None = None,
+    allow_import: bool = False,
+) -> gymnasium.Env[Any, Any]:
+    """The gymnasium environment of `spec`'s world (see the module docstring)."""
+    if not isinstance(spec, Spec):
+        raise DataError(
+            f"make_env needs a checked Spec, got {type(spec).__name__}",
+            hint="load one with shieldlang.load(path) or shieldlang.loads(text)",
+        )
+    if isinstance(spec.world, GymWorld):
+        try:
+            gym_env = importlib.import_module("shieldlang.envs.gym_env")
+        except ModuleNotFoundError as error:
+            if error.name != "shieldlang.envs.gym_env":
+                raise
+            raise DataError(
+                f"environments of gym worlds ({spec.world.env_id}) are not available in this installation",
+                hint="shieldlang.envs.gym_env is missing",
+            ) from None
+        env: gymnasium.Env[Any, Any] = gym_env.make_gym_env(spec, max_steps=max_steps, render_mode=render_mode, allow_import=allow_import)
+        return env
+    return GridWorldEnv(spec, max_steps=max_steps, render_mode=render_mode)
+
+
+def violation_table(spec: Spec, world: WorldModel | None = None) -> np.ndarray:
+    """bool [S, A]: the move `(s, a)` of a grid world breaks a safety rule or crashes.
+
+    Terminal states make no moves, so none of their pairs is a violation.
+    """
+    layout = spec.world
+    if not isinstance(layout, GridLayout):
+        raise DataError("violation_table is defined for grid worlds")
+    world = world or grid_world_model(layout)
+    successor = np.asarray(world.next_state)[:, :, 0]
+    obstacles = np.asarray(layout.obstacles, dtype=bool).reshape(-1)
+    violation = obstacles[successor].copy()  # a crash always counts
+    labels = {name: np.asarray(mask, dtype=bool).reshape(-1) for name, mask in world.state_labels.items()}
+    for name, mask in layout.labels.items():
+        labels.setdefault(name, np.asarray(mask, dtype=bool).reshape(-1))
+    for rule in spec.safety_rules:
+        if isinstance(rule, NeverEnter):
+            violation |= _label(labels, rule.label)[successor]
+        elif isinstance(rule, NeverComeWithin):
+            mask = _label(labels, rule.label).reshape(layout.rows, layout.cols)
+            distance = manhattan_distance(mask).reshape(-1)
+            violation |= distance[successor] <= rule.distance
+        elif isinstance(rule, NeverLeaveGrid):
+            if world.bump is not None:
+                violation |= np.asarray(world.bump, dtype=bool)
+        elif isinstance(rule, NeverGo):
+            action = action_of(rule.direction, world.action_names)
+            if action is not None:
+                violation[:, action] |= _label(labels, rule.label)
+        elif isinstance(rule, NeverTake):
+            label = world.transition_labels.get(rule.label)
+            if label is not None:
+                violation |= np.asarray(label, dtype=bool).any(axis=2)
+    terminal = np.asarray(world.terminal, dtype=bool)
+    violation[terminal] = False
+    return violation
+
+
+def _label(labels: dict[str, np.ndarray], name: str) -> np.ndarray:
+    mask = labels.get(name)
+    if mask is None:
+        raise DataError(f"the spec's safety rules use a label `{name}` its world does not have")
+    return mask
+
+
+class GridWorldEnv(gymnasium.Env[Any, Any]):
+    """A grid spec as a gymnasium environment; `info["violation"]` on every step."""
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(self, spec: Spec, *, max_steps: int | None = None, render_mode: str | None = None) -> None:
+        layout = spec.world
+        if not isinstance(layout, GridLayout):
+            raise DataError("GridWorldEnv needs a grid spec", hint="use make_env(spec) for gym worlds")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise DataError(
+                f"render_mode {render_mode!r} is not supported",
+                hint="use 'ansi' (text) or 'rgb_array' (an image array), or None",
+            )
+        if max_steps is not None and (not isinstance(max_steps, (int, np.integer)) or max_steps < 1):
+            raise DataError(f"max_steps must be a positive integer, got {max_steps!r}")
+        self.spec_file = spec
+        self.layout = layout
+        self.world = grid_world_model(layout)
+        self.render_mode = render_mode
+        self.rows, self.cols = layout.rows, layout.cols
+        self.max_steps = int(max_steps) if max_steps is not None else 4 * self.rows * self.cols
+        n_states, n_actions = self.world.n_states, self.world.n_actions
+        self.observation_space = spaces.Discrete(n_states)
+        self.action_space = spaces.Discrete(n_actions)
+        self.action_names = tuple(self.world.action_names)
+        self.violations = violation_table(spec, self.world)
+        # step() reads plain lists: no numpy scalars per move.
+        self._next: list[list[int]] = self.world.next_state[:, :, 0].tolist()
+        self._reward: list[list[float]] = self.world.reward[:, :, 0].astype(float).tolist()
+        self._terminal: list[bool] = np.asarray(self.world.terminal, dtype=bool).tolist()
+        self._violation: list[list[bool]] = self.violations.tolist()
+        self._bump: list[list[bool]] = np.asarray(self.world.bump, dtype=bool).tolist()
+        self._start = int(self.world.start[0])
+        self._n_actions = n_actions
+        self._state = self._start
+        self._steps = 0
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
+        """Back to the start. `options={"start": s}` (a state or a `(row, col)`) starts elsewhere."""
+        super().reset(seed=seed)
+        start = self._start
+        if options and options.get("start") is not None:
+            start = self._state_of(options["start"])
+        self._state = start
+        self._steps = 0
+        return start, {"cell": divmod(start, self.cols)}
+
+    def step(self, action: int) -> tuple[int, SupportsFloat, bool, bool, dict[str, Any]]:
+        state = self._state
+        try:
+            if action < 0:
+                raise IndexError
+            following = self._next[state][action]
+        except (IndexError, TypeError):
+            raise DataError(f"action {action!r} is not an action of this world (0..{self._n_actions - 1})") from None
+        reward = self._reward[state][action]
+        violation = self._violation[state][action]
+        bump = self._bump[state][action]
+        self._state = following
+        self._steps += 1
+        terminated = self._terminal[following]
+        truncated = not terminated and self._steps >= self.max_steps
+        info = {"violation": violation, "bump": bump, "cell": divmod(following, self.cols)}
+        return following, reward, terminated, truncated, info
+
+    def render(self) -> Any:
+        if self.render_mode == "ansi":
+            return self.render_text()
+        if self.render_mode == "rgb_array":
+            return self.render_rgb()
+        return None
+
+    # ------------------------------------------------------------------ helpers
+
+    @property
+    def state(self) -> int:
+        """The current state (`row * cols + col`)."""
+        return self._state
+
+    def state_name(self, state: int | None = None) -> str:
+        return describe_state(self._state if state is None else int(state), (self.rows, self.cols))
+
+    def render_text(self) -> str:
+        """The grid as text: `.` free, `#` obstacle, `G` goal, `S` start, `R` the robot."""
+        lines = []
+        obstacles = np.asarray(self.layout.obstacles, dtype=bool)
+        goals = np.asarray(self.layout.goals, dtype=bool)
+        robot = divmod(self._state, self.cols)
+        for r in range(self.rows):
+            cells = []
+            for c in range(self.cols):
+                if (r, c) == robot:
+                    cells.append("R")
+                elif obstacles[r, c]:
+                    cells.append("#")
+                elif goals[r, c]:
+                    cells.append("G")
+                elif (r, c) == tuple(self.layout.start):
+                    cells.append("S")
+                else:
+                    cells.append(".")
+            lines.append(" ".join(cells))
+        return "\n".join(lines) + "\n"
+
+    def render_rgb(self) -> np.ndarray:
+        """uint8 [rows * 32, cols * 32, 3]: cells coloured by kind, the robot as a red square."""
+        p = _CELL_PIXELS
+        colours = np.empty((self.rows, self.cols, 3), dtype=np.uint8)
+        colours[:] = _FREE
+        builtin = {"obstacle", "goal", "start", "free"}
+        for name, mask in self.layout.labels.items():
+            if name not in builtin:
+                colours[np.asarray(mask, dtype=bool)] = _LABELLED
+        colours[tuple(self.layout.start)] = _START
+        colours[np.asarray(self.layout.goals, dtype=bool)] = _GOAL
+        colours[np.asarray(self.layout.obstacles, dtype=bool)] = _OBSTACLE
+        image = np.repeat(np.repeat(colours, p, axis=0), p, axis=1)
+        image[::p, :] = _GRID_LINE
+        image[:, ::p] = _GRID_LINE
+        r, c = divmod(self._state, self.cols)
+        margin = p // 4
+        image[r * p + margin : (r + 1) * p - margin, c * p + margin : (c + 1) * p - margin] = _ROBOT
+        return image
+
+    def _state_of(self, value: Any) -> int:
+        if isinstance(value, (tuple, list)) and len(value) == 2:
+            r, c = int(value[0]), int(value[1])
+            if not (0 <= r < self.rows and 0 <= c < self.cols):
+                raise DataError(f"start cell {value!r} is outside the {self.rows} by {self.cols} grid")
+            return r * self.cols + c
+        if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+            if not 0 <= int(value) < self.rows * self.cols:
+                raise DataError(f"start state {value} is out of range (0..{self.rows * self.cols - 1})")
+            return int(value)
+        raise DataError(f"start must be a state index or a (row, col) cell, got {value!r}")
+
+
+def make_registered_env(
+    spec: Spec | None = None,
+    path: str | os.PathLike[str] | None = None,
+    *,
+    max_steps: int | None = None,
+    render_mode: str | None = None,
+    allow_import: bool = False,
+) -> gymnasium.Env[Any, Any]:
+    """Entry point of `shieldlang/GridWorld-v0`: give `spec=` (a Spec) or `path=` (a .shield file)."""
+    if (spec is None) == (path is None):
+        raise DataError(
+            f"{ENV_ID} needs exactly one of spec= or path=",
+            hint=f'gymnasium.make("shieldlang.envs.grid_env:{ENV_ID}", path="specs/paper_clockwise.shield")',
+        )
+    if spec is None:
+        from shieldlang.lang.loading import load
+
+        assert path is not None
+        spec = load(path, allow_import=allow_import)
+    return make_env(spec, max_steps=max_steps, render_mode=render_mode, allow_import=allow_import)
+
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point="shieldlang.envs.grid_env:make_registered_env")

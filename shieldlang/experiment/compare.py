@@ -1,0 +1,680 @@
+"""The paper's one quantitative result: accumulated reward of preference shields against plain Q-learning.
+
+    result = run_experiment(spec, ["none", "north", "south", "clockwise", "anticlockwise"],
+                            seeds=10, episodes=300)
+    result.write_csv("out.csv")                 # condition, seed, episode, reward, cumulative_reward, violations
+    print(result.format_summary())
+
+A *condition* names what stands between the agent and the world:
+
+    none            no shield: traditional Q-learning, the baseline of the paper's figure
+    north, south    the file's safety rules, with the one preference `prefer going north` (south)
+    clockwise       ... `prefer avoiding obstacles clockwise`
+    anticlockwise   ... `prefer avoiding obstacles anticlockwise`
+    spec            the file's own safety and preference rules
+    L1 .. L4        the paper's presets on the file's own rules (the safety shield on in all four)
+
+The variant specs are built through the language: the file's syntax tree with its preferences
+block replaced, printed with `shieldlang.lang.printer.format_spec` and checked again with `loads`, so a
+variant is exactly the spec a user would get by editing that one line. Explanations are off for
+the preference conditions: they never change an action, so they cannot change a curve (L1 and L3,
+L2 and L4, give identical rows).
+
+One *run* is one (condition, seed): a fresh agent trained for `episodes` episodes with
+`agents.train`, the loop `shieldlang run` uses, so the experiment measures exactly what a user
+gets. Every `eval_every` episodes, and after the last, the current greedy policy plays one
+episode without learning (shielded in shielded conditions, since the shield stays on after
+exploration). It succeeds when it reaches a goal in the fewest moves a path that breaks no
+safety rule needs (on a grid; elsewhere, when it reaches a goal at all): a shielded random walk
+finds the goal of a small grid sooner or later, so merely arriving would say little. `settled`
+is the number of training episodes after which every later evaluation succeeded, None when the
+last one failed.
+
+Speed: the whole paper comparison (5 conditions x 10 seeds x 300 episodes) is 15 000 episodes
+of `agents.train`; on two cores it takes about 2 s, so there is no separate, leaner loop here.
+
+Randomness: a run's seed `s` gives four independent streams (`numpy.random.SeedSequence(s)`):
+the agent's exploration, the shield's random safe replacements, the world's own randomness
+(slippery ice), and the greedy evaluations' tie-breaking and replacements. The evaluations therefore do not disturb training, and a run is
+the same whatever process runs it and whatever else runs: rows do not depend on `jobs`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import functools
+import math
+import os
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shieldlang.errors import DataError
+from shieldlang.lang import syntax as ast
+from shieldlang.lang.spec import GridLayout, Spec
+from shieldlang.runtime.conditions import CONDITIONS as PRESETS
+
+#: CSV columns, in order (DESIGN.md, "The command line").
+CSV_COLUMNS: tuple[str, ...] = ("condition", "seed", "episode", "reward", "cumulative_reward", "violations")
+
+#: The comparison of the paper's figure "Accumulated Rewards".
+PAPER_CONDITIONS: tuple[str, ...] = ("none", "north", "south", "clockwise", "anticlockwise")
+
+#: The single preference rule each preference condition swaps in.
+PREFERENCE_RULES: Mapping[str, ast.PreferenceRule] = {
+    "north": ast.PreferDirection(ast.Direction.UP),
+    "south": ast.PreferDirection(ast.Direction.DOWN),
+    "clockwise": ast.PreferAvoiding(ast.Rotation.CLOCKWISE),
+    "anticlockwise": ast.PreferAvoiding(ast.Rotation.ANTICLOCKWISE),
+}
+
+#: Every condition name `--compare` accepts, in the order `--help` lists them.
+CONDITION_NAMES: tuple[str, ...] = (*PAPER_CONDITIONS, "spec", "L1", "L2", "L3", "L4")
+
+_ALIASES: Mapping[str, str] = {
+    "anti-clockwise": "anticlockwise",
+    "counterclockwise": "anticlockwise",
+    "counter-clockwise": "anticlockwise",
+    "cw": "clockwise",
+    "acw": "anticlockwise",
+    "ccw": "anticlockwise",
+    "unshielded": "none",
+    "baseline": "none",
+}
+
+#: Greedy evaluation episodes: one every this many training episodes (and after the last).
+DEFAULT_EVAL_EVERY = 5
+
+
+@dataclass(frozen=True, slots=True)
+class ExperimentCondition:
+    """One line of the comparison: which spec, and whether and how it is shielded."""
+
+    name: str
+    description: str
+    shielded: bool
+    preferences: bool
+    explanations: bool
+    rule: ast.PreferenceRule | None = None
+    """the single preference rule swapped in; None keeps the file's own rules"""
+
+    @property
+    def label(self) -> str:
+        """The legend text: `north: prefer going north`."""
+        return f"{self.name}: {self.description}"
+
+
+def condition(name: str) -> ExperimentCondition:
+    """The condition called `name` (any case; `counterclockwise` and the like are accepted)."""
+    from shieldlang.lang.printer import format_preference_rule
+
+    key = _canonical(name)
+    if key == "none":
+        return ExperimentCondition("none", PRESETS["none"].description, False, False, False)
+    if key in PREFERENCE_RULES:
+        rule = PREFERENCE_RULES[key]
+        return ExperimentCondition(key, format_preference_rule(rule), True, True, False, rule)
+    if key == "spec":
+        return ExperimentCondition("spec", "the file's own rules", True, True, False)
+    preset = PRESETS[key]
+    return ExperimentCondition(preset.name, preset.description, True, preset.preferences, preset.explanations)
+
+
+def parse_conditions(names: str | Iterable[str | ExperimentCondition]) -> list[ExperimentCondition]:
+    """`"none,north"` (or a list of names or conditions) to conditions, in order, repeats
+    dropped; DataError naming the valid ones."""
+    items: list[str | ExperimentCondition] = list(names.split(",")) if isinstance(names, str) else list(names)
+    found: list[ExperimentCondition] = []
+    for item in items:
+        if not isinstance(item, ExperimentCondition):
+            if not str(item).strip():
+                continue
+            item = condition(str(item))
+        if all(c.name != item.name for c in found):
+            found.append(item)
+    if not found:
+        raise DataError("no conditions to compare", hint="conditions: " + ", ".join(CONDITION_NAMES))
+    return found
+
+
+def _canonical(name: str) -> str:
+    text = str(name).strip()
+    lower = text.lower()
+    lower = _ALIASES.get(lower, lower)
+    for known in CONDITION_NAMES:
+        if lower == known.lower():
+            return known
+    pool = [n.lower() for n in CONDITION_NAMES] + list(_ALIASES)
+    close = difflib.get_close_matches(lower, pool, n=1)
+    guess = ""
+    if close:
+        target = _ALIASES.get(close[0], close[0])
+        guess = "did you mean `" + next(n for n in CONDITION_NAMES if n.lower() == target) + "`? "
+    raise DataError(f"unknown condition {text!r}", hint=guess + "conditions: " + ", ".join(CONDITION_NAMES))
+
+
+def variant_spec(spec: Spec, cond: ExperimentCondition, *, allow_import: bool = False) -> Spec:
+    """The spec this condition trains on: `spec` itself, or `spec` with its preferences block
+    replaced by the condition's single rule (safety rules and explanations kept)."""
+    if cond.rule is None:
+        return spec
+    text = variant_text(spec, cond)
+    from shieldlang.lang.loading import loads
+
+    return loads(text, filename=f"{spec.filename} [{cond.name}]", allow_import=allow_import)
+
+
+def variant_text(spec: Spec, cond: ExperimentCondition) -> str:
+    """The source text of `variant_spec`: what the user would write to get this condition."""
+    if cond.rule is None:
+        return spec.source
+    from shieldlang.lang.printer import format_spec
+
+    tree = dataclasses.replace(spec.tree, preferences=ast.Preferences((cond.rule,)))
+    return format_spec(tree)
+
+
+# ---------------------------------------------------------------------- settings and runs
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a run needs besides its condition and seed (picklable: workers get a copy)."""
+
+    episodes: int = 300
+    agent: str = "q-learning"
+    params: tuple[tuple[str, Any], ...] = ()
+    """agent hyper-parameters (TabularParams fields); `epsilon_decay_episodes` defaults to
+    two thirds of the episodes, as in `shieldlang run`"""
+    max_steps: int | None = None
+    """step limit per episode; None: the environment's default (4 x cells for a grid)"""
+    eval_every: int = DEFAULT_EVAL_EVERY
+    unsafe_penalty: float | None = None
+    """off (None) in the paper's algorithm; else the reward `agents.train` teaches for each
+    proposal the shield replaced (Alshiekh et al.'s remedy, see `agents.shielded`)"""
+
+    def agent_params(self) -> dict[str, Any]:
+        params: dict[str, Any] = {"epsilon_decay_episodes": max(1, (2 * self.episodes) // 3)}
+        params.update(dict(self.params))
+        return params
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run to do: the variant's text travels, not the Spec, so a worker checks it afresh."""
+
+    condition: ExperimentCondition
+    seed: int
+    text: str
+    filename: str
+    settings: Settings
+    allow_import: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """One (condition, seed): per-episode reward and violations, and the greedy evaluations."""
+
+    condition: str
+    seed: int
+    rewards: np.ndarray
+    """float64 [episodes]: the sum of rewards of each training episode"""
+    violations: np.ndarray
+    """int64 [episodes]: steps of each episode whose `info["violation"]` was true"""
+    crashes: int
+    """training episodes that ended in a violating step (into an obstacle, a hole)"""
+    steps: int
+    evaluated: np.ndarray
+    """int64 [k]: after how many training episodes each greedy evaluation ran"""
+    eval_steps: np.ndarray
+    """int64 [k]: the length of that greedy episode"""
+    eval_goal: np.ndarray
+    """bool [k]: whether that greedy episode ended in a goal"""
+    budget: int | None
+    """an evaluation succeeds when it reaches a goal in at most this many steps: the length of
+    a shortest path that breaks no safety rule (deterministic grids); None: any length"""
+
+    @property
+    def succeeded(self) -> np.ndarray:
+        """bool [k]: the greedy episodes that reached a goal (within `budget` steps)."""
+        if self.budget is None:
+            return self.eval_goal
+        return self.eval_goal & (self.eval_steps <= self.budget)
+
+    @property
+    def settled(self) -> int | None:
+        """Training episodes after which every later greedy evaluation succeeded; None when
+        the last one failed."""
+        ok = self.succeeded
+        if ok.size == 0 or not ok[-1]:
+            return None
+        failed = np.flatnonzero(~ok)
+        first = 0 if failed.size == 0 else int(failed[-1]) + 1
+        return int(self.evaluated[first])
+
+
+def seed_streams(seed: int) -> tuple[int, int, int, int]:
+    """Independent seeds for (agent, shield, world, evaluation) from one run seed: the same
+    integer seeding two generators would make them draw the same numbers."""
+    a, b, c, d = np.random.SeedSequence(int(seed)).generate_state(4).tolist()
+    return int(a), int(b), int(c), int(d)
+
+
+@functools.lru_cache(maxsize=32)
+def _prepared(text: str, filename: str, allow_import: bool) -> tuple[Spec, Any]:
+    """The checked spec and compiled tables of a task, once per process (many seeds share them)."""
+    from shieldlang.lang.loading import loads
+    from shieldlang.synthesis.compiler import compile_tables
+
+    spec = loads(text, filename=filename, allow_import=allow_import)
+    return spec, compile_tables(spec).tables
+
+
+def run_one(task: Task) -> RunResult:
+    """Train one agent under one condition and seed. Top-level, so process pools can call it."""
+    import agents
+    from shieldlang.envs.grid_env import make_env
+    from shieldlang.runtime.shield import Shield
+
+    cond, settings = task.condition, task.settings
+    spec, tables = _prepared(task.text, task.filename, task.allow_import)
+    agent_seed, shield_seed, world_seed, eval_seed = seed_streams(task.seed)
+    shield = eval_shield = None
+    if cond.shielded:
+        shield = Shield(tables, preferences=cond.preferences, explanations=cond.explanations, seed=shield_seed)
+        eval_shield = Shield(tables, preferences=cond.preferences, explanations=False, seed=eval_seed)
+    env = make_env(spec, max_steps=settings.max_steps, allow_import=task.allow_import)
+    eval_env = make_env(spec, max_steps=settings.max_steps, allow_import=task.allow_import)
+    eval_env.reset(seed=eval_seed)  # seeds a stochastic world's own generator once
+    recorder = _CrashCounter(env)
+    n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
+    limit = step_limit(env, settings.max_steps, n_states)
+    agent = agents.make_agent(settings.agent, n_states, n_actions, seed=agent_seed, **settings.agent_params())
+    goals = goal_states(spec, n_states)
+    budget = shortest_safe_path(spec, goals)
+    eval_rng = np.random.default_rng(eval_seed)
+    evaluated: list[int] = []
+    steps: list[int] = []
+    reached: list[bool] = []
+    every = max(1, settings.eval_every)
+
+    def on_episode(stats: Any) -> None:
+        done = stats.episode + 1
+        if done % every == 0 or done == settings.episodes:
+            length, goal = greedy_episode(eval_env, agent, eval_shield, goals, eval_rng, limit)
+            evaluated.append(done)
+            steps.append(length)
+            reached.append(goal)
+
+    extra: dict[str, Any] = {"max_steps": limit}
+    if settings.unsafe_penalty is not None:
+        extra["unsafe_penalty"] = settings.unsafe_penalty
+    result = agents.train(
+        recorder, agent, shield, settings.episodes, seed=world_seed, on_episode=on_episode, keep_explanations=False, **extra
+    )
+    return RunResult(
+        condition=cond.name,
+        seed=task.seed,
+        rewards=result.rewards,
+        violations=np.array([e.violations for e in result.episodes], dtype=np.int64),
+        crashes=recorder.crashes,
+        steps=result.steps,
+        evaluated=np.array(evaluated, dtype=np.int64),
+        eval_steps=np.array(steps, dtype=np.int64),
+        eval_goal=np.array(reached, dtype=bool),
+        budget=budget,
+    )
+
+
+class _CrashCounter:
+    """Passes an environment through, counting episodes that end in a violating step."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.crashes = 0
+
+    def reset(self, **kwargs: Any) -> Any:
+        return self.env.reset(**kwargs)
+
+    def step(self, action: int) -> Any:
+        out = self.env.step(action)
+        if out[2] and out[4].get("violation", False):
+            self.crashes += 1
+        return out
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+
+def goal_states(spec: Spec, n_states: int) -> np.ndarray:
+    """bool [S]: the goal states, for judging whether a greedy episode reached a goal: a grid's
+    `G` cells; a gym world's `goal` label; without one, its terminal states (CliffWalking's
+    and Taxi's only terminal states are their goals)."""
+    if isinstance(spec.world, GridLayout):
+        return np.asarray(spec.world.goals, dtype=bool).reshape(-1)
+    from shieldlang.synthesis.compiler import world_model
+
+    world = world_model(spec)
+    label = world.state_labels.get("goal")
+    chosen = world.terminal if label is None else label
+    goals = np.zeros(n_states, dtype=bool)
+    mask = np.asarray(chosen, dtype=bool).reshape(-1)[:n_states]
+    goals[: mask.size] = mask
+    return goals
+
+
+def shortest_safe_path(spec: Spec, goals: np.ndarray) -> int | None:
+    """Moves on a shortest path from the start to a goal that breaks no safety rule, on a grid
+    (every move certain); None for other worlds or when no such path exists. Breadth-first
+    over whole frontiers at once."""
+    if not isinstance(spec.world, GridLayout):
+        return None
+    from shieldlang.envs.grid_env import violation_table
+    from shieldlang.worlds.grid import grid_world_model
+
+    world = grid_world_model(spec.world)
+    successor = np.asarray(world.next_state)[:, :, 0]
+    allowed = ~violation_table(spec, world)
+    terminal = np.asarray(world.terminal, dtype=bool)
+    seen = np.zeros(world.n_states, dtype=bool)
+    frontier = np.unique(np.asarray(world.start, dtype=np.int64))
+    seen[frontier] = True
+    distance = 0
+    while frontier.size:
+        if goals[frontier].any():
+            return distance
+        frontier = frontier[~terminal[frontier]]
+        following = successor[frontier][allowed[frontier]]
+        following = np.unique(following[~seen[following]])
+        seen[following] = True
+        frontier = following
+        distance += 1
+    return None
+
+
+def step_limit(env: Any, max_steps: int | None, n_states: int) -> int:
+    """Moves per episode: `max_steps`, else the world's own limit, else (a world registered
+    without one, like CliffWalking) 4 per state, so no policy circles for ever; as `run` does."""
+    if max_steps is not None:
+        return int(max_steps)
+    registered = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+    own = getattr(env.unwrapped, "max_steps", None) or registered
+    return int(own) if own else 4 * n_states
+
+
+def greedy_episode(env: Any, agent: Any, shield: Any, goals: np.ndarray, rng: np.random.Generator, limit: int) -> tuple[int, bool]:
+    """One episode of the agent's greedy policy (ties at random from `rng`), through `shield`
+    when given, without learning, at most `limit` moves: its length, and whether it ended in a
+    goal state."""
+    state = int(env.reset()[0])
+    steps = 0
+    while steps < limit:
+        q = np.asarray(agent.q_values(state))
+        best = np.flatnonzero(q == q.max())
+        proposed = int(best[0] if best.size == 1 else best[rng.integers(best.size)])
+        action = proposed if shield is None else shield.decide(state, proposed, q).action
+        observation, _, terminated, truncated, _ = env.step(action)
+        state = int(observation)
+        steps += 1
+        if terminated or truncated:
+            return steps, bool(terminated) and bool(goals[state])
+    return steps, False
+
+
+# ---------------------------------------------------------------------- the experiment
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentResult:
+    """Every run of an experiment, grouped by condition in the order they were asked for."""
+
+    spec_name: str
+    conditions: tuple[ExperimentCondition, ...]
+    seeds: tuple[int, ...]
+    settings: Settings
+    runs: Mapping[str, tuple[RunResult, ...]]
+    """condition name -> its runs, in seed order"""
+    seconds: float = 0.0
+    jobs: int = 1
+
+    def rewards(self, name: str) -> np.ndarray:
+        """float64 [seeds, episodes]."""
+        return np.stack([r.rewards for r in self.runs[name]])
+
+    def accumulated(self, name: str) -> np.ndarray:
+        """float64 [seeds, episodes]: the running sum of episode rewards (the paper's curves)."""
+        return np.cumsum(self.rewards(name), axis=1)
+
+    def violations(self, name: str) -> np.ndarray:
+        """int64 [seeds, episodes]."""
+        return np.stack([r.violations for r in self.runs[name]])
+
+    def rows(self) -> Iterator[tuple[str, int, int, float, float, int]]:
+        """CSV rows: condition, seed, episode (1-based), reward, cumulative_reward, violations."""
+        for cond in self.conditions:
+            for run in self.runs[cond.name]:
+                total = np.cumsum(run.rewards)
+                for i in range(run.rewards.shape[0]):
+                    yield cond.name, run.seed, i + 1, float(run.rewards[i]), float(total[i]), int(run.violations[i])
+
+    def write_csv(self, path: str | os.PathLike[str]) -> None:
+        import csv
+
+        try:
+            with open(path, "w", newline="", encoding="utf-8") as handle:
+                writer = csv.writer(handle)
+                writer.writerow(CSV_COLUMNS)
+                for name, seed, episode, reward, total, violations in self.rows():
+                    writer.writerow((name, seed, episode, _number(reward), _number(total), violations))
+        except OSError as error:
+            raise DataError(f"cannot write the CSV: {error.strerror or error}", where=str(path)) from None
+
+    def summary(self) -> list[dict[str, Any]]:
+        """Per condition: final accumulated reward (mean, sample std over seeds), violations and
+        crashes (totals over seeds), and the greedy policy's settling episode."""
+        table = []
+        for cond in self.conditions:
+            runs = self.runs[cond.name]
+            final = self.accumulated(cond.name)[:, -1] if self.settings.episodes else np.zeros(len(runs))
+            settled = [r.settled for r in runs]
+            done = [s for s in settled if s is not None]
+            table.append(
+                {
+                    "condition": cond.name,
+                    "description": cond.description,
+                    "seeds": len(runs),
+                    "final_mean": float(final.mean()),
+                    "final_std": float(final.std(ddof=1)) if len(runs) > 1 else 0.0,
+                    "violations": int(sum(int(r.violations.sum()) for r in runs)),
+                    "crashes": int(sum(r.crashes for r in runs)),
+                    "settled_mean": float(np.mean(done)) if done else None,
+                    "settled_std": float(np.std(done, ddof=1)) if len(done) > 1 else None,
+                    "settled_runs": len(done),
+                }
+            )
+        return table
+
+    def format_summary(self) -> str:
+        """The table `shieldlang experiment` prints at the end."""
+        head = ("condition", "final accumulated reward", "violations", "crashes", "greedy reaches goal after")
+        lines: list[tuple[str, ...]] = []
+        for row in self.summary():
+            if row["settled_mean"] is None:
+                settled = f"never (0/{row['seeds']} seeds)"
+            elif row["settled_std"] is None:
+                settled = f"{row['settled_mean']:.0f} episodes ({row['settled_runs']}/{row['seeds']} seeds)"
+            else:
+                settled = f"{row['settled_mean']:.0f} ± {row['settled_std']:.0f} episodes ({row['settled_runs']}/{row['seeds']} seeds)"
+            lines.append(
+                (
+                    row["condition"],
+                    f"{row['final_mean']:.1f} ± {row['final_std']:.1f}",
+                    str(row["violations"]),
+                    str(row["crashes"]),
+                    settled,
+                )
+            )
+        widths = [max(len(r[i]) for r in [head, *lines]) for i in range(len(head))]
+        right = (False, True, True, True, False)
+
+        def fmt(cells: Sequence[str]) -> str:
+            return "  ".join(c.rjust(w) if r else c.ljust(w) for c, w, r in zip(cells, widths, right)).rstrip()
+
+        seeds = len(self.seeds)
+        title = (
+            f"experiment: {self.spec_name}, {self.settings.agent}, {seeds} seed{'s' * (seeds != 1)} x "
+            f"{self.settings.episodes} episodes, {self.seconds:.1f} s on {self.jobs} process{'es' * (self.jobs != 1)}"
+        )
+        shortest = any(r.budget is not None for runs in self.runs.values() for r in runs)
+        target = "the goal by a shortest safe path" if shortest else "a goal"
+        notes = (
+            "  final accumulated reward: the sum of all episode rewards, mean ± std over seeds\n"
+            "  violations: steps that crashed or broke a safety rule; crashes: episodes that ended in one\n"
+            f"  greedy reaches goal after: training episodes after which every greedy evaluation reached {target}\n"
+            f"    (one every {self.settings.eval_every} episodes, no exploration, no learning, the condition's shield on);\n"
+            "    mean ± std over the seeds where that happened"
+        )
+        return "\n".join([title, "  " + fmt(head), *("  " + fmt(line) for line in lines), notes])
+
+
+def _number(value: float) -> str:
+    """`-11` for whole numbers, the shortest round-tripping text otherwise."""
+    if math.isfinite(value) and float(value).is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    return repr(float(value))
+
+
+def plan(
+    spec: Spec,
+    conditions: str | Iterable[str] | Iterable[ExperimentCondition],
+    seeds: int | Sequence[int],
+    settings: Settings,
+    allow_import: bool = False,
+) -> tuple[list[ExperimentCondition], list[int], list[Task]]:
+    """Check everything a run could trip on, in this process, before any work starts: the
+    conditions, each variant spec (parsed, checked and compiled), the agent and its parameters."""
+    import agents
+    from shieldlang.synthesis.compiler import compile_tables
+
+    if not isinstance(spec, Spec):
+        raise DataError(f"run_experiment needs a checked Spec, got {type(spec).__name__}", hint="shieldlang.load(path)")
+    chosen = parse_conditions(conditions)
+    seed_list = list(range(seeds)) if isinstance(seeds, (int, np.integer)) else list(dict.fromkeys(int(s) for s in seeds))
+    if isinstance(seeds, bool) or not seed_list:
+        raise DataError(f"need at least one seed, got {seeds!r}")
+    if isinstance(settings.episodes, bool) or settings.episodes < 1:
+        raise DataError(f"episodes must be at least 1, got {settings.episodes!r}")
+    tasks: list[Task] = []
+    for cond in chosen:
+        text = variant_text(spec, cond)
+        filename = spec.filename if cond.rule is None else f"{spec.filename} [{cond.name}]"
+        variant = variant_spec(spec, cond, allow_import=allow_import)
+        compile_tables(variant)
+        for seed in seed_list:
+            tasks.append(Task(cond, seed, text, filename, settings, allow_import))
+    from shieldlang.envs.grid_env import make_env
+
+    env = make_env(spec, max_steps=settings.max_steps, allow_import=allow_import)
+    n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
+    agents.make_agent(settings.agent, n_states, n_actions, seed=0, **settings.agent_params())
+    return chosen, seed_list, tasks
+
+
+def run_experiment(
+    spec: Spec,
+    conditions: str | Iterable[str] | Iterable[ExperimentCondition] = PAPER_CONDITIONS,
+    seeds: int | Sequence[int] = 10,
+    episodes: int = 300,
+    *,
+    agent: str = "q-learning",
+    params: Mapping[str, Any] | None = None,
+    max_steps: int | None = None,
+    eval_every: int = DEFAULT_EVAL_EVERY,
+    unsafe_penalty: float | None = None,
+    jobs: int | None = None,
+    allow_import: bool = False,
+    on_run: Callable[[RunResult], None] | None = None,
+) -> ExperimentResult:
+    """Train one agent per (condition, seed) and collect the curves.
+
+    `seeds` is a count (seeds 0..N-1) or the seeds themselves. `jobs` processes run in
+    parallel (default: every core; 1 runs in this process). `on_run(result)` is called in this
+    process as each run finishes, in completion order (a progress bar).
+    """
+    import time
+
+    settings = Settings(
+        episodes=int(episodes),
+        agent=agent,
+        params=tuple(sorted((params or {}).items())),
+        max_steps=max_steps,
+        eval_every=int(eval_every),
+        unsafe_penalty=unsafe_penalty,
+    )
+    if settings.eval_every < 1:
+        raise DataError(f"eval_every must be at least 1, got {eval_every!r}")
+    chosen, seed_list, tasks = plan(spec, conditions, seeds, settings, allow_import)
+    workers = jobs if jobs is not None else (os.cpu_count() or 1)
+    if isinstance(workers, bool) or workers < 1:
+        raise DataError(f"jobs must be at least 1, got {jobs!r}")
+    workers = min(workers, len(tasks))
+    start = time.perf_counter()
+    done: dict[tuple[str, int], RunResult] = {}
+    for result in _execute(tasks, workers):
+        done[(result.condition, result.seed)] = result
+        if on_run is not None:
+            on_run(result)
+    runs = {c.name: tuple(done[(c.name, s)] for s in seed_list) for c in chosen}
+    return ExperimentResult(
+        spec_name=spec.name,
+        conditions=tuple(chosen),
+        seeds=tuple(seed_list),
+        settings=settings,
+        runs=runs,
+        seconds=time.perf_counter() - start,
+        jobs=workers,
+    )
+
+
+def _execute(tasks: list[Task], workers: int) -> Iterator[RunResult]:
+    """Results in completion order; in this process when `workers` is 1."""
+    if workers <= 1:
+        for task in tasks:
+            yield run_one(task)
+        return
+    import multiprocessing
+    import sys
+
+    # fork on Linux: the workers start with everything already imported. Elsewhere the
+    # platform's default (spawn on macOS and Windows, where fork is unsafe or absent).
+    context = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    try:
+        pending: set[Future[RunResult]] = {pool.submit(run_one, task) for task in tasks}
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield future.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+__all__ = [
+    "CONDITION_NAMES",
+    "CSV_COLUMNS",
+    "ExperimentCondition",
+    "ExperimentResult",
+    "PAPER_CONDITIONS",
+    "PREFERENCE_RULES",
+    "RunResult",
+    "Settings",
+    "condition",
+    "parse_conditions",
+    "run_experiment",
+    "variant_spec",
+    "variant_text",
+]

@@ -1,0 +1,91 @@
+"""The checked spec: a syntax tree whose names all resolve, plus the grid it describes.
+
+`checker.check` builds a `Spec`; everything downstream (the world model, the compiler) reads
+only this, never the text or the parser.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shieldlang.lang.syntax import Cell, GymWorld, PreferenceRule, SafetyRule, SpecFile, TemplateKind
+
+ACTION_NAMES: tuple[str, ...] = ("up", "right", "down", "left")
+
+#: Row and column offset of each grid action, in action index order.
+MOVES: tuple[Cell, ...] = ((-1, 0), (0, 1), (1, 0), (0, -1))
+
+DEFAULT_REWARDS: Mapping[str, float] = {"step": -1.0, "goal": 10.0, "obstacle": -10.0}
+
+#: The placeholders an explanation template may use (docs/language.md): the checker refuses others,
+#: the runtime renders these.
+PLACEHOLDERS: tuple[str, ...] = ("chosen", "proposed", "preferred", "consequence", "preference", "state", "row", "col")
+
+DEFAULT_TEMPLATES: Mapping[TemplateKind, str] = {
+    TemplateKind.UNSAFE: "I went {chosen} instead of {proposed}, because going {proposed} would {consequence}.",
+    TemplateKind.PREFERRED: "I went {chosen} instead of {proposed}, because you prefer {preference}.",
+    TemplateKind.BLOCKED: "I could not go {preferred} as you prefer, because it would {consequence}.",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class GridLayout:
+    """The cells of a grid world. Masks are bool arrays of shape (rows, cols).
+
+    `labels` maps every name a rule may use to its cells: the built-in `obstacle`, `goal`,
+    `start` and `free`, legend labels, `label` declarations and regions.
+    """
+
+    rows: int
+    cols: int
+    start: Cell
+    obstacles: np.ndarray
+    goals: np.ndarray
+    labels: Mapping[str, np.ndarray]
+    rewards: Mapping[str, float]
+
+    @property
+    def n_states(self) -> int:
+        return self.rows * self.cols
+
+    def state(self, cell: Cell) -> int:
+        return cell[0] * self.cols + cell[1]
+
+    def cell(self, state: int) -> Cell:
+        return divmod(int(state), self.cols)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True, eq=False)
+class Spec:
+    """A spec that passed the checker. `world` is a `GridLayout` or the gym world's syntax node."""
+
+    tree: SpecFile
+    name: str
+    filename: str
+    source: str
+    world: GridLayout | GymWorld
+    templates: Mapping[TemplateKind, str] = field(default_factory=lambda: dict(DEFAULT_TEMPLATES))
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.source.encode("utf-8")).hexdigest()
+
+    @property
+    def safety_rules(self) -> tuple[SafetyRule, ...]:
+        return self.tree.safety.rules if self.tree.safety else ()
+
+    @property
+    def lookahead(self) -> int | None:
+        return self.tree.safety.lookahead if self.tree.safety else None
+
+    @property
+    def preference_rules(self) -> tuple[PreferenceRule, ...]:
+        return self.tree.preferences.rules if self.tree.preferences else ()
+
+    @property
+    def is_grid(self) -> bool:
+        return isinstance(self.world, GridLayout)

@@ -1,0 +1,226 @@
+"""Contrastive explanations: the spec's templates, filled in for one decision.
+
+The runtime shield decides *whether* an explanation is due (DESIGN.md, "The runtime shield");
+this module only renders one, and only when somebody reads `Decision.explanation`, so deciding
+stays a table lookup. Everything it needs comes from the compiled tables and their `meta`:
+
+    {chosen} {proposed} {preferred}   action names, `meta["actions"]`
+    {consequence}                     `meta["consequences"][rule]`, `{cell}` replaced by the name
+                                      of the violation state; `meta["winning_consequence"]` for
+                                      rule -2 ("leaves the winning region")
+    {preference}                      `meta["preference_phrases"][rule]`
+    {state} {row} {col}               the current state: "(r, c)", r, c in a grid
+
+In a world without rows and columns (a gym world whose meta has none) `{state}` renders
+"state N" and the world counts as a single column: `{row}` is N and `{col}` is 0.
+`{{` and `}}` render a literal brace.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from shieldlang.errors import DataError
+from shieldlang.lang.spec import PLACEHOLDERS
+from shieldlang.tables.compiled import LEAVES_WINNING, CompiledTables
+from shieldlang.worlds.model import describe_state
+
+#: The three explanation kinds, in the order of their codes in `BatchDecision` (code 0 is none).
+EXPLANATION_KINDS: tuple[str, ...] = ("unsafe", "preferred", "blocked")
+
+#: Phrases used when the tables carry none (hand-built tables, an older artifact).
+FALLBACK_CONSEQUENCE = "break a safety rule"
+FALLBACK_WINNING_CONSEQUENCE = "lead to a place where safety can no longer be guaranteed"
+
+#: The spec's default templates, repeated here so hand-built tables without `meta["templates"]`
+#: still explain themselves; a test keeps them equal to `shieldlang.lang.spec.DEFAULT_TEMPLATES`.
+DEFAULT_TEMPLATES: Mapping[str, str] = {
+    "unsafe": "I went {chosen} instead of {proposed}, because going {proposed} would {consequence}.",
+    "preferred": "I went {chosen} instead of {proposed}, because you prefer {preference}.",
+    "blocked": "I could not go {preferred} as you prefer, because it would {consequence}.",
+}
+
+_TOKEN = re.compile(r"\{\{|\}\}|\{([^{}]*)\}|[{}]")
+
+#: A compiled template: literal text and placeholder names, alternating (literal first).
+Compiled = tuple[tuple[str, ...], tuple[str, ...]]
+
+
+def compile_template(text: str, kind: str = "template") -> Compiled:
+    """Split `text` into literals and placeholders once, so rendering is a join.
+
+    Raises DataError on an unknown placeholder or an unpaired brace: an artifact whose
+    templates the checker would have refused is not rendered half-way.
+    """
+    literals: list[str] = []
+    names: list[str] = []
+    current: list[str] = []
+    position = 0
+    for match in _TOKEN.finditer(text):
+        current.append(text[position : match.start()])
+        position = match.end()
+        token = match.group(0)
+        if token in ("{{", "}}"):
+            current.append(token[0])
+        elif token in ("{", "}"):
+            raise DataError(
+                f"the {kind} explanation template has an unpaired `{token}` at character {match.start() + 1}",
+                hint="write `{{` or `}}` for a literal brace",
+            )
+        else:
+            name = match.group(1).strip()
+            if name not in PLACEHOLDERS:
+                raise DataError(
+                    f"the {kind} explanation template has an unknown placeholder `{{{name}}}`",
+                    hint="placeholders: " + ", ".join("{" + p + "}" for p in PLACEHOLDERS),
+                )
+            literals.append("".join(current))
+            current = []
+            names.append(name)
+    current.append(text[position:])
+    literals.append("".join(current))
+    return tuple(literals), tuple(names)
+
+
+def render_compiled(template: Compiled, values: Mapping[str, str]) -> str:
+    literals, names = template
+    parts = [literals[0]]
+    for name, literal in zip(names, literals[1:]):
+        parts.append(values[name])
+        parts.append(literal)
+    return "".join(parts)
+
+
+def render_template(text: str, values: Mapping[str, str]) -> str:
+    """Render one template string with the given placeholder values (all must be present)."""
+    return render_compiled(compile_template(text), values)
+
+
+class Explainer:
+    """Renders explanations and consequence phrases from one set of compiled tables."""
+
+    def __init__(self, tables: CompiledTables) -> None:
+        meta: Mapping[str, Any] = tables.meta or {}
+        self.action_names: tuple[str, ...] = _names(meta.get("actions"), tables.n_actions)
+        self.shape: tuple[int, int] | None = _shape(meta, tables)
+        templates = dict(DEFAULT_TEMPLATES)
+        given = meta.get("templates") or {}
+        if not isinstance(given, Mapping):
+            raise DataError("meta['templates'] must map unsafe/preferred/blocked to template text")
+        for key, text in given.items():
+            if key not in DEFAULT_TEMPLATES:
+                raise DataError(
+                    f"meta['templates'] has an unknown kind {key!r}",
+                    hint="kinds: unsafe, preferred, blocked",
+                )
+            if not isinstance(text, str):
+                raise DataError(f"meta['templates'][{key!r}] must be a string")
+            templates[key] = text
+        self.templates: dict[str, str] = templates
+        self._compiled: dict[str, Compiled] = {k: compile_template(t, k) for k, t in templates.items()}
+        self.consequences: tuple[str, ...] = tuple(str(c) for c in meta.get("consequences") or ())
+        self.winning_consequence: str = str(meta.get("winning_consequence") or FALLBACK_WINNING_CONSEQUENCE)
+        self.preference_phrases: tuple[str, ...] = _phrases(meta)
+        # Plain lists: rendering indexes one cell at a time, numpy scalars would be slower.
+        self._violation: list[list[int]] = tables.violation.tolist()
+        self._violation_state: list[list[int]] = tables.violation_state.tolist()
+        self._preference_rule: list[int] = tables.preference_rule.tolist()
+
+    # ------------------------------------------------------------------ pieces
+
+    def action_name(self, action: int) -> str:
+        if 0 <= action < len(self.action_names):
+            return self.action_names[action]
+        return str(action)
+
+    def state_name(self, state: int) -> str:
+        return describe_state(int(state), self.shape)
+
+    def consequence_rule(self, state: int, action: int) -> int:
+        """The safety rule index behind `(state, action)`: >= 0, -2 (leaves winning), -1 none."""
+        return int(self._violation[state][action])
+
+    def consequence(self, state: int, action: int) -> str:
+        """What taking `action` in `state` would do, as a phrase after "would"."""
+        rule = self._violation[state][action]
+        where = self._violation_state[state][action]
+        if rule == LEAVES_WINNING:
+            phrase = self.winning_consequence
+        elif 0 <= rule < len(self.consequences):
+            phrase = self.consequences[rule]
+        else:
+            phrase = FALLBACK_CONSEQUENCE
+        if "{cell}" in phrase:
+            phrase = phrase.replace("{cell}", self.state_name(where if where >= 0 else state))
+        return phrase
+
+    def preference(self, state: int, preferred: int) -> str:
+        """The words `{preference}` renders: the phrase of the rule that chose `preferred`."""
+        rule = self._preference_rule[state]
+        if 0 <= rule < len(self.preference_phrases):
+            return self.preference_phrases[rule]
+        if preferred >= 0:
+            return f"going {self.action_name(preferred)}"
+        return "another action"
+
+    # ------------------------------------------------------------------ whole explanations
+
+    def values(self, kind: str, state: int, chosen: int, proposed: int, preferred: int) -> dict[str, str]:
+        """Every placeholder's value for one decision (all of them, whatever the template uses)."""
+        if self.shape is not None:
+            row, col = divmod(int(state), self.shape[1])
+        else:
+            row, col = int(state), 0
+        if kind == "unsafe":
+            consequence = self.consequence(state, proposed)
+        elif kind == "blocked" and preferred >= 0:
+            consequence = self.consequence(state, preferred)
+        else:
+            consequence = ""
+        return {
+            "chosen": self.action_name(chosen),
+            "proposed": self.action_name(proposed),
+            "preferred": self.action_name(preferred) if preferred >= 0 else "nowhere",
+            "consequence": consequence,
+            "preference": self.preference(state, preferred),
+            "state": self.state_name(state),
+            "row": str(row),
+            "col": str(col),
+        }
+
+    def render(self, kind: str, state: int, chosen: int, proposed: int, preferred: int) -> str:
+        """The explanation of `kind` ("unsafe", "preferred" or "blocked") for one decision."""
+        template = self._compiled.get(kind)
+        if template is None:
+            raise DataError(f"no explanation kind {kind!r}", hint="kinds: unsafe, preferred, blocked")
+        return render_compiled(template, self.values(kind, state, chosen, proposed, preferred))
+
+
+def _names(actions: Any, n_actions: int) -> tuple[str, ...]:
+    if not actions:
+        return tuple(str(a) for a in range(n_actions))
+    names = tuple(str(a) for a in actions)
+    if len(names) != n_actions:
+        raise DataError(f"meta['actions'] names {len(names)} actions but the tables have {n_actions}")
+    return names
+
+
+def _shape(meta: Mapping[str, Any], tables: CompiledTables) -> tuple[int, int] | None:
+    shape = tables.shape
+    if shape is not None:
+        return shape
+    world = meta.get("world") or {}
+    rows, cols = world.get("rows"), world.get("cols")
+    if isinstance(rows, int) and isinstance(cols, int) and rows * cols == tables.n_states:
+        return rows, cols
+    return None
+
+
+def _phrases(meta: Mapping[str, Any]) -> tuple[str, ...]:
+    phrases: Sequence[Any] = meta.get("preference_phrases") or ()
+    if phrases:
+        return tuple(str(p) for p in phrases)
+    rules: Sequence[Any] = meta.get("preference_rules") or ()
+    return tuple(str(r).removeprefix("prefer ") for r in rules)

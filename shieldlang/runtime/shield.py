@@ -1,0 +1,700 @@
+"""The runtime shield: DESIGN.md's decision algorithm (the paper's Algorithm 1) over compiled tables.
+
+    safe = table.safe[state]
+    action = proposed
+    if safe.any() and not safe[proposed]:
+        action = random choice among the safe actions       (seeded generator)
+    p = table.preferred[state]                              (if preferences are on)
+    if p >= 0 and safe[p] and q_values[p] >= q_values[action]:
+        action = p
+    explanation (if explanations are on):
+        action != proposed and proposed was unsafe  -> "unsafe"
+        action != proposed otherwise                -> "preferred"
+        action == proposed, p >= 0, p != action, p unsafe -> "blocked"
+
+`Shield.decide` is the per-step call: on a state's first visit its decisions are settled
+into plain Python lists (a *plan* per proposal, `_plan_row`), and the Decision of each
+distinct outcome is built once and reused, so a step costs a few lookups and no allocation.
+`Shield.decider` is the same call bound to an agent's Q-values, read only when a step compares
+them (what training loops use). Explanations are rendered only when `Decision.explanation` is
+read. `Shield.decide_batch` is the same algorithm over numpy vectors.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shieldlang.errors import DataError
+from shieldlang.runtime.explain import Explainer
+from shieldlang.tables.compiled import CompiledTables
+
+#: `Decision.kind` values, in the order of their codes in `BatchDecision.kind`.
+KINDS: tuple[str, ...] = ("kept", "unsafe", "preferred", "no_safe_action")
+KEPT, UNSAFE, PREFERRED, NO_SAFE_ACTION = range(4)
+
+#: `Decision.explanation_kind` values, in the order of their codes (0 is "no explanation").
+EXPLANATION_KINDS: tuple[str | None, ...] = (None, "unsafe", "preferred", "blocked")
+NO_EXPLANATION, EXPLAIN_UNSAFE, EXPLAIN_PREFERRED, EXPLAIN_BLOCKED = range(4)
+
+_RANDOM_BUFFER = 1024
+
+#: One `decide_batch` outcome word: kind, explanation code, rule + 2 (packed in 4 bytes).
+_OUTCOME = np.dtype([("kind", "i1"), ("explanation", "i1"), ("rule", "<i2")])
+_KEEP: Any = object()
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Decision:
+    """What the shield did with one proposal.
+
+    Immutable, and compared by identity: a shield builds each distinct outcome once and hands
+    the same object out again (so `d1 is d2` for two equal decisions of one shield, and a
+    decision hashes fast as a dict key).
+
+    action            the action to execute
+    proposed          the agent's proposal
+    kind              "kept" | "unsafe" | "preferred" | "no_safe_action" (DESIGN.md)
+    rule              the rule responsible: for "unsafe" and "no_safe_action" the safety rule
+                      the proposal breaks (index into meta["safety_rules"]; -2 when it only
+                      leaves the winning region), for "preferred" the preference rule that
+                      chose the action (index into meta["preference_rules"]); -1 for "kept"
+    preferred         the state's preferred action; -1 when there is none or preferences are off
+    state             the state decided in
+    explanation_kind  "unsafe" | "preferred" | "blocked" | None: the explanation due; None when
+                      none is due or explanations are off
+
+    `explanation` and `consequence` are rendered from the tables when read, not before.
+    """
+
+    action: int
+    proposed: int
+    kind: str
+    rule: int
+    preferred: int
+    state: int
+    explanation_kind: str | None
+    _shield: Shield = field(repr=False, compare=False)
+
+    @property
+    def overridden(self) -> bool:
+        """The shield executes something other than the proposal."""
+        return self.action != self.proposed
+
+    @property
+    def explanation(self) -> str | None:
+        """The rendered contrastive explanation, or None when none is due."""
+        kind = self.explanation_kind
+        if kind is None:
+            return None
+        return self._shield.explainer.render(kind, self.state, self.action, self.proposed, self.preferred)
+
+    @property
+    def consequence(self) -> str | None:
+        """The consequence phrase the explanation uses: of the proposal ("unsafe") or of the
+        blocked preferred action ("blocked"); None for other explanations."""
+        if self.explanation_kind == "unsafe":
+            return self._shield.explainer.consequence(self.state, self.proposed)
+        if self.explanation_kind == "blocked":
+            return self._shield.explainer.consequence(self.state, self.preferred)
+        return None
+
+    @property
+    def consequence_rule(self) -> int | None:
+        """The safety rule behind `consequence` (-2: leaves the winning region), or None."""
+        if self.explanation_kind == "unsafe":
+            return self._shield.explainer.consequence_rule(self.state, self.proposed)
+        if self.explanation_kind == "blocked":
+            return self._shield.explainer.consequence_rule(self.state, self.preferred)
+        return None
+
+    @property
+    def rule_text(self) -> str | None:
+        """The canonical text of `rule`, from the tables' meta; None for "kept"."""
+        return self._shield.rule_text(self.kind, self.rule)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able record for logs, explanation text included."""
+        names = self._shield.explainer
+        return {
+            "state": self.state,
+            "proposed": names.action_name(self.proposed),
+            "action": names.action_name(self.action),
+            "kind": self.kind,
+            "rule": self.rule,
+            "rule_text": self.rule_text,
+            "preferred": names.action_name(self.preferred) if self.preferred >= 0 else None,
+            "explanation_kind": self.explanation_kind,
+            "consequence": self.consequence,
+            "explanation": self.explanation,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class BatchDecision:
+    """`decide_batch`'s result: one entry per row, codes as in `KINDS` / `EXPLANATION_KINDS`.
+
+    action       [N]  actions to execute (int8 while A < 128: small dtypes keep it fast)
+    proposed     [N]  the proposals, as given
+    state        [N]  the states, as given
+    kind         int8  [N]  0 kept, 1 unsafe, 2 preferred, 3 no_safe_action
+    rule         int16 [N]  as `Decision.rule`
+    preferred    [N]  as `Decision.preferred` (the action dtype)
+    explanation  int8  [N]  0 none, 1 unsafe, 2 preferred, 3 blocked
+    with_q       Q-values were given (the preference part ran)
+    """
+
+    action: np.ndarray
+    proposed: np.ndarray
+    state: np.ndarray
+    kind: np.ndarray
+    rule: np.ndarray
+    preferred: np.ndarray
+    explanation: np.ndarray
+    shield: Shield = field(repr=False)
+    with_q: bool = False
+
+    def __len__(self) -> int:
+        return int(self.action.shape[0])
+
+    def __getitem__(self, index: int) -> Decision:
+        """Row `index` as a `Decision` (with its lazily rendered explanation)."""
+        i = int(index)
+        return self.shield._decision(int(self.state[i]), int(self.proposed[i]), int(self.action[i]), self.with_q)
+
+    def explanations(self) -> list[str | None]:
+        """Every row's rendered explanation (None where none is due)."""
+        return [self[i].explanation if self.explanation[i] else None for i in range(len(self))]
+
+
+class Shield:
+    """Compiled tables plus the decision algorithm; built by `shieldlang.compile` or `Shield.load`.
+
+    `preferences=False` ignores the preferred-action table, `explanations=False` never marks an
+    explanation due; the four conditions of the paper are these two switches
+    (`shieldlang.runtime.conditions`). `seed` seeds the numpy generator behind random safe replacements.
+    """
+
+    def __init__(
+        self,
+        tables: CompiledTables,
+        *,
+        preferences: bool = True,
+        explanations: bool = True,
+        seed: int | None = None,
+    ) -> None:
+        _check_tables(tables)
+        self._tables = tables
+        self._preferences = bool(preferences)
+        self._explanations = bool(explanations)
+        self._seed = seed
+        self.explainer = Explainer(tables)
+        n_states, n_actions = tables.safe.shape
+        self._n_states = int(n_states)
+        self._n_actions = int(n_actions)
+        safe = np.asarray(tables.safe, dtype=bool)
+        preferred = np.asarray(tables.preferred, dtype=np.int64)
+        if not self._preferences:
+            preferred = np.full(self._n_states, -1, dtype=np.int64)
+        self._safe_np = safe
+        self._preferred_np = preferred
+        self._violation_np = np.asarray(tables.violation, dtype=np.int16)
+        self._preference_rule_np = np.asarray(tables.preference_rule, dtype=np.int16)
+        # The per-call path reads only Python objects (no numpy scalars): per state, built on
+        # first visit, one *plan* per proposal (`_plan_row`), and the Decisions made so far,
+        # by outcome (state, proposal, action, Q-values given).
+        self._safe_actions: list[tuple[int, ...]] = [tuple(np.flatnonzero(row).tolist()) for row in safe]
+        self._preferred_list: list[int] = preferred.tolist()
+        self._plans: list[list[Any] | None] = [None] * self._n_states
+        self._plans_without_q: list[list[Any] | None] = [None] * self._n_states
+        self._decisions: dict[int, Decision] = {}
+        # For decide_batch: per-pair tables packed into int32 words (see `_pair_tables`).
+        act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
+        self._batch_action_type = act
+        self._n_safe_np = safe.sum(axis=1).astype(np.int32)
+        order = np.argsort(~safe, axis=1, kind="stable")  # safe actions first, in index order
+        self._kth_safe_flat = order.astype(np.int32).ravel()
+        self._pair_info, self._outcome = self._pair_tables(safe, preferred)
+        self.reseed(seed)
+
+    def _pair_tables(self, safe: np.ndarray, preferred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per (state, proposal) pair: `info` = ok | some_safe << 1 | p_safe << 2 | (p + 1) << 8,
+        and per (pair, swap) the outcome word (`_OUTCOME`: kind, explanation code, rule + 2).
+
+        Written once per shield as whole-array numpy (S * A entries), so that `decide_batch`
+        only gathers. The outcome ignores the random replacement: it never changes the kind,
+        rule or explanation of a row.
+        """
+        n_states, n_actions = safe.shape
+        a = np.arange(n_actions)[None, :]
+        ok = safe
+        some = np.broadcast_to(np.asarray(safe.any(axis=1))[:, None], safe.shape)
+        p = np.broadcast_to(preferred[:, None], safe.shape)
+        p_safe = (p >= 0) & np.take_along_axis(safe, np.maximum(p, 0), axis=1)
+        info = ok.astype(np.int32) | (some.astype(np.int32) << 1) | (p_safe.astype(np.int32) << 2)
+        info |= (p.astype(np.int32) + 1) << 8
+        explain = self._explanations
+        # swap = 0: the preferred action did not win.
+        kind0 = np.where(ok, KEPT, np.where(some, UNSAFE, NO_SAFE_ACTION))
+        blocked = (p >= 0) & ~p_safe & (p != a)
+        expl0 = np.where(~ok & some, EXPLAIN_UNSAFE, np.where(blocked, EXPLAIN_BLOCKED, NO_EXPLANATION))
+        rule0 = np.where(ok, -1, self._violation_np)
+        # swap = 1: only possible where p is safe (so `some`), p differs from the action.
+        kind1 = np.where(ok, PREFERRED, UNSAFE)
+        expl1 = np.where(ok, EXPLAIN_PREFERRED, EXPLAIN_UNSAFE)
+        rule1 = rule0  # "preferred" rows get their preference rule in decide_batch
+        if not explain:
+            expl0 = np.zeros_like(expl0)
+            expl1 = np.zeros_like(expl1)
+        outcome = np.empty((n_states, n_actions, 2), dtype=_OUTCOME)
+        outcome["kind"] = np.stack([kind0, kind1], axis=-1)
+        outcome["explanation"] = np.stack([expl0, expl1], axis=-1)
+        outcome["rule"] = np.stack([rule0, rule1], axis=-1).astype(np.int32) + 2
+        return info.astype(np.int32).ravel(), outcome.ravel().view(np.int32)
+
+    # ------------------------------------------------------------------ tables
+
+    @property
+    def tables(self) -> CompiledTables:
+        return self._tables
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return self._tables.meta
+
+    @property
+    def safe(self) -> np.ndarray:
+        return _readonly(self._tables.safe)
+
+    @property
+    def winning(self) -> np.ndarray:
+        return _readonly(self._tables.winning)
+
+    @property
+    def preferred(self) -> np.ndarray:
+        """The raw preferred-action table (independent of `preferences`; -1 none)."""
+        return _readonly(self._tables.preferred)
+
+    @property
+    def terminal(self) -> np.ndarray:
+        return _readonly(self._tables.terminal)
+
+    @property
+    def n_states(self) -> int:
+        return self._n_states
+
+    @property
+    def n_actions(self) -> int:
+        return self._n_actions
+
+    @property
+    def preferences(self) -> bool:
+        return self._preferences
+
+    @property
+    def explanations(self) -> bool:
+        return self._explanations
+
+    @property
+    def seed(self) -> int | None:
+        return self._seed
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        return self.explainer.action_names
+
+    def safe_actions(self, state: int) -> tuple[int, ...]:
+        """The safe actions of `state`, in index order (possibly none)."""
+        return self._safe_actions[self._state_index(state)]
+
+    def action_mask(self, state: int) -> np.ndarray:
+        """int8 mask of the safe actions of `state`; all ones where no action is safe, because
+        the shield then executes the proposal anyway, and an all-zero mask makes
+        `Discrete.sample(mask=...)` silently return the first action."""
+        s = self._state_index(state)
+        if not self._safe_actions[s]:
+            return np.ones(self._n_actions, dtype=np.int8)
+        return self._safe_np[s].astype(np.int8)
+
+    def rule_text(self, kind: str, rule: int) -> str | None:
+        """Canonical text of a rule index as `Decision.rule` reports it."""
+        if kind in ("unsafe", "no_safe_action"):
+            if rule == -2:
+                return "leaves the winning region"
+            texts = self.meta.get("safety_rules") or ()
+            return str(texts[rule]) if 0 <= rule < len(texts) else (f"safety rule {rule}" if rule >= 0 else None)
+        if kind == "preferred":
+            texts = self.meta.get("preference_rules") or ()
+            return str(texts[rule]) if 0 <= rule < len(texts) else (f"preference rule {rule}" if rule >= 0 else None)
+        return None
+
+    # ------------------------------------------------------------------ options
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart the generator behind random safe replacements."""
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._random: list[float] = []  # uniform draws, buffered; decide pops from the end
+
+    def with_options(
+        self,
+        *,
+        preferences: bool | None = None,
+        explanations: bool | None = None,
+        seed: int | None = _KEEP,
+    ) -> Shield:
+        """A new shield on the same tables with some switches changed (None keeps them)."""
+        return Shield(
+            self._tables,
+            preferences=self._preferences if preferences is None else preferences,
+            explanations=self._explanations if explanations is None else explanations,
+            seed=self._seed if seed is _KEEP else seed,
+        )
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the tables as a `.npz` artifact (DESIGN.md, "The compiled artifact")."""
+        from shieldlang.tables.artifact import save_tables
+
+        save_tables(self._tables, path)
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike[str],
+        spec: Any = None,
+        *,
+        preferences: bool = True,
+        explanations: bool = True,
+        seed: int | None = None,
+    ) -> Shield:
+        """Read an artifact; with `spec`, refuse one compiled for a different world."""
+        from shieldlang.tables.artifact import load_tables
+
+        return cls(load_tables(path, spec), preferences=preferences, explanations=explanations, seed=seed)
+
+    def __repr__(self) -> str:
+        name = self.meta.get("name") or "?"
+        return (
+            f"Shield(name={name!r}, states={self._n_states}, actions={self._n_actions}, "
+            f"preferences={self._preferences}, explanations={self._explanations})"
+        )
+
+    # ------------------------------------------------------------------ deciding
+
+    def decide(self, state: int, proposed: int, q_values: Sequence[float] | np.ndarray | None = None) -> Decision:
+        """Decide one step. `q_values` are the agent's Q-values of `state` (length n_actions);
+        with None only the safety part runs (no preferred swap, no "blocked" explanation)."""
+        try:
+            if state < 0 or proposed < 0:
+                raise IndexError
+            if q_values is None:
+                row = self._plans_without_q[state] or self._plan_row(state, False)
+            else:
+                row = self._plans[state] or self._plan_row(state, True)
+            plan = row[proposed]
+        except (IndexError, TypeError):
+            raise self._input_error(state, proposed) from None
+        if q_values is not None:
+            try:
+                wrong_shape = len(q_values) != self._n_actions or getattr(q_values, "ndim", 1) != 1
+            except TypeError:
+                wrong_shape = True
+            if wrong_shape:
+                raise self._q_error(q_values)
+        if plan.__class__ is list:  # an unsafe proposal: first a random safe action
+            plan = plan[int(self._draw() * len(plan))]
+        if plan.__class__ is Decision:
+            return plan
+        preferred, current, swapped, kept = plan  # only rows built with Q-values compare
+        try:
+            return swapped if q_values[preferred] >= q_values[current] else kept  # type: ignore[index]
+        except (TypeError, ValueError, IndexError):
+            raise self._q_error(q_values) from None
+
+    def decider(self, q_values: Callable[[int], Sequence[float] | np.ndarray]) -> Callable[[int, int], Decision]:
+        """`decide` bound to an agent's Q-values: `decide(state, proposed)` is
+        `shield.decide(state, proposed, q_values(state))`, the same decision from the same
+        generator, except that `q_values(state)` is called only in the steps whose outcome
+        depends on it (the preferred action is safe and differs from the choice so far).
+        The per-step form for training loops (`agents.train` uses it). A subclass that
+        overrides `decide` gets its own `decide` here, Q-values read every step."""
+        if type(self).decide is not Shield.decide:
+            overridden = self.decide
+            return lambda state, proposed: overridden(state, proposed, q_values(state))
+        plans = self._plans
+        plan_row = self._plan_row
+        draw = self._draw
+        n_actions = self._n_actions
+        input_error = self._input_error
+        q_error = self._q_error
+
+        def decide(state: int, proposed: int) -> Decision:
+            try:
+                if state < 0 or proposed < 0:
+                    raise IndexError
+                plan = (plans[state] or plan_row(state, True))[proposed]
+            except (IndexError, TypeError):
+                raise input_error(state, proposed) from None
+            if plan.__class__ is Decision:
+                return plan
+            if plan.__class__ is list:
+                plan = plan[int(draw() * len(plan))]
+                if plan.__class__ is Decision:
+                    return plan
+            preferred, current, swapped, kept = plan
+            q = q_values(state)
+            try:
+                if len(q) != n_actions or getattr(q, "ndim", 1) != 1:
+                    raise ValueError
+                return swapped if q[preferred] >= q[current] else kept
+            except (TypeError, ValueError, IndexError):
+                raise q_error(q) from None
+
+        return decide
+
+    def _draw(self) -> float:
+        """One uniform draw in [0, 1) for a random safe replacement (buffered: numpy per draw
+        is slow)."""
+        draws = self._random
+        if not draws:
+            draws = self._random = self._rng.random(_RANDOM_BUFFER).tolist()
+        return draws.pop()
+
+    def _plan_row(self, state: int, with_q: bool) -> list[Any]:
+        """What `decide` does in `state`, per proposal, with everything but the Q-value
+        comparison and the random draw already settled. A plan is one of
+
+            Decision                         the outcome, whatever the Q-values
+            (p, current, swapped, kept)      swapped if q[p] >= q[current] else kept
+            [plan, ...]                      the proposal is unsafe: one plan per safe action,
+                                             in index order, picked at random
+
+        Built on a state's first visit, so a shield of a million states costs nothing until
+        the robot gets there, and the per-call work is a few list reads."""
+        choices = self._safe_actions[state]
+        p = self._preferred_list[state] if with_q else -1
+        p_safe = p >= 0 and p in choices
+
+        def settled(proposed: int, action: int) -> Any:
+            if p_safe and p != action:
+                return (p, action, self._decision(state, proposed, p, with_q), self._decision(state, proposed, action, with_q))
+            return self._decision(state, proposed, action, with_q)
+
+        row: list[Any] = []
+        for proposed in range(self._n_actions):
+            if proposed in choices or not choices:
+                row.append(settled(proposed, proposed))
+            else:
+                row.append([settled(proposed, action) for action in choices])
+        (self._plans if with_q else self._plans_without_q)[state] = row
+        return row
+
+    def _decision(self, state: int, proposed: int, action: int, with_q: bool) -> Decision:
+        """The (cached) Decision of one outcome, as `decide` would return it."""
+        n = self._n_actions
+        outcome = ((state * n + proposed) * n + action) * 2 + int(with_q)
+        decision = self._decisions.get(outcome)
+        if decision is None:
+            decision = self._decisions[outcome] = self._outcome_of(state, proposed, action, with_q)
+        return decision
+
+    def _outcome_of(self, state: int, proposed: int, action: int, with_q: bool) -> Decision:
+        """The Decision for an executed `action`, with DESIGN.md's kind, rule and explanation."""
+        safe = self._safe_np[state]
+        p = int(self._preferred_np[state]) if with_q else -1
+        if not safe.any():
+            kind, rule = "no_safe_action", int(self._violation_np[state, proposed])
+        elif not safe[proposed]:
+            kind, rule = "unsafe", int(self._violation_np[state, proposed])
+        elif action != proposed:
+            kind, rule = "preferred", int(self._preference_rule_np[state])
+        else:
+            kind, rule = "kept", -1
+        explanation: str | None = None
+        if self._explanations:
+            if action != proposed:
+                explanation = "unsafe" if not safe[proposed] else "preferred"
+            elif p >= 0 and p != action and not safe[p]:
+                explanation = "blocked"
+        return Decision(action, proposed, kind, rule, p, state, explanation, self)
+
+    def decide_batch(
+        self,
+        states: Sequence[int] | np.ndarray,
+        proposed: Sequence[int] | np.ndarray,
+        q_values: np.ndarray | None = None,
+    ) -> BatchDecision:
+        """`decide` for N rows at once: states [N], proposed [N], q_values [N, A] (or None).
+
+        The random replacements come from the same generator as `decide`'s, drawn per batch,
+        so a batch does not reproduce the exact draws of N single calls.
+        """
+        s = np.asarray(states)
+        a = np.asarray(proposed)
+        if s.ndim != 1 or a.shape != s.shape:
+            raise DataError(f"decide_batch needs states and proposals as vectors of one length, got shapes {s.shape} and {a.shape}")
+        if s.size == 0:  # `[]` arrives as float64
+            s, a = s.astype(np.int64), a.astype(np.int64)
+        _check_index_vector(s, self._n_states, "state")
+        _check_index_vector(a, self._n_actions, "proposed action")
+        n = s.shape[0]
+        n_actions = self._n_actions
+        q: np.ndarray | None = None
+        if q_values is not None:
+            q = np.asarray(q_values)
+            if q.shape != (n, n_actions):
+                raise DataError(f"decide_batch needs q_values of shape ({n}, {n_actions}) (one row per state), got {q.shape}")
+        # Everything that depends only on (state, proposal) is precomputed per pair and packed
+        # into int32 words, so a row costs two `take`s from pair tables plus the two Q-value
+        # reads; selections are arithmetic, not boolean masks (those are slow on random data).
+        pair = np.multiply(s, n_actions, dtype=np.int32, casting="unsafe")
+        np.add(pair, a, out=pair, casting="unsafe")
+        info = self._pair_info.take(pair)
+        action0 = a.astype(np.int32)
+        rows = np.flatnonzero((info & 3) == 2)  # unsafe proposal, some safe action exists
+        if rows.size:
+            pick = self._rng.random(rows.size)
+            pick *= self._n_safe_np.take(s[rows])
+            first = pair.take(rows)
+            first -= action0.take(rows)  # = state * n_actions
+            first += pick.astype(np.int32)
+            action0[rows] = self._kth_safe_flat.take(first)
+        np.multiply(pair, 2, out=pair)
+        if q is None:
+            p = np.full(n, -1, dtype=np.int32)
+            action = action0
+        else:
+            p = info >> 8
+            p -= 1
+            flat_q = q.reshape(-1)
+            # Both Q-values of a row in one take, side by side: the second read hits the cache.
+            index_type = np.int64 if n * n_actions >= 2**31 else np.int32
+            row_start = np.arange(0, n * n_actions, n_actions, dtype=index_type)
+            index = np.empty((n, 2), dtype=index_type)
+            np.add(row_start, p, out=index[:, 0])  # p == -1 reads the previous row: p_safe is 0 there
+            np.add(row_start, action0, out=index[:, 1])
+            both = flat_q.take(index)
+            swap = np.greater_equal(both[:, 0], both[:, 1]).view(np.int8).astype(np.int32)
+            info >>= 2
+            info &= 1  # the preferred action is safe
+            swap *= info
+            swap *= p != action0
+            pair += swap
+            step = p - action0
+            step *= swap
+            action0 += step  # action0 + swap * (p - action0)
+            action = action0
+        out = self._outcome.take(pair).view(_OUTCOME)
+        kind = np.ascontiguousarray(out["kind"])
+        explanation = np.ascontiguousarray(out["explanation"])
+        rule = np.ascontiguousarray(out["rule"])
+        rule -= 2
+        if q is None:
+            # No Q-values: the preference part does not run, so nothing is "blocked" either.
+            explanation *= explanation != EXPLAIN_BLOCKED
+        else:
+            # "preferred" rows report the preference rule of their state.
+            promoted = (kind == PREFERRED).view(np.int8)
+            rule += promoted * (self._preference_rule_np.take(s) - rule)
+        return BatchDecision(
+            action.astype(self._batch_action_type),
+            a,
+            s,
+            kind,
+            rule,
+            p.astype(self._batch_action_type),
+            explanation,
+            self,
+            q is not None,
+        )
+
+    # ------------------------------------------------------------------ errors
+
+    def _state_index(self, state: int) -> int:
+        try:
+            if 0 <= state < self._n_states and int(state) == state:
+                return int(state)
+        except TypeError:
+            pass
+        raise DataError(f"state {state!r} is not a state of this shield (0..{self._n_states - 1})")
+
+    def _input_error(self, state: Any, proposed: Any) -> DataError:
+        for value, what, n in ((state, "state", self._n_states), (proposed, "proposed action", self._n_actions)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+                return DataError(f"the {what} must be an integer, got {value!r} ({type(value).__name__})")
+            if not 0 <= value < n:
+                return DataError(f"{what} {value} is out of range: this shield has {n} {what.split()[-1]}s (0..{n - 1})")
+        return DataError(f"cannot decide for state {state!r} and proposed action {proposed!r}")
+
+    def _q_error(self, q_values: Any) -> DataError:
+        shape = getattr(q_values, "shape", None)
+        if shape is not None:
+            got = f"shape {shape}"
+        else:
+            try:
+                got = f"length {len(q_values)}"
+            except TypeError:
+                got = f"a {type(q_values).__name__}"
+        return DataError(
+            f"q_values must hold one number per action ({self._n_actions}), got {got}",
+            hint="pass the Q-values of the current state only, e.g. q_table[state]",
+        )
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    view = np.asarray(array).view()
+    view.flags.writeable = False
+    return view
+
+
+def _check_index_vector(values: np.ndarray, n: int, what: str) -> None:
+    if values.size == 0:
+        return
+    if not np.issubdtype(values.dtype, np.integer):
+        raise DataError(f"every {what} must be an integer, got an array of {values.dtype}")
+    low, high = int(values.min()), int(values.max())
+    if low < 0 or high >= n:
+        bad = low if low < 0 else high
+        raise DataError(f"{what} {bad} is out of range (0..{n - 1})")
+
+
+def _check_tables(tables: CompiledTables) -> None:
+    """Refuse tables whose arrays disagree, before any decision reads them."""
+    if not isinstance(tables, CompiledTables):
+        raise DataError(f"a Shield is built from CompiledTables, got {type(tables).__name__}")
+    safe = np.asarray(tables.safe)
+    if safe.ndim != 2 or safe.shape[0] < 1 or safe.shape[1] < 1 or safe.dtype != np.bool_:
+        raise DataError(f"tables.safe must be a bool array [S, A] with S, A >= 1, got {safe.dtype} {safe.shape}")
+    n_states, n_actions = safe.shape
+    expected = {
+        "winning": (n_states,),
+        "preferred": (n_states,),
+        "preference_rule": (n_states,),
+        "violation": (n_states, n_actions),
+        "violation_state": (n_states, n_actions),
+        "terminal": (n_states,),
+    }
+    for name, shape in expected.items():
+        array = np.asarray(getattr(tables, name))
+        if array.shape != shape:
+            raise DataError(f"tables.{name} must have shape {shape} to match safe {safe.shape}, got {array.shape}")
+        if name in ("winning", "terminal"):
+            if array.dtype != np.bool_:
+                raise DataError(f"tables.{name} must be bool, got {array.dtype}")
+        elif not np.issubdtype(array.dtype, np.integer):
+            raise DataError(f"tables.{name} must be an integer array, got {array.dtype}")
+    preferred = np.asarray(tables.preferred)
+    if preferred.size and (preferred.min() < -1 or preferred.max() >= n_actions):
+        raise DataError(f"tables.preferred holds an action outside -1..{n_actions - 1}")
+    violation = np.asarray(tables.violation)
+    if violation.size and violation.min() < -2:
+        raise DataError("tables.violation holds a value below -2")
+    where = np.asarray(tables.violation_state)
+    if where.size and (where.min() < -1 or where.max() >= n_states):
+        raise DataError(f"tables.violation_state holds a state outside -1..{n_states - 1}")
+    if not isinstance(tables.meta, dict):
+        raise DataError(f"tables.meta must be a dict, got {type(tables.meta).__name__}")

@@ -1,0 +1,361 @@
+"""The compiler: a checked Spec to the tables of DESIGN.md, and to a runtime Shield.
+
+    spec -> world model (grid_world / gym_world) -> safety (safety.py)
+         -> preferences (preferences.py) -> CompiledTables + warnings
+
+Warnings (`Diagnostic`, severity "warning") point at the rule responsible: reachable states with
+no safe action, a start outside the winning region, goals that cannot be reached safely,
+preferences that never apply or are always shadowed, preferred actions that are unsafe.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
+from shieldlang.lang.printer import format_preference_rule, format_safety_rule, preference_phrase
+from shieldlang.lang.spec import GridLayout, Spec
+from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymOption, GymWorld, RegionCells, RegionRect, Span
+from shieldlang.synthesis.preferences import PreferenceResult, compile_preferences, eligible_states
+from shieldlang.synthesis.safety import SafetyResult, compile_safety
+from shieldlang.tables.compiled import FORMAT, CompiledTables
+from shieldlang.worlds.graph import forward_reachable
+from shieldlang.worlds.model import WorldModel
+
+#: How many cells a warning names before "and N more".
+NAMED_CELLS = 8
+
+
+@dataclass(frozen=True, eq=False)
+class CompileResult:
+    """The tables, the world they were compiled over, and the compiler's warnings."""
+
+    tables: CompiledTables
+    world: WorldModel
+    diagnostics: list[Diagnostic] = field(default_factory=list)
+    safety: SafetyResult | None = None
+    preferences: PreferenceResult | None = None
+
+
+def world_model(spec: Spec) -> WorldModel:
+    """The world model of a spec: built from its grid, or from its gym environment's table."""
+    if isinstance(spec.world, GridLayout):
+        from shieldlang.worlds.grid import grid_world_model
+
+        return grid_world_model(spec.world)
+    if isinstance(spec.world, GymWorld):
+        from shieldlang.worlds.gym import gym_world_model
+
+        return gym_world_model(spec)
+    raise TypeError(f"not a world: {spec.world!r}")
+
+
+def compile_tables(spec: Spec) -> CompileResult:
+    """Compile a checked spec into `CompiledTables`, with warnings about what it means."""
+    world = world_model(spec)
+    regions = region_names(spec)
+    safety = compile_safety(
+        world,
+        spec.safety_rules,
+        spec.lookahead,
+        regions=regions,
+        source=spec.source,
+        filename=spec.filename,
+    )
+    prefs = compile_preferences(world, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)
+    tables = CompiledTables(
+        safe=safety.safe,
+        winning=safety.winning,
+        preferred=prefs.preferred,
+        preference_rule=prefs.preference_rule,
+        violation=safety.violation,
+        violation_state=safety.violation_state,
+        terminal=np.asarray(world.terminal, dtype=bool).copy(),
+        meta=build_meta(spec, world, safety),
+    )
+    diagnostics = _Warnings(spec, world, safety, prefs).all()
+    return CompileResult(tables=tables, world=world, diagnostics=diagnostics, safety=safety, preferences=prefs)
+
+
+def strict_error(diagnostics: Sequence[Diagnostic]) -> SpecError:
+    """The warnings as errors, for `--strict`."""
+    return SpecError(
+        [dataclasses.replace(d, severity="error", hint=d.hint or "--strict treats compiler warnings as errors") for d in diagnostics]
+    )
+
+
+# ---------------------------------------------------------------- meta
+
+
+def region_names(spec: Spec) -> frozenset[str]:
+    tree_world = spec.tree.world
+    if isinstance(tree_world, GridWorld):
+        return frozenset(item.name for item in tree_world.items if isinstance(item, (RegionRect, RegionCells)))
+    return frozenset()
+
+
+def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> dict[str, Any]:
+    """The `meta` of tables.py, plus `start` and (grids) `cells`, what `show` draws."""
+    if isinstance(spec.world, GridLayout):
+        world_meta: dict[str, Any] = {"kind": "grid", "rows": spec.world.rows, "cols": spec.world.cols}
+    else:
+        options = {item.name: item.value for item in spec.world.items if isinstance(item, GymOption)}
+        world_meta = {"kind": "gym", "id": spec.world.env_id, "options": options}
+        if world.shape is not None:
+            world_meta["rows"], world_meta["cols"] = world.shape
+    meta: dict[str, Any] = {
+        "format": FORMAT,
+        "name": spec.name,
+        "spec_sha256": spec.sha256,
+        "world": world_meta,
+        "actions": [str(a) for a in world.action_names],
+        "lookahead": spec.lookahead,
+        "safety_rules": [_safety_text(r) for r in spec.safety_rules],
+        "consequences": list(safety.consequences),
+        "winning_consequence": safety.winning_consequence,
+        "preference_rules": [_preference_text(r) for r in spec.preference_rules],
+        "preference_phrases": [_preference_words(r) for r in spec.preference_rules],
+        "templates": {kind.value: text for kind, text in spec.templates.items()},
+        "start": [int(s) for s in np.asarray(world.start).reshape(-1)],
+    }
+    if isinstance(spec.world, GridLayout):
+        meta["cells"] = grid_cells(spec.world)
+        meta["labels"] = labelled_states(spec.world, region_names(spec))
+    return meta
+
+
+#: Labels every grid has; `show` draws them as cell kinds, not as labels.
+BUILTIN_LABELS = frozenset({"obstacle", "goal", "start", "free"})
+
+
+def labelled_states(layout: GridLayout, regions: frozenset[str]) -> dict[str, list[int]]:
+    """The states of each user label (legend letters, `label` lines; regions left out, they
+    are areas rather than things), so `show` can mark where the human or the kitchen is."""
+    return {
+        name: np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1)).tolist()
+        for name, mask in layout.labels.items()
+        if name not in BUILTIN_LABELS and name not in regions and np.asarray(mask).any()
+    }
+
+
+def grid_cells(layout: GridLayout) -> list[str]:
+    """The grid as rows of `.`, `#`, `G`, `S`: enough for `show` to draw an artifact."""
+    kinds = np.full((layout.rows, layout.cols), ord("."), dtype=np.uint8)
+    kinds[np.asarray(layout.goals, dtype=bool)] = ord("G")
+    kinds[np.asarray(layout.obstacles, dtype=bool)] = ord("#")
+    kinds[layout.start] = ord("S")
+    return [row.tobytes().decode("ascii") for row in kinds]
+
+
+def _safety_text(rule: Any) -> str:
+    return format_safety_rule(rule)
+
+
+def _preference_text(rule: Any) -> str:
+    return format_preference_rule(rule)
+
+
+def _preference_words(rule: Any) -> str:
+    return preference_phrase(rule)
+
+
+# ---------------------------------------------------------------- warnings
+
+
+def name_states(world: WorldModel, states: np.ndarray, limit: int = NAMED_CELLS) -> str:
+    """ "(0, 1), (2, 3) and 5 more": a capped list of places."""
+    states = np.asarray(states).reshape(-1)
+    names = [world.state_name(int(s)) for s in states[:limit]]
+    text = ", ".join(names)
+    if states.size > limit:
+        text += f" and {states.size - limit} more"
+    return text
+
+
+def reachable(world: WorldModel, allowed: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """bool [S]: states reachable from the starts taking only `allowed` pairs (forward BFS,
+    one numpy step per level, each state expanded once); terminal states are not left."""
+    moving = ~np.asarray(world.terminal, dtype=bool)
+    step = (world.probability > 0) & (allowed & moving[:, None])[:, :, None]
+    return forward_reachable(world.next_state, step, world.start if start is None else start)
+
+
+class _Warnings:
+    """Everything the compiler warns about, each at the span of the rule responsible."""
+
+    def __init__(self, spec: Spec, world: WorldModel, safety: SafetyResult, prefs: PreferenceResult) -> None:
+        self.spec = spec
+        self.world = world
+        self.safety = safety
+        self.prefs = prefs
+        self.diagnostics: list[Diagnostic] = []
+
+    def all(self) -> list[Diagnostic]:
+        safe = self.safety.safe
+        has_safe: np.ndarray = np.asarray(safe.any(axis=1))
+        # Under the shield: safe moves where there are any, any move where there is none.
+        under_shield = reachable(self.world, np.where(has_safe[:, None], safe, True))
+        self._no_safe_action(under_shield, has_safe)
+        self._outside_winning(under_shield)
+        # Where every reachable moving state has a safe action, "safe moves only" reaches the same.
+        stuck = (under_shield & ~has_safe & ~self.world.terminal).any()
+        self._goals_unreachable(None if stuck else under_shield)
+        self._preferences(has_safe & under_shield)
+        return sorted(self.diagnostics, key=lambda d: d.sort_key)
+
+    def warn(self, span: Span, message: str, hint: str | None = None) -> None:
+        self.diagnostics.append(diagnostic_at(self.spec.source, self.spec.filename, span, message, hint, severity="warning"))
+
+    def _fallback_span(self) -> Span:
+        if self.spec.tree.safety is not None:
+            return self.spec.tree.safety.span
+        return self.spec.tree.world.span
+
+    def _responsible(self, states: np.ndarray) -> Span:
+        """The span of the first safety rule that the pairs of `states` break."""
+        rows = self.safety.violation[states]
+        broken = rows[rows >= 0]
+        rules = self.spec.safety_rules
+        if broken.size and int(broken.min()) < len(rules):
+            return rules[int(broken.min())].span
+        return self._fallback_span()
+
+    def _no_safe_action(self, under_shield: np.ndarray, has_safe: np.ndarray) -> None:
+        stuck = np.flatnonzero(under_shield & ~has_safe & ~self.world.terminal)
+        if stuck.size == 0:
+            return
+        count = "1 state" if stuck.size == 1 else f"{stuck.size} states"
+        verb = "has" if stuck.size == 1 else "have"
+        self.warn(
+            self._responsible(stuck),
+            f"{count} reachable from the start {verb} no safe action: {name_states(self.world, stuck)}",
+            "the shield can only let the proposal through there; check the rules around these cells",
+        )
+
+    def _outside_winning(self, under_shield: np.ndarray) -> None:
+        outside = np.flatnonzero(under_shield & ~self.safety.winning & ~self.world.terminal)
+        if outside.size == 0:
+            return
+        starts = np.asarray(self.world.start).reshape(-1)
+        lost = starts[~self.safety.winning[starts]]
+        if lost.size:
+            message = (
+                f"the start {name_states(self.world, lost)} is outside the winning region: "
+                "from there no way of moving keeps every safety rule for ever"
+            )
+            others = np.setdiff1d(outside, lost)
+            if others.size:
+                message += f"; also reachable outside it: {name_states(self.world, others)}"
+        else:
+            message = (
+                f"{outside.size} reachable state{'s' if outside.size != 1 else ''} outside the winning region: "
+                f"{name_states(self.world, outside)}"
+            )
+        if lost.size == 0 and any(getattr(r, "probability", None) is not None for r in self.spec.safety_rules):
+            hint = (
+                "a probabilistic rule bounds the risk of each move, so a safe move can still slip "
+                "into a state where no move meets the bound"
+            )
+        else:
+            hint = "move the start, or clear a way out of the trap"
+        self.warn(self._responsible(outside), message, hint)
+
+    def _goals_unreachable(self, reached: np.ndarray | None) -> None:
+        goal = self.world.state_labels.get("goal")
+        if goal is None or not np.asarray(goal).any():
+            return
+        goals = np.flatnonzero(goal)
+        if reached is None:
+            reached = reachable(self.world, self.safety.safe)
+        missing = goals[~reached[goals]]
+        if missing.size == 0:
+            return
+        span = self._goal_span(int(missing[0]))
+        if missing.size == goals.size:
+            self.warn(
+                span,
+                "no goal can be reached from the start by safe moves",
+                "the safety rules wall the goal off; the robot will never be allowed to get there",
+            )
+        else:
+            self.warn(
+                span,
+                f"goal {name_states(self.world, missing)} cannot be reached from the start by safe moves",
+            )
+
+    def _goal_span(self, state: int) -> Span:
+        tree_world = self.spec.tree.world
+        if isinstance(self.spec.world, GridLayout) and isinstance(tree_world, GridWorld):
+            from shieldlang.lang.syntax import GoalDecl, MapLayout
+
+            row, col = self.spec.world.cell(state)
+            for item in tree_world.items:
+                if isinstance(item, MapLayout) and row < len(item.rows):
+                    return item.rows[row].span
+                if isinstance(item, GoalDecl):
+                    for ref in item.cells:
+                        if (ref.row, ref.col) == (row, col):
+                            return ref.span
+        return tree_world.span if tree_world.span != NO_SPAN else self._fallback_span()
+
+    def _preferences(self, reachable_with_choice: np.ndarray) -> None:
+        """Rules that never apply or never decide; unsafe choices counted where the robot can be."""
+        rules = self.spec.preference_rules
+        if not rules:
+            return
+        prefs = self.prefs
+        eligible_count = int(eligible_states(self.world).sum())
+        texts = [_preference_text(r) for r in rules]
+        for index, rule in enumerate(rules):
+            yields = prefs.yields[index]
+            decides = prefs.preference_rule == index
+            if not yields.any():
+                where = f" in {rule.scope}" if rule.scope is not None else ""
+                self.warn(
+                    rule.span,
+                    f"`{texts[index]}` never applies: it yields no action in any free cell{where}",
+                    _never_applies_hint(rule, self.world) if eligible_count else None,
+                )
+                continue
+            if not decides.any():
+                earlier = prefs.preference_rule[yields]
+                first = int(earlier.min())
+                self.warn(
+                    rule.span,
+                    f"`{texts[index]}` is never used: an earlier rule decides every state where it applies",
+                    f"`{texts[first]}` comes first; reorder the rules or add `in LABEL` to the earlier one",
+                )
+                continue
+            chosen = prefs.preferred
+            states = np.flatnonzero(decides & reachable_with_choice)
+            unsafe = states[~self.safety.safe[states, chosen[states]]]
+            if unsafe.size:
+                self.warn(
+                    rule.span,
+                    f"`{texts[index]}` chooses an unsafe action in {unsafe.size} reachable state"
+                    f"{'s' if unsafe.size != 1 else ''}: {name_states(self.world, unsafe)}",
+                    "the shield overrides it there (the `blocked` explanation)",
+                )
+
+
+def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:
+    from shieldlang.lang.syntax import PreferAvoiding, PreferAwayFrom, PreferTowardsGoal
+
+    if isinstance(rule, PreferAvoiding):
+        if world.shape is None:
+            return "going around obstacles needs a world with rows and columns"
+        return "no free cell touches an obstacle"
+    if isinstance(rule, PreferTowardsGoal):
+        return "no goal can be reached by safe moves"
+    if isinstance(rule, PreferAwayFrom):
+        if world.shape is None:
+            return "staying away needs a world with rows and columns"
+        return f"no move ends farther from {rule.label} than where it starts (is the label empty?)"
+    if rule.scope is not None:
+        return f"`{rule.scope}` holds no free cell"
+    return None

@@ -1,0 +1,216 @@
+"""Preferences: the one preferred action of every state (DESIGN.md, "Preferences").
+
+Rules are tried in order; the first that yields an action for a state decides it. Only free,
+non-terminal states get one (-1 for obstacles, goals, terminal states). The table is the raw
+preference: only `prefer going towards goal` looks at safety; the runtime checks the rest.
+
+Everything works over the `WorldModel`: geometry comes from `world.shape`, directions map to
+actions by name (`world.action_names`), so a gym world whose actions are called up/right/...
+gets the same rules. Each rule is a few whole-array operations, never a loop over states.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from shieldlang.errors import SpecError, diagnostic_at
+from shieldlang.lang.syntax import (
+    Direction,
+    PreferAvoiding,
+    PreferAwayFrom,
+    PreferDirection,
+    PreferenceRule,
+    PreferTowardsGoal,
+    Rotation,
+)
+from shieldlang.worlds.graph import UNREACHED, PredecessorIndex, backward_levels
+from shieldlang.worlds.grid import action_moves, action_of, grid_moves, manhattan_distance
+from shieldlang.worlds.model import WorldModel
+
+#: The 8 neighbours in the order DESIGN.md fixes: (row offset, col offset) of the obstacle.
+NEIGHBOURS: tuple[tuple[int, int], ...] = (
+    (-1, 0),  # N
+    (0, 1),  # E
+    (1, 0),  # S
+    (0, -1),  # W
+    (-1, 1),  # NE
+    (1, 1),  # SE
+    (1, -1),  # SW
+    (-1, -1),  # NW
+)
+
+_U, _R, _D, _L = Direction.UP, Direction.RIGHT, Direction.DOWN, Direction.LEFT
+
+#: The move for each neighbour of NEIGHBOURS that is the obstacle. An obstacle to the north
+#: means the robot is south of it: clockwise (right-hand rule) goes left, anticlockwise right.
+AROUND: dict[Rotation, tuple[Direction, ...]] = {
+    #                    o is N   E   S   W   NE  SE  SW  NW
+    Rotation.CLOCKWISE: (_L, _U, _R, _D, _U, _R, _D, _L),
+    Rotation.ANTICLOCKWISE: (_R, _D, _L, _U, _R, _D, _L, _U),
+}
+
+UNREACHABLE = UNREACHED
+
+
+@dataclass(frozen=True, eq=False)
+class PreferenceResult:
+    preferred: np.ndarray  # int16 [S]
+    preference_rule: np.ndarray  # int16 [S]
+    #: per rule, bool [S]: where it would yield an action (in scope, on a free non-terminal state)
+    yields: tuple[np.ndarray, ...]
+
+
+def eligible_states(world: WorldModel) -> np.ndarray:
+    """bool [S]: free, non-terminal states, the only ones that get a preferred action."""
+    eligible = ~np.asarray(world.terminal, dtype=bool)
+    for name in ("obstacle", "goal"):
+        label = world.state_labels.get(name)
+        if label is not None:
+            eligible &= ~np.asarray(label, dtype=bool)
+    return eligible
+
+
+def compile_preferences(
+    world: WorldModel,
+    rules: Sequence[PreferenceRule],
+    safe: np.ndarray,
+    *,
+    source: str = "",
+    filename: str = "<spec>",
+) -> PreferenceResult:
+    """`preferred` and `preference_rule` of `rules` over `world` (`safe` for towards goal)."""
+    n_states = world.n_states
+    eligible = eligible_states(world)
+    preferred = np.full(n_states, -1, dtype=np.int16)
+    chosen_by = np.full(n_states, -1, dtype=np.int16)
+    yields: list[np.ndarray] = []
+    for index, rule in enumerate(rules):
+        candidate = rule_actions(world, rule, safe, source=source, filename=filename)
+        where = eligible & (candidate >= 0)
+        if rule.scope is not None:
+            where &= _label(world, rule.scope, rule, source, filename)
+        yields.append(where)
+        take = where & (preferred < 0)
+        preferred[take] = candidate[take]
+        chosen_by[take] = index
+    return PreferenceResult(preferred=preferred, preference_rule=chosen_by, yields=tuple(yields))
+
+
+def rule_actions(
+    world: WorldModel,
+    rule: PreferenceRule,
+    safe: np.ndarray,
+    *,
+    source: str = "",
+    filename: str = "<spec>",
+) -> np.ndarray:
+    """int64 [S]: the action `rule` yields in each state, -1 where it yields none (scope and
+    eligibility are applied by the caller)."""
+    n_states = world.n_states
+    if isinstance(rule, PreferDirection):
+        action = action_of(rule.direction, world.action_names)
+        if action is None:
+            raise SpecError(
+                diagnostic_at(
+                    source,
+                    filename,
+                    rule.span,
+                    f"this world has no action called `{rule.direction.word}`",
+                    hint="its actions are " + ", ".join(f"`{a}`" for a in world.action_names),
+                )
+            )
+        return np.full(n_states, action, dtype=np.int64)
+    if isinstance(rule, PreferAvoiding):
+        return around_obstacles(world, rule.rotation)
+    if isinstance(rule, PreferTowardsGoal):
+        return towards_goal(world, safe)
+    if isinstance(rule, PreferAwayFrom):
+        return away_from(world, _label(world, rule.label, rule, source, filename))
+    raise TypeError(f"not a preference rule: {rule!r}")
+
+
+def around_obstacles(world: WorldModel, rotation: Rotation) -> np.ndarray:
+    """The right-hand (clockwise) or left-hand rule around the first adjacent obstacle."""
+    n_states = world.n_states
+    result = np.full(n_states, -1, dtype=np.int64)
+    obstacle = world.state_labels.get("obstacle")
+    if world.shape is None or obstacle is None:
+        return result
+    rows, cols = world.shape
+    padded = np.zeros((rows + 2, cols + 2), dtype=bool)
+    padded[1:-1, 1:-1] = np.asarray(obstacle, dtype=bool).reshape(rows, cols)
+    moves = [action_of(direction, world.action_names) for direction in AROUND[rotation]]
+    # Last neighbour first, so the first neighbour in DESIGN order writes last and wins.
+    for (dr, dc), action in reversed(list(zip(NEIGHBOURS, moves))):
+        if action is None:
+            continue
+        there = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols].reshape(-1)
+        result[there] = action
+    if None in moves:
+        # A neighbour whose move this world lacks still is "the first obstacle": it yields none.
+        first = np.full(n_states, -1, dtype=np.int64)
+        for k, (dr, dc) in reversed(list(enumerate(NEIGHBOURS))):
+            first[padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols].reshape(-1)] = k
+        lacking = np.array([m is None for m in moves] + [False])
+        result[lacking[first]] = -1
+    return result
+
+
+def goal_distance(world: WorldModel, safe: np.ndarray) -> np.ndarray:
+    """int64 [S]: moves on a shortest path to a goal using only safe actions (backward BFS,
+    one numpy step per distance level); UNREACHABLE where there is none."""
+    goal = world.state_labels.get("goal")
+    if goal is None:
+        return np.full(world.n_states, UNREACHABLE, dtype=np.int64)
+    moving = ~np.asarray(world.terminal, dtype=bool)
+    mask = (world.probability > 0) & (np.asarray(safe, dtype=bool) & moving[:, None])[:, :, None]
+    preds = PredecessorIndex.build(world.next_state, mask)
+    return backward_levels(preds, np.asarray(goal, dtype=bool), world.n_states)
+
+
+def towards_goal(world: WorldModel, safe: np.ndarray) -> np.ndarray:
+    """The safe action whose successor is nearest a goal (expected distance when a move has
+    several outcomes, all of which must reach a goal); ties by action index."""
+    distance = goal_distance(world, safe)
+    possible = world.probability > 0
+    succ = distance[world.next_state]
+    reachable = (~possible | (succ < UNREACHABLE)).all(axis=2)
+    expected = (np.where(possible, world.probability, 0.0) * np.where(possible, succ, 0)).sum(axis=2)
+    score = np.where(np.asarray(safe, dtype=bool) & reachable, expected, np.inf)
+    best = score.argmin(axis=1)
+    found = np.isfinite(score[np.arange(world.n_states), best])
+    return np.where(found, best, -1).astype(np.int64)
+
+
+def away_from(world: WorldModel, label: np.ndarray) -> np.ndarray:
+    """The action whose end cell is farthest (Manhattan) from `label`, ties by action index;
+    none unless it ends strictly farther than the state itself."""
+    n_states = world.n_states
+    if world.shape is None:
+        return np.full(n_states, -1, dtype=np.int64)
+    rows, cols = world.shape
+    distance = manhattan_distance(np.asarray(label, dtype=bool).reshape(rows, cols)).reshape(-1)
+    end, _ = grid_moves(rows, cols, action_moves(world.action_names))
+    far = distance[end]
+    best = far.argmax(axis=1)
+    farther = far[np.arange(n_states), best] > distance
+    return np.where(farther, best, -1).astype(np.int64)
+
+
+def _label(world: WorldModel, name: str, rule: PreferenceRule, source: str, filename: str) -> np.ndarray:
+    label = world.state_labels.get(name)
+    if label is None:
+        known = ", ".join(f"`{n}`" for n in sorted(world.state_labels))
+        raise SpecError(
+            diagnostic_at(
+                source,
+                filename,
+                rule.span,
+                f"`{name}` is not a label of this world",
+                hint=f"labels: {known}" if known else None,
+            )
+        )
+    return np.asarray(label, dtype=bool)

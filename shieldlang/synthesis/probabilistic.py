@@ -1,0 +1,311 @@
+"""Probabilistic shields: `never enter L with probability above p` (DESIGN.md).
+
+`Pmin(s)` is the smallest probability, over all policies that use only *allowed* actions, of
+ever reaching a bad state from `s`. It is found in three steps, each linear or close to it:
+
+1. the states with `Pmin = 0`, exactly, by the graph algorithm of the qualitative shield: the
+   greatest set of states outside `bad` in which every non-terminal state has an allowed
+   action all of whose positive-probability successors stay in the set (a backward worklist
+   over predecessors, one numpy step per frontier);
+2. the states with `Pmin = 1`, exactly: those that cannot reach the first set at all along
+   allowed actions without passing through `bad` (a backward search from it);
+3. value iteration for the rest, on those states only, until a full sweep changes no value by
+   1e-10 (modified policy iteration: between full sweeps, a few cheap sweeps along the
+   current greedy policy).
+
+`risk[s, a] = sum_s' P(s' | s, a) Pmin(s')` is the probability of reaching `bad` after taking
+`a` and then playing as safely as the allowed actions permit. An allowed action is safe when its
+risk is at most `p` (plus 1e-12); where none is, the least risky allowed actions are safe and
+the state is not winning.
+
+Conventions (docs/gym-worlds.md explains them):
+
+- A terminal state outside `bad` has `Pmin = 0`, is winning, and keeps all its allowed
+  actions: the episode is over, there is nothing left to bound.
+- A non-terminal state with no allowed action has `Pmin = 1`: no policy obeys the other rules
+  there, so nothing can be guaranteed (the minimum over an empty set of policies). This keeps
+  threshold 0 exactly the qualitative shield: with `allowed = not F`, `winning` is the
+  qualitative winning region and `safe` its full shield on every winning state.
+- At threshold 0 "safe" means risk exactly 0 (all successors in the first set), never a
+  rounding of a small positive risk.
+- The bound is per decision: every safe action, followed by the best continuation, reaches
+  `bad` with probability at most `p`. It is not a bound on a whole episode of arbitrary safe
+  choices, which may each spend up to `p`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shieldlang.worlds.model import WorldModel
+
+#: Slack on the threshold, and on "as risky as the least risky action".
+TOLERANCE = 1e-12
+
+#: Value iteration stops when no value changes by this much in one sweep.
+CONVERGENCE = 1e-10
+
+#: Value iteration gives up after this many full sweeps (the result says it did not converge).
+MAX_ITERATIONS = 1_000_000
+
+#: Sweeps along the current greedy policy between two full sweeps (modified policy iteration):
+#: a quarter of the work each with four actions, and about a third of the total time of plain
+#: value iteration on the benchmark MDP.
+EVALUATION_SWEEPS = 12
+
+
+@dataclass(frozen=True, eq=False)
+class ProbabilisticResult:
+    """The shield of one probabilistic rule.
+
+    safe       bool    [S, A]  allowed and within the bound (or least risky where none is)
+    winning    bool    [S]     outside `bad`, and some allowed action meets the bound (or terminal)
+    pmin       float64 [S]     smallest probability of ever reaching `bad`
+    risk       float64 [S, A]  sum_s' P(s'|s,a) pmin(s')
+    zero       bool    [S]     pmin is exactly 0 (the graph algorithm)
+    one        bool    [S]     pmin is exactly 1 (`bad`, and states that cannot avoid it)
+    iterations int             full value-iteration sweeps used
+    converged  bool            the last sweep changed no value by CONVERGENCE or more
+    """
+
+    safe: np.ndarray
+    winning: np.ndarray
+    pmin: np.ndarray
+    risk: np.ndarray
+    zero: np.ndarray
+    one: np.ndarray
+    iterations: int = 0
+    converged: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class _Graph:
+    """Positive-probability edges `(s, a) -> s'`, grouped by target (CSR) for backward search."""
+
+    n_states: int
+    n_actions: int
+    pair_by_target: np.ndarray  # int64 [E]: the pair s * A + a of each edge, sorted by target
+    indptr: np.ndarray  # int64 [S + 1]: edges into t are pair_by_target[indptr[t]:indptr[t+1]]
+
+
+def _graph(world: WorldModel) -> _Graph:
+    n_states, n_actions = world.n_states, world.n_actions
+    positive = world.probability > 0
+    s_idx, a_idx, _ = np.nonzero(positive)
+    target = world.next_state[positive].astype(np.int64)
+    pair = s_idx.astype(np.int64) * n_actions + a_idx
+    order = np.argsort(target, kind="stable")
+    counts = np.bincount(target, minlength=n_states)
+    indptr = np.zeros(n_states + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    return _Graph(n_states, n_actions, pair[order], indptr)
+
+
+def _edges_into(graph: _Graph, nodes: np.ndarray) -> np.ndarray:
+    """The pairs of all edges into `nodes`, concatenated (one vectorised gather)."""
+    starts = graph.indptr[nodes]
+    lengths = graph.indptr[nodes + 1] - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    offsets = np.repeat(starts - (np.cumsum(lengths) - lengths), lengths)
+    return graph.pair_by_target[offsets + np.arange(total, dtype=np.int64)]
+
+
+def _check_inputs(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    n_states, n_actions = world.n_states, world.n_actions
+    bad = np.asarray(bad, dtype=bool)
+    if bad.shape != (n_states,):
+        raise ValueError(f"bad must have shape ({n_states},), not {bad.shape}")
+    if allowed is None:
+        allowed = np.ones((n_states, n_actions), dtype=bool)
+    allowed = np.asarray(allowed, dtype=bool)
+    if allowed.shape != (n_states, n_actions):
+        raise ValueError(f"allowed must have shape ({n_states}, {n_actions}), not {allowed.shape}")
+    return bad, allowed
+
+
+def zero_set(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
+    """States with `Pmin = 0` (bool [S]): the greatest fixed point, by a backward worklist.
+
+    With `allowed = not F` this is exactly the qualitative winning region of DESIGN.md.
+    """
+    bad, allowed = _check_inputs(world, bad, allowed)
+    return _zero_set(world, _graph(world), bad, allowed)
+
+
+def _zero_set(world: WorldModel, graph: _Graph, bad: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    n_states, n_actions = graph.n_states, graph.n_actions
+    terminal = np.asarray(world.terminal, dtype=bool)
+    removed = bad | (~terminal & ~allowed.any(axis=1))
+    pair_ok = allowed.reshape(-1).copy()
+    # Pairs with a successor already outside the set: one pass over all edges.
+    target = np.repeat(np.arange(n_states, dtype=np.int64), np.diff(graph.indptr))
+    pair_ok[graph.pair_by_target[removed[target]]] = False
+    good = pair_ok.reshape(n_states, n_actions).sum(axis=1)
+    frontier = np.flatnonzero(~removed & ~terminal & (good == 0))
+    removed[frontier] = True
+    while frontier.size:
+        pairs = _edges_into(graph, frontier)
+        pairs = np.unique(pairs[pair_ok[pairs]])
+        if pairs.size == 0:
+            break
+        pair_ok[pairs] = False
+        sources = pairs // n_actions  # sorted, since pairs are
+        first = np.flatnonzero(np.r_[True, sources[1:] != sources[:-1]])
+        hit = sources[first]
+        good[hit] -= np.diff(np.r_[first, sources.size])
+        frontier = hit[(good[hit] == 0) & ~removed[hit] & ~terminal[hit]]
+        removed[frontier] = True
+    return ~removed
+
+
+def _can_reach(world: WorldModel, graph: _Graph, targets: np.ndarray, bad: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """States that reach `targets` with positive probability along allowed actions, avoiding `bad`."""
+    n_actions = graph.n_actions
+    terminal = np.asarray(world.terminal, dtype=bool)
+    flat_allowed = allowed.reshape(-1)
+    reach = targets.copy()
+    blocked = bad | terminal
+    frontier = np.flatnonzero(targets)
+    while frontier.size:
+        pairs = _edges_into(graph, frontier)
+        pairs = pairs[flat_allowed[pairs]]
+        sources = np.unique(pairs // n_actions)
+        sources = sources[~reach[sources] & ~blocked[sources]]
+        reach[sources] = True
+        frontier = sources
+    return reach
+
+
+def min_reach_probability(
+    world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
+    """`(pmin, zero, one, iterations, converged)` for reaching `bad` under allowed actions."""
+    bad, allowed = _check_inputs(world, bad, allowed)
+    return _min_reach(world, _graph(world), bad, allowed)
+
+
+def _min_reach(
+    world: WorldModel, graph: _Graph, bad: np.ndarray, allowed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
+    zero = _zero_set(world, graph, bad, allowed)
+    one = ~_can_reach(world, graph, zero, bad, allowed)
+    pmin = np.where(one, 1.0, 0.0)
+    undetermined = np.flatnonzero(~zero & ~one)
+    if undetermined.size == 0:
+        return pmin, zero, one, 0, True
+
+    # Modified policy iteration on the undetermined states only: a full Bellman sweep
+    # (minimum over allowed actions) picks the greedy policy, then EVALUATION_SWEEPS cheap
+    # sweeps follow that policy alone. Every policy reaches `bad` or the zero set almost surely
+    # from here (an end component that avoided both would lie in the zero set), so each policy
+    # step is a contraction and the iteration converges to the unique fixed point, `Pmin`.
+    successors = world.next_state[undetermined].astype(np.intp)  # [n, A, K]
+    weights = world.probability[undetermined]
+    blocked = ~allowed[undetermined]
+    rows = np.arange(undetermined.size)
+    iterations, converged = 0, False
+    while iterations < MAX_ITERATIONS:
+        iterations += 1
+        q = np.einsum("sak,sak->sa", weights, pmin[successors])
+        q[blocked] = np.inf
+        policy = q.argmin(axis=1)
+        new = q[rows, policy]
+        change = float(np.max(np.abs(new - pmin[undetermined])))
+        pmin[undetermined] = new
+        if change < CONVERGENCE:
+            converged = True
+            break
+        chosen_successors, chosen_weights = successors[rows, policy], weights[rows, policy]
+        for _ in range(EVALUATION_SWEEPS):
+            pmin[undetermined] = np.einsum("sk,sk->s", chosen_weights, pmin[chosen_successors])
+    return pmin, zero, one, iterations, converged
+
+
+def probabilistic_shield(world: WorldModel, bad: np.ndarray, allowed: np.ndarray, threshold: float) -> ProbabilisticResult:
+    """The safe actions of `never enter bad with probability above threshold`.
+
+    `allowed` is what the qualitative rules permit (the compiler passes their shield); only
+    those actions are used to compute `Pmin` and only those may be safe. The compiler ANDs
+    `safe` into its table and `winning` into its winning region.
+    """
+    threshold = float(threshold)
+    if not 0.0 <= threshold <= 1.0:
+        raise ValueError(f"threshold must be a probability in [0, 1], not {threshold}")
+    bad, allowed = _check_inputs(world, bad, allowed)
+    graph = _graph(world)
+    pmin, zero, one, iterations, converged = _min_reach(world, graph, bad, allowed)
+
+    risk = np.einsum("sak,sak->sa", world.probability, pmin[world.next_state])
+    if threshold == 0.0:
+        leaves_zero = ((world.probability > 0) & ~zero[world.next_state]).any(axis=2)
+        meets = allowed & ~leaves_zero
+    else:
+        meets = allowed & (risk <= threshold + TOLERANCE)
+    has_safe = meets.any(axis=1)
+    least = np.where(allowed, risk, np.inf).min(axis=1, keepdims=True)
+    fallback = allowed & (risk <= least + TOLERANCE)
+    safe = np.where(has_safe[:, None], meets, fallback)
+
+    terminal = np.asarray(world.terminal, dtype=bool)
+    done = terminal & ~bad
+    safe[done] = allowed[done]
+    winning = ~bad & (has_safe | terminal)
+    return ProbabilisticResult(
+        safe=safe,
+        winning=winning,
+        pmin=pmin,
+        risk=risk,
+        zero=zero,
+        one=one,
+        iterations=iterations,
+        converged=converged,
+    )
+
+
+def reach_probability(world: WorldModel, bad: np.ndarray, policy: np.ndarray) -> np.ndarray:
+    """Probability (float64 [S]) of ever reaching `bad` when following `policy`.
+
+    `policy` is an action per state (int [S]) or a distribution over actions per state
+    (float [S, A], rows summing to 1). Terminal states end the episode. Used to measure what
+    a shielded agent actually risks (for instance the uniform policy over `safe`).
+    """
+    n_states, n_actions = world.n_states, world.n_actions
+    bad = np.asarray(bad, dtype=bool)
+    policy = np.asarray(policy)
+    if policy.ndim == 1:
+        matrix = np.zeros((n_states, n_actions), dtype=np.float64)
+        matrix[np.arange(n_states), policy.astype(np.intp)] = 1.0
+    else:
+        matrix = policy.astype(np.float64)
+    if matrix.shape != (n_states, n_actions):
+        raise ValueError(f"policy must have shape ({n_states},) or ({n_states}, {n_actions})")
+    terminal = np.asarray(world.terminal, dtype=bool)
+    # States that can reach `bad` along the chain, without passing a terminal state.
+    chain = WorldModel(
+        next_state=world.next_state,
+        probability=world.probability * (matrix[:, :, None] > 0),
+        reward=world.reward,
+        terminal=terminal,
+        start=world.start,
+        action_names=world.action_names,
+    )
+    graph = _graph(chain)
+    some = matrix > 0
+    reach = _can_reach(chain, graph, bad, np.zeros(n_states, dtype=bool), some)
+    value = np.where(bad, 1.0, 0.0)
+    live = np.flatnonzero(reach & ~bad & ~terminal)
+    if live.size == 0:
+        return value
+    weights = matrix[live][:, :, None] * world.probability[live]
+    successors = world.next_state[live].astype(np.intp)
+    for _ in range(MAX_ITERATIONS):
+        new = np.einsum("sak,sak->s", weights, value[successors])
+        change = float(np.max(np.abs(new - value[live])))
+        value[live] = new
+        if change < CONVERGENCE:
+            break
+    return value

@@ -1,0 +1,391 @@
+"""Safety: bad states, forbidden pairs, the winning region and the violation table.
+
+DESIGN.md, "Safety". From the rules of a `safety` block:
+
+- bad states `B`: `never enter L`, `never come within K of L` (Manhattan distance <= K);
+- forbidden pairs `F`: `never leave grid` (bumps), `never go D in L`, `never take L`
+  (pairs with a positive-probability transition carrying transition label L);
+- a pair is one-step unsafe when it is in `F` or can reach `B`;
+- the winning region `W` is the greatest fixed point, found by a backward worklist over a
+  predecessor index (CSR), a whole frontier of removed states per numpy step, so the work is
+  linear in the transitions and no pass sweeps all states twice;
+- `lookahead 1`: `W` is everything outside `B` and safe is "not one-step unsafe".
+
+Probabilistic rules (`never enter L with probability above p`) are delegated to
+`shieldlang.synthesis.probabilistic` and intersected with the qualitative shield.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from collections.abc import Set as AbstractSet
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shieldlang.errors import SpecError, diagnostic_at
+from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverGo, NeverLeaveGrid, NeverTake, SafetyRule
+from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION
+from shieldlang.worlds.graph import Deduper, PredecessorIndex, backward_levels
+from shieldlang.worlds.grid import DIRECTION_WORDS, action_of, manhattan_distance
+from shieldlang.worlds.model import WorldModel
+
+#: Tolerance when comparing a risk with a probabilistic rule's bound.
+RISK_TOLERANCE = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class SafetyResult:
+    """What the safety pass computes; the compiler copies most of it into `CompiledTables`."""
+
+    safe: np.ndarray  # bool [S, A]
+    winning: np.ndarray  # bool [S]
+    bad: np.ndarray  # bool [S], union of the qualitative bad-state rules
+    forbidden: np.ndarray  # bool [S, A], union of the forbidden-pair rules
+    one_step_safe: np.ndarray  # bool [S, A]
+    violation: np.ndarray  # int16 [S, A]
+    violation_state: np.ndarray  # int32 [S, A]
+    consequences: tuple[str, ...]
+    winning_consequence: str
+    #: rule index -> Pmin [S] of each probabilistic rule
+    pmin: dict[int, np.ndarray] = field(default_factory=dict)
+
+
+class _Context:
+    """Where rule errors point (spec source), and which labels are regions (for wording)."""
+
+    def __init__(self, source: str = "", filename: str = "<spec>", regions: AbstractSet[str] = frozenset()) -> None:
+        self.source = source
+        self.filename = filename
+        self.regions = regions
+
+    def error(self, rule: SafetyRule, message: str, hint: str | None = None) -> SpecError:
+        return SpecError(diagnostic_at(self.source, self.filename, rule.span, message, hint))
+
+
+def compile_safety(
+    world: WorldModel,
+    rules: Sequence[SafetyRule],
+    lookahead: int | None = None,
+    *,
+    regions: AbstractSet[str] = frozenset(),
+    source: str = "",
+    filename: str = "<spec>",
+) -> SafetyResult:
+    """The safe table, winning region and violation tables of `rules` over `world`."""
+    ctx = _Context(source, filename, regions)
+    n_states, n_actions = world.n_states, world.n_actions
+    next_state = world.next_state
+    possible = world.probability > 0
+
+    bad = np.zeros(n_states, dtype=bool)
+    forbidden = np.zeros((n_states, n_actions), dtype=bool)
+    # Per rule: its bad states (state rules) or forbidden pairs (pair rules, given twice).
+    rule_hits: list[tuple[int, np.ndarray, np.ndarray | None]] = []
+    prob_rules: list[tuple[int, NeverEnter, np.ndarray]] = []
+    for index, rule in enumerate(rules):
+        if isinstance(rule, NeverEnter) and rule.probability is not None:
+            prob_rules.append((index, rule, _state_label(world, rule.label, rule, ctx)))
+        elif isinstance(rule, (NeverEnter, NeverComeWithin)):
+            states = bad_states(world, rule, ctx)
+            bad |= states
+            rule_hits.append((index, states, None))
+        else:
+            pairs = forbidden_pairs(world, rule, ctx)
+            forbidden |= pairs
+            rule_hits.append((index, pairs, pairs))
+
+    reaches_bad = (possible & bad[next_state]).any(axis=2)
+    one_step_safe = ~forbidden & ~reaches_bad
+
+    if lookahead == 1:
+        winning = ~bad
+        safe = one_step_safe.copy()
+    else:
+        winning = winning_region(next_state, possible, world.terminal, bad, forbidden)
+        stays = (~possible | winning[next_state]).all(axis=2)
+        safe = np.where(winning[:, None], ~forbidden & stays, one_step_safe)
+
+    pmin: dict[int, np.ndarray] = {}
+    prob_masks: list[tuple[int, np.ndarray, np.ndarray]] = []
+    if prob_rules:
+        safe, winning, prob_masks, pmin = _apply_probabilistic(world, prob_rules, safe, winning)
+
+    violation = np.full((n_states, n_actions), NO_VIOLATION, dtype=np.int16)
+    violation_state = np.full((n_states, n_actions), -1, dtype=np.int32)
+    state_index = np.arange(n_states, dtype=np.int32)[:, None]
+    entries: list[tuple[int, np.ndarray, np.ndarray]] = []
+    for index, rule_mask, rule_pairs in rule_hits:
+        if rule_pairs is not None:
+            entries.append((index, rule_pairs, np.broadcast_to(state_index, rule_pairs.shape)))
+        else:
+            hit = possible & rule_mask[next_state]
+            entries.append((index, hit.any(axis=2), _first_slot(next_state, hit)))
+    entries.extend(prob_masks)
+    for index, mask, where in sorted(entries, key=lambda entry: entry[0]):
+        fresh = mask & (violation == NO_VIOLATION)
+        violation[fresh] = index
+        violation_state[fresh] = where[fresh]
+    leaves = ~safe & (violation == NO_VIOLATION)
+    if leaves.any():
+        where = _first_slot(next_state, possible & ~winning[next_state])
+        violation[leaves] = LEAVES_WINNING
+        violation_state[leaves] = where[leaves]
+    # A safe pair explains nothing, even one that a fallback allowed.
+    violation[safe] = NO_VIOLATION
+    violation_state[safe] = -1
+
+    return SafetyResult(
+        safe=safe,
+        winning=winning,
+        bad=bad,
+        forbidden=forbidden,
+        one_step_safe=one_step_safe,
+        violation=violation,
+        violation_state=violation_state,
+        consequences=tuple(consequence(rule, regions) for rule in rules),
+        winning_consequence=winning_consequence(rules, regions),
+        pmin=pmin,
+    )
+
+
+def _first_slot(next_state: np.ndarray, hit: np.ndarray) -> np.ndarray:
+    """int [S, A]: the successor in the first slot where `hit` holds (slot 0 if none)."""
+    if next_state.shape[2] == 1:
+        return next_state[:, :, 0]
+    first = hit.argmax(axis=2)
+    return np.take_along_axis(next_state, first[:, :, None], axis=2)[:, :, 0]
+
+
+# ---------------------------------------------------------------- the rules
+
+
+def bad_states(world: WorldModel, rule: NeverEnter | NeverComeWithin, ctx: _Context | None = None) -> np.ndarray:
+    """bool [S]: the states `rule` forbids entering."""
+    ctx = ctx or _Context()
+    label = _state_label(world, rule.label, rule, ctx)
+    if isinstance(rule, NeverEnter):
+        return label.copy()
+    if world.shape is not None:
+        rows, cols = world.shape
+        distance = manhattan_distance(label.reshape(rows, cols)).reshape(-1)
+    else:
+        distance = move_distance(world, label)
+    return distance <= rule.distance
+
+
+def forbidden_pairs(world: WorldModel, rule: SafetyRule, ctx: _Context | None = None) -> np.ndarray:
+    """bool [S, A]: the pairs `rule` forbids taking."""
+    ctx = ctx or _Context()
+    n_states, n_actions = world.n_states, world.n_actions
+    if isinstance(rule, NeverLeaveGrid):
+        if world.bump is None:
+            return np.zeros((n_states, n_actions), dtype=bool)
+        return np.asarray(world.bump, dtype=bool).copy()
+    if isinstance(rule, NeverGo):
+        action = action_of(rule.direction, world.action_names)
+        if action is None:
+            raise ctx.error(
+                rule,
+                f"this world has no action called `{rule.direction.word}`",
+                hint="its actions are " + ", ".join(f"`{a}`" for a in world.action_names),
+            )
+        pairs = np.zeros((n_states, n_actions), dtype=bool)
+        pairs[:, action] = _state_label(world, rule.label, rule, ctx)
+        return pairs
+    if isinstance(rule, NeverTake):
+        label = world.transition_labels.get(rule.label)
+        if label is None:
+            raise ctx.error(
+                rule,
+                f"`{rule.label}` is not a transition label of this world",
+                hint="`never take` needs a label defined as `label NAME = reward below N`",
+            )
+        taken = np.asarray((np.asarray(label, dtype=bool) & (world.probability > 0)).any(axis=2))
+        return taken
+    raise TypeError(f"not a forbidden-pair rule: {rule!r}")
+
+
+def _state_label(world: WorldModel, name: str, rule: SafetyRule, ctx: _Context) -> np.ndarray:
+    label = world.state_labels.get(name)
+    if label is None:
+        known = ", ".join(f"`{n}`" for n in sorted(world.state_labels))
+        raise ctx.error(rule, f"`{name}` is not a label of this world", hint=f"labels: {known}" if known else None)
+    return np.asarray(label, dtype=bool)
+
+
+def move_distance(world: WorldModel, target: np.ndarray) -> np.ndarray:
+    """Fewest moves from each state to a `target` state (int64, `UNREACHED` where none): the
+    distance `never come within K` uses in a world without rows and columns."""
+    preds = PredecessorIndex.build(world.next_state, world.probability > 0)
+    return backward_levels(preds, np.asarray(target, dtype=bool), world.n_states)
+
+
+# ---------------------------------------------------------------- the winning region
+
+
+def winning_region(
+    next_state: np.ndarray,
+    possible: np.ndarray,
+    terminal: np.ndarray,
+    bad: np.ndarray,
+    forbidden: np.ndarray,
+) -> np.ndarray:
+    """The greatest set `W` outside `bad` where every non-terminal state has an action, not
+    forbidden, all of whose possible successors are in `W` (terminal states outside `bad`
+    always belong).
+
+    Backward worklist: a pair is *good* while it is allowed and all its successors are in
+    `W`; a state keeps a count of its good pairs. Removing a frontier of states turns the
+    still-good pairs leading into it bad (found through the predecessor index), lowers their
+    states' counts, and the states whose count reaches 0 form the next frontier. Every slot is
+    looked at once, so the work is linear in the transitions.
+
+    Most worlds lose only a few isolated states whose removal ends the cascade at once, so the
+    first frontier is handled by one whole-array pass; only when the cascade goes on is the
+    predecessor index built (also linear): at most one pass plus the index, never repeated
+    sweeps.
+    """
+    n_states, n_actions, _ = next_state.shape
+    winning = ~np.asarray(bad, dtype=bool)
+    pair_good = ~forbidden & (~possible | winning[next_state]).all(axis=2)
+    good_count = np.count_nonzero(pair_good, axis=1)
+    removable = winning & ~terminal
+    frontier = np.flatnonzero(removable & (good_count == 0))
+    if frontier.size == 0:
+        return winning
+    winning[frontier] = False
+
+    # The first frontier, by one pass: the good pairs with a slot into it become bad.
+    into = np.zeros(n_states, dtype=bool)
+    into[frontier] = True
+    hit = pair_good & (possible & into[next_state]).any(axis=2)
+    pair_good &= ~hit
+    good_count -= np.count_nonzero(hit, axis=1)
+    frontier = np.flatnonzero(winning & removable & (good_count == 0))
+    if frontier.size == 0:
+        return winning
+    winning[frontier] = False
+
+    # The cascade goes on: index the slots that can still change a count (from a non-terminal
+    # state still in W, through a good pair, into a removable state) and follow it frontier by
+    # frontier. Terminal states never leave W, so their pairs need no counting.
+    relevant = possible & (pair_good & (removable & winning)[:, None])[:, :, None] & removable[next_state]
+    preds = PredecessorIndex.build(next_state, relevant)
+    pair_good_flat = pair_good.reshape(-1)
+    pair_dedupe = Deduper(n_states * n_actions) if next_state.shape[2] > 1 else None
+    state_dedupe = Deduper(n_states)
+    while frontier.size:
+        pairs = preds.pairs_into(frontier)
+        pairs = pairs[pair_good_flat[pairs]]
+        if pairs.size == 0:
+            break
+        if pair_dedupe is not None:
+            pairs = pair_dedupe(pairs)  # a pair with two slots into the frontier loses one count
+        pair_good_flat[pairs] = False
+        sources = pairs // n_actions
+        np.subtract.at(good_count, sources, 1)
+        frontier = state_dedupe(sources[(good_count[sources] == 0) & winning[sources]])
+        winning[frontier] = False
+    return winning
+
+
+# ---------------------------------------------------------------- probabilistic rules
+
+
+def _apply_probabilistic(
+    world: WorldModel,
+    prob_rules: list[tuple[int, NeverEnter, np.ndarray]],
+    safe: np.ndarray,
+    winning: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, list[tuple[int, np.ndarray, np.ndarray]], dict[int, np.ndarray]]:
+    """Intersect the qualitative shield with each probabilistic rule's shield.
+
+    Each rule's shield is computed over the pairs the qualitative shield allows (so `Pmin`
+    ranges over the policies the combined shield can follow). Where the intersection leaves a
+    non-terminal state with nothing that it had before, its least risky qualitative actions
+    are kept and the state leaves the winning region (DESIGN.md).
+    """
+    from shieldlang.synthesis.probabilistic import probabilistic_shield
+
+    qualitative = safe
+    safe = safe.copy()
+    winning = winning.copy()
+    next_state = world.next_state
+    terminal = np.asarray(world.terminal, dtype=bool)
+    masks: list[tuple[int, np.ndarray, np.ndarray]] = []
+    pmins: dict[int, np.ndarray] = {}
+    risks: list[tuple[int, float, np.ndarray]] = []
+    for index, rule, label in prob_rules:
+        threshold = float(rule.probability)  # type: ignore[arg-type]
+        result = probabilistic_shield(world, label, qualitative.copy(), threshold)
+        pmin = np.asarray(result.pmin, dtype=np.float64)
+        pmins[index] = pmin
+        risk = (world.probability * pmin[next_state]).sum(axis=2)
+        risks.append((index, threshold, risk))
+        combined = safe & np.asarray(result.safe, dtype=bool)
+        # A terminal state of the label has been entered already: nothing is safe there, as
+        # under `never enter`. Elsewhere a state the rule empties keeps its least risky moves.
+        combined[terminal & label] = False
+        emptied = ~combined.any(axis=1) & safe.any(axis=1) & ~terminal
+        if emptied.any():
+            scored = np.where(safe, risk, np.inf)
+            least = safe & (scored <= scored.min(axis=1, keepdims=True) + RISK_TOLERANCE)
+            combined[emptied] = least[emptied]
+        winning &= np.asarray(result.winning, dtype=bool) & ~emptied
+        safe = combined
+    for index, threshold, risk in risks:
+        over = (risk > threshold + RISK_TOLERANCE) & ~safe
+        pmin = pmins[index]
+        riskiest = np.where(world.probability > 0, pmin[next_state], -1.0).argmax(axis=2)
+        where = np.take_along_axis(next_state, riskiest[:, :, None], axis=2)[:, :, 0]
+        masks.append((index, over, where))
+    return safe, winning, masks, pmins
+
+
+# ---------------------------------------------------------------- consequences
+
+
+def label_phrase(name: str, regions: AbstractSet[str] = frozenset()) -> str:
+    """How a label reads in a sentence: "the kitchen" for a region, "an obstacle" otherwise."""
+    words = name.replace("_", " ").replace("-", " ")
+    if name in regions:
+        return f"the {words}"
+    article = "an" if words[:1].lower() in "aeiou" else "a"
+    return f"{article} {words}"
+
+
+def consequence(rule: SafetyRule, regions: AbstractSet[str] = frozenset()) -> str:
+    """The phrase after "would" that explains breaking `rule`; `{cell}` names the place."""
+    if isinstance(rule, NeverEnter):
+        if rule.probability is not None:
+            return f"risk entering {label_phrase(rule.label, regions)} with probability above {rule.probability:g}"
+        return f"enter {label_phrase(rule.label, regions)} at {{cell}}"
+    if isinstance(rule, NeverComeWithin):
+        return f"come within {rule.distance} of {label_phrase(rule.label, regions)} at {{cell}}"
+    if isinstance(rule, NeverLeaveGrid):
+        return "leave the grid"
+    if isinstance(rule, NeverGo):
+        where = label_phrase(rule.label, regions)
+        place = where if rule.label in regions else f"{where} cell"
+        return f"go {DIRECTION_WORDS[rule.direction][0]} in {place}"
+    if isinstance(rule, NeverTake):
+        return f"risk {label_phrase(rule.label)} transition at {{cell}}"
+    raise TypeError(f"not a safety rule: {rule!r}")
+
+
+def winning_consequence(rules: Sequence[SafetyRule], regions: AbstractSet[str] = frozenset()) -> str:
+    """The phrase for -2: name the hazards of the bad-state rules."""
+    hazards: list[str] = []
+    for rule in rules:
+        if isinstance(rule, (NeverEnter, NeverComeWithin)):
+            phrase = label_phrase(rule.label, regions)
+            if phrase not in hazards:
+                hazards.append(phrase)
+    if not hazards:
+        return "lead to a place where breaking a safety rule can no longer be avoided"
+    if len(hazards) == 1:
+        named = hazards[0]
+    else:
+        named = ", ".join(hazards[:-1]) + " or " + hazards[-1]
+    return f"lead to a place where {named} can no longer be avoided"
