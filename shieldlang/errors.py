@@ -143,3 +143,31 @@ class DataError(ShieldlangError):
 
 def format_all(diagnostics: Iterable[Diagnostic]) -> str:
     return "\n".join(d.format() for d in sorted(diagnostics, key=lambda d: d.sort_key))
+
+
+def closest(word: str, candidates: Iterable[str], *, cutoff: float = 0.6) -> str | None:
+    """The candidate nearest to `word` (case folded when no exact-case match is close), if any.
+
+    The one "did you mean" search of the project: the checker, the gym world, the conditions,
+    the agents and the command line all ask here, so they agree on what counts as close.
+    """
+    import difflib
+
+    pool = sorted(set(candidates))
+    match = difflib.get_close_matches(word, pool, n=1, cutoff=cutoff)
+    if match:
+        return match[0]
+    folded = {c.lower(): c for c in pool}
+    match = difflib.get_close_matches(word.lower(), list(folded), n=1, cutoff=cutoff)
+    return folded[match[0]] if match else None
+
+
+def did_you_mean(word: str, candidates: Iterable[str], *, known: str | None = None, cutoff: float = 0.6) -> str | None:
+    """A hint: "did you mean `x`?", else (when `known` names them) the list of valid words."""
+    pool = sorted(set(candidates))
+    match = closest(word, pool, cutoff=cutoff)
+    if match is not None:
+        return f"did you mean `{match}`?"
+    if known and pool:
+        return f"{known}: " + ", ".join(f"`{c}`" for c in pool)
+    return None
