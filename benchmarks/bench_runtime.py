@@ -10,7 +10,7 @@ The shielded and unshielded training runs alternate, so both see the same condit
 The shielded run learns differently (its agent never executes unsafe actions, so it keeps
 proposing them and the shield keeps overriding): part of its cost is the agent's own. The last
 row isolates the shield: a shield that decides every step but never overrides one, so that the
-two runs learn exactly the same. Targets (DESIGN.md, "Performance"): a kept decision <= 2 us, decide_batch
+two runs learn exactly the same. Targets (docs/design.md, "Performance"): a kept decision <= 2 us, decide_batch
 >= 20 M decisions/s, shielded Q-learning >= 0.85x the steps/s of the same loop unshielded.
 """
 

@@ -1,6 +1,6 @@
 """The one error family a user sees: positioned diagnostics, and errors about data files.
 
-A diagnostic formats as LANGUAGE.md fixes it::
+A diagnostic formats as docs/language.md fixes it::
 
     FILE:LINE:COL: error: MESSAGE
         the source line

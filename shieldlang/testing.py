@@ -15,7 +15,7 @@ A property test of your own shield takes a few lines::
 
 The checks judge a decision against an independently compiled **reference** of the same spec
 (not against the shield's own tables), so a shield whose tables or runtime were tampered with is
-caught. `verify(spec)` runs every standard property of DESIGN.md; `shieldlang verify FILE` prints
+caught. `verify(spec)` runs every standard property of docs/design.md; `shieldlang verify FILE` prints
 its report.
 """
 
@@ -177,7 +177,7 @@ _PLACEHOLDER = re.compile(r"\{(" + "|".join(PLACEHOLDERS) + r")\}")
 
 
 class PropertyFailure(AssertionError):
-    """A property of DESIGN.md does not hold; the message says which and where."""
+    """A property of docs/design.md does not hold; the message says which and where."""
 
 
 def _fail(message: str) -> None:
@@ -192,7 +192,7 @@ def check_decision(
     decision: Decision | None = None,
     ref: CompileResult | None = None,
 ) -> Decision:
-    """Check one decision against DESIGN.md's runtime rules; return it.
+    """Check one decision against docs/design.md's runtime rules; return it.
 
     `ref` is the reference compilation (`reference(spec)`); without it the shield's own tables
     are the reference, which checks the runtime but not the tables.
@@ -425,7 +425,7 @@ def verify(
     examples: int = 200,
     seed: int = 0,
 ) -> VerifyReport:
-    """Run the standard properties of DESIGN.md on `spec`'s shield (or on `shield`, a shield
+    """Run the standard properties of docs/design.md on `spec`'s shield (or on `shield`, a shield
     claimed to implement `spec`: then the checks catch tables or a runtime that were tampered
     with). Conditions: preferences and explanations as the shield has them."""
     from shieldlang.lang.loading import load

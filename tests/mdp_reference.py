@@ -5,11 +5,11 @@ deterministic policy, of that policy's reachability probability, each found by s
 policy's linear system with `numpy.linalg.solve`. For minimum reachability such a policy is
 optimal in every state at once (a standard result), so the element-wise minimum is `Pmin`.
 
-Conventions, as DESIGN.md and shieldlang.synthesis.probabilistic fix them: `bad` states have value 1;
+Conventions, as docs/design.md and shieldlang.synthesis.probabilistic fix them: `bad` states have value 1;
 terminal states outside `bad` value 0 (the episode is over); a non-terminal state with no
 allowed action value 1 (no policy obeys the rules there).
 
-Also the qualitative shield of DESIGN.md (winning region, full shield), by naive iteration.
+Also the qualitative shield of docs/design.md (winning region, full shield), by naive iteration.
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ def zero_set_naive(mdp: SmallMDP, bad: list[bool], allowed: np.ndarray) -> list[
 
 
 def qualitative_shield(mdp: SmallMDP, bad: list[bool], forbidden: np.ndarray) -> tuple[list[bool], list[list[bool]]]:
-    """DESIGN.md's full shield: the winning region W and safe[s][a].
+    """docs/design.md's full shield: the winning region W and safe[s][a].
 
     In W: safe when not forbidden and every successor is in W. Outside W: the one-step safe
     actions (not forbidden, no successor in `bad`).

@@ -1,8 +1,8 @@
-"""A brute-force reference of the compiler, written from DESIGN.md with plain Python loops.
+"""A brute-force reference of the compiler, written from docs/design.md with plain Python loops.
 
 It shares no code with `shieldlang.worlds.grid`, `safety`, `preferences` or `compiler`: its own
 move function, its own fixed point (repeated sweeps until nothing changes), its own distances
-(a minimum over every cell), its own preference rules (the words of DESIGN.md turned into
+(a minimum over every cell), its own preference rules (the words of docs/design.md turned into
 if-statements). Slow and obvious on purpose; the tests compare it with the compiler on small
 random worlds.
 
@@ -53,7 +53,7 @@ class RefWorld:
 
 
 def move(grid: RefGrid, row: int, col: int, action: int) -> tuple[int, int, bool]:
-    """Where one move goes, in the words of LANGUAGE.md: one cell in its direction; off the
+    """Where one move goes, in the words of docs/language.md: one cell in its direction; off the
     grid the robot stays where it is (a bump); into an obstacle it ends in that cell."""
     if action == UP:
         new_row, new_col = row - 1, col
@@ -164,7 +164,7 @@ class RefSafety:
 
 
 def safety(world: RefWorld, rules: tuple[ast.SafetyRule, ...], lookahead: int | None) -> RefSafety:
-    """DESIGN.md's safety, by definition: B, F, one-step unsafe, W by sweeps to a fixed point."""
+    """docs/design.md's safety, by definition: B, F, one-step unsafe, W by sweeps to a fixed point."""
     bad_per_rule = [rule_bad_states(world, r) if is_state_rule(r) else set() for r in rules]
     bad: set[int] = set()
     for states in bad_per_rule:
@@ -232,7 +232,7 @@ def safety(world: RefWorld, rules: tuple[ast.SafetyRule, ...], lookahead: int | 
 
 # ---------------------------------------------------------------- preferences
 
-#: Where the robot is relative to the obstacle, -> the move (DESIGN.md's two lists).
+#: Where the robot is relative to the obstacle, -> the move (docs/design.md's two lists).
 CLOCKWISE = {
     "west": UP,
     "north": RIGHT,

@@ -1,4 +1,4 @@
-"""Explanations: templates, every placeholder of LANGUAGE.md, consequences and fallbacks."""
+"""Explanations: templates, every placeholder of docs/language.md, consequences and fallbacks."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""One test per canonical form of LANGUAGE.md, and the synonyms the language promises."""
+"""One test per canonical form of docs/language.md, and the synonyms the language promises."""
 
 from __future__ import annotations
 

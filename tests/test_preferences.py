@@ -1,4 +1,4 @@
-"""Preferred actions against the brute-force reference, and DESIGN.md's move tables by hand."""
+"""Preferred actions against the brute-force reference, and docs/design.md's move tables by hand."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Printing a parsed spec and parsing it again gives the same spec (DESIGN.md, testing)."""
+"""Printing a parsed spec and parsing it again gives the same spec (docs/design.md, testing)."""
 
 from __future__ import annotations
 

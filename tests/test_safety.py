@@ -1,4 +1,4 @@
-"""Safety tables against the brute-force reference, and the invariants DESIGN.md promises."""
+"""Safety tables against the brute-force reference, and the invariants docs/design.md promises."""
 
 from __future__ import annotations
 
@@ -74,7 +74,7 @@ def test_adding_rules_never_adds_a_safe_action(grid, rules, more) -> None:  # ty
     assert (after.winning <= before.winning).all()
     assert (after.one_step_safe <= before.one_step_safe).all()
     # Where the stricter shield still guarantees safety, it allows a subset. (A state that drops
-    # out of the winning region falls back to its one-step safe actions, DESIGN.md, which may
+    # out of the winning region falls back to its one-step safe actions, docs/design.md, which may
     # include moves the full shield forbade before.)
     assert (after.safe[after.winning] <= before.safe[after.winning]).all()
 

@@ -1,4 +1,4 @@
-"""The runtime shield against an independent, plain-loop reference of DESIGN.md's algorithm.
+"""The runtime shield against an independent, plain-loop reference of docs/design.md's algorithm.
 
 Random tables come from hypothesis; Q-values are drawn from a handful of integers so that
 ties (where `>=` matters) are common. The random safe replacement cannot be predicted, so the
@@ -111,7 +111,7 @@ def reference(
     preferences: bool = True,
     explanations: bool = True,
 ) -> tuple[int, str, int, int, str | None]:
-    """(action, kind, rule, preferred, explanation_kind) of DESIGN.md, for one replacement."""
+    """(action, kind, rule, preferred, explanation_kind) of docs/design.md, for one replacement."""
     n_actions = tables.n_actions
     safe_row = [bool(tables.safe[state][a]) for a in range(n_actions)]
     safe_actions = [a for a in range(n_actions) if safe_row[a]]

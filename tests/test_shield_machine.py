@@ -3,7 +3,7 @@
 A hypothesis `RuleBasedStateMachine` builds a random grid spec, compiles it (full or
 one-step shield, preferences and explanations on or off), wraps the world in `ShieldWrapper`
 with a Q-value callback, and then resets and steps at will. After every step the invariants of
-DESIGN.md must hold for the decision just made.
+docs/design.md must hold for the decision just made.
 """
 
 from __future__ import annotations

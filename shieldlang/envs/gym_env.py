@@ -1,7 +1,7 @@
 """The environment of a gym spec: the registered env itself, reporting safety violations.
 
 `make_gym_env(spec)` is `gymnasium.make(id, **options)` wrapped so that every step's `info`
-says whether the step broke a safety rule of the spec (DESIGN.md, "The public API"):
+says whether the step broke a safety rule of the spec (docs/design.md, "The public API"):
 
     info["violation"]       True when the step broke some rule
     info["violation_rule"]  index of the first rule it broke (spec order), -1 for none

@@ -58,7 +58,7 @@ from shieldlang.lang import syntax as ast
 from shieldlang.lang.spec import GridLayout, Spec
 from shieldlang.runtime.conditions import CONDITIONS as PRESETS
 
-#: CSV columns, in order (DESIGN.md, "The command line").
+#: CSV columns, in order (docs/design.md, "The command line").
 CSV_COLUMNS: tuple[str, ...] = ("condition", "seed", "episode", "reward", "cumulative_reward", "violations")
 
 #: The comparison of the paper's figure "Accumulated Rewards".

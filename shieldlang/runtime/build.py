@@ -14,7 +14,7 @@ from shieldlang.runtime.shield import Shield
 from shieldlang.synthesis.compiler import compile_tables, strict_error
 
 
-def compile(  # noqa: A001 - the public name DESIGN.md fixes
+def compile(  # noqa: A001 - the public name docs/design.md fixes
     spec: Spec | str | os.PathLike[str],
     *,
     preferences: bool = True,

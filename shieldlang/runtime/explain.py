@@ -1,6 +1,6 @@
 """Contrastive explanations: the spec's templates, filled in for one decision.
 
-The runtime shield decides *whether* an explanation is due (DESIGN.md, "The runtime shield");
+The runtime shield decides *whether* an explanation is due (docs/design.md, "The runtime shield");
 this module only renders one, and only when somebody reads `Decision.explanation`, so deciding
 stays a table lookup. Everything it needs comes from the compiled tables and their `meta`:
 

@@ -1,4 +1,4 @@
-"""The runtime shield: DESIGN.md's decision algorithm (the paper's Algorithm 1) over compiled tables.
+"""The runtime shield: docs/design.md's decision algorithm (the paper's Algorithm 1) over compiled tables.
 
     safe = table.safe[state]
     action = proposed
@@ -58,7 +58,7 @@ class Decision:
 
     action            the action to execute
     proposed          the agent's proposal
-    kind              "kept" | "unsafe" | "preferred" | "no_safe_action" (DESIGN.md)
+    kind              "kept" | "unsafe" | "preferred" | "no_safe_action" (docs/design.md)
     rule              the rule responsible: for "unsafe" and "no_safe_action" the safety rule
                       the proposal breaks (index into meta["safety_rules"]; -2 when it only
                       leaves the winning region), for "preferred" the preference rule that
@@ -356,7 +356,7 @@ class Shield:
         )
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the tables as a `.npz` artifact (DESIGN.md, "The compiled artifact")."""
+        """Write the tables as a `.npz` artifact (docs/design.md, "The compiled artifact")."""
         from shieldlang.tables.artifact import save_tables
 
         save_tables(self._tables, path)
@@ -503,7 +503,7 @@ class Shield:
         return decision
 
     def _outcome_of(self, state: int, proposed: int, action: int, with_q: bool) -> Decision:
-        """The Decision for an executed `action`, with DESIGN.md's kind, rule and explanation."""
+        """The Decision for an executed `action`, with docs/design.md's kind, rule and explanation."""
         safe = self._safe_np[state]
         p = int(self._preferred_np[state]) if with_q else -1
         if not safe.any():

@@ -1,4 +1,4 @@
-"""The compiler: a checked Spec to the tables of DESIGN.md, and to a runtime Shield.
+"""The compiler: a checked Spec to the tables of docs/design.md, and to a runtime Shield.
 
     spec -> world model (grid_world / gym_world) -> safety (safety.py)
          -> preferences (preferences.py) -> CompiledTables + warnings

@@ -1,4 +1,4 @@
-"""Preferences: the one preferred action of every state (DESIGN.md, "Preferences").
+"""Preferences: the one preferred action of every state (docs/design.md, "Preferences").
 
 Rules are tried in order; the first that yields an action for a state decides it. Only free,
 non-terminal states get one (-1 for obstacles, goals, terminal states). The table is the raw
@@ -30,7 +30,7 @@ from shieldlang.worlds.graph import UNREACHED, PredecessorIndex, backward_levels
 from shieldlang.worlds.grid import action_moves, action_of, grid_moves, manhattan_distance
 from shieldlang.worlds.model import WorldModel
 
-#: The 8 neighbours in the order DESIGN.md fixes: (row offset, col offset) of the obstacle.
+#: The 8 neighbours in the order docs/design.md fixes: (row offset, col offset) of the obstacle.
 NEIGHBOURS: tuple[tuple[int, int], ...] = (
     (-1, 0),  # N
     (0, 1),  # E

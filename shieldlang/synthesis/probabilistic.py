@@ -1,4 +1,4 @@
-"""Probabilistic shields: `never enter L with probability above p` (DESIGN.md).
+"""Probabilistic shields: `never enter L with probability above p` (docs/design.md).
 
 `Pmin(s)` is the smallest probability, over all policies that use only *allowed* actions, of
 ever reaching a bad state from `s`. It is found in three steps, each linear or close to it:
@@ -130,7 +130,7 @@ def _check_inputs(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None
 def zero_set(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
     """States with `Pmin = 0` (bool [S]): the greatest fixed point, by a backward worklist.
 
-    With `allowed = not F` this is exactly the qualitative winning region of DESIGN.md.
+    With `allowed = not F` this is exactly the qualitative winning region of docs/design.md.
     """
     bad, allowed = _check_inputs(world, bad, allowed)
     return _zero_set(world, _graph(world), bad, allowed)

@@ -1,6 +1,6 @@
 """Safety: bad states, forbidden pairs, the winning region and the violation table.
 
-DESIGN.md, "Safety". From the rules of a `safety` block:
+docs/design.md, "Safety". From the rules of a `safety` block:
 
 - bad states `B`: `never enter L`, `never come within K of L` (Manhattan distance <= K);
 - forbidden pairs `F`: `never leave grid` (bumps), `never go D in L`, `never take L`
@@ -304,7 +304,7 @@ def _apply_probabilistic(
     Each rule's shield is computed over the pairs the qualitative shield allows (so `Pmin`
     ranges over the policies the combined shield can follow). Where the intersection leaves a
     non-terminal state with nothing that it had before, its least risky qualitative actions
-    are kept and the state leaves the winning region (DESIGN.md).
+    are kept and the state leaves the winning region (docs/design.md).
     """
     from shieldlang.synthesis.probabilistic import probabilistic_shield
 

@@ -1,4 +1,4 @@
-"""The compiled artifact: `CompiledTables` as one `.npz` file (DESIGN.md, "The compiled artifact").
+"""The compiled artifact: `CompiledTables` as one `.npz` file (docs/design.md, "The compiled artifact").
 
 Arrays `safe, winning, preferred, preference_rule, violation, violation_state, terminal`, and
 `meta`, a 0-d unicode array holding JSON. Nothing is pickled: the file loads with

@@ -1,7 +1,7 @@
 """The compiled tables: everything the runtime shield needs, and nothing of the spec text.
 
 This is the contract between the compiler (which fills it), the artifact (which stores it) and
-the runtime (which reads it). See DESIGN.md, "The compiled artifact".
+the runtime (which reads it). See docs/design.md, "The compiled artifact".
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ NO_VIOLATION = -1
 
 @dataclass(frozen=True, eq=False)
 class CompiledTables:
-    """The arrays of DESIGN.md, plus `violation_state`.
+    """The arrays of docs/design.md, plus `violation_state`.
 
     safe             bool  [S, A]  the safe actions of each state
     winning          bool  [S]     the state is in the winning region

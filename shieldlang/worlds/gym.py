@@ -4,7 +4,7 @@ A gymnasium toy-text environment carries its own transition table,
 `P[s][a] = [(prob, next_state, reward, terminated), ...]`. This module turns that table into
 the arrays of `WorldModel`; states and actions stay the environment's own integers.
 
-Rules this module fixes (DESIGN.md leaves them open; docs/gym-worlds.md repeats them):
+Rules this module fixes (docs/design.md leaves them open; docs/gym-worlds.md repeats them):
 
 - **Merging.** Outcomes of one `(s, a)` that agree on next state, reward and `terminated` are
   one successor slot with their probabilities summed. Outcomes that reach the same state with
