@@ -9,6 +9,7 @@ one of those outcomes; separate tests check that the draws are seeded and spread
 from __future__ import annotations
 
 import json
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -458,6 +459,119 @@ def test_bad_q_values(q: Any) -> None:
         Shield(corridor()).decide(1, 2, q)
     with pytest.raises(DataError, match="q_values must hold one number per action"):
         Shield(corridor()).decide(1, 1, q)  # refused even where the decision would not read them
+
+
+@pytest.mark.parametrize(
+    ("state", "proposed", "words"),
+    [
+        (True, 0, r"state must be an integer, got True \(bool\)"),
+        (1, True, r"proposed action must be an integer, got True \(bool\)"),
+        (np.True_, 0, "state must be an integer"),
+        (3.0, 0, r"state must be an integer, got 3.0 \(float\)"),
+        (1, np.float64(1.0), "proposed action must be an integer"),
+        (Fraction(1), 0, r"got Fraction\(1, 1\) \(Fraction\)"),
+        (None, 0, "state must be an integer, got None"),
+        ("1", 0, "state must be an integer"),
+    ],
+)
+@pytest.mark.parametrize("with_q", [False, True])
+def test_bools_floats_and_fractions_are_not_states_or_actions(state: Any, proposed: Any, words: str, with_q: bool) -> None:
+    shield = Shield(corridor())
+    with pytest.raises(DataError, match=words):
+        shield.decide(state, proposed, np.zeros(3) if with_q else None)
+    with pytest.raises(DataError, match=words):
+        shield.decider(lambda s: np.zeros(3))(state, proposed)
+
+
+def test_numpy_integers_are_states_and_actions() -> None:
+    shield = Shield(corridor(), seed=0)
+    expected = shield.decide(1, 2, np.zeros(3))
+    for state, proposed in ((np.int64(1), np.int64(2)), (np.uint8(1), np.int16(2)), (np.int32(1), 2)):
+        assert shield.decide(state, proposed, np.zeros(3)) is expected  # type: ignore[arg-type]
+        assert shield.decider(lambda s: np.zeros(3))(state, proposed) is expected  # type: ignore[arg-type]
+        assert shield.safe_actions(state) == (0, 1, 2)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("state", [3.0, True, np.float64(0), Fraction(1), "0", None, 4, -1])
+def test_safe_actions_and_masks_refuse_what_is_not_a_state(state: Any) -> None:
+    shield = Shield(corridor())
+    with pytest.raises(DataError, match="state"):
+        shield.safe_actions(state)
+    with pytest.raises(DataError, match="state"):
+        shield.action_mask(state)
+
+
+@pytest.mark.parametrize(
+    ("q", "words"),
+    [
+        (["a", "b", "c"], "real numbers, got strings"),
+        (np.array(["1", "2", "3"]), "real numbers, got strings"),
+        ([1 + 0j, 2 + 0j, 0j], "real numbers, got complex numbers"),
+        (np.array([Fraction(1), Fraction(2), Fraction(0)], dtype=object), "real numbers, got Python objects"),
+        ([True, False, True], "real numbers, got booleans"),
+        ([1.0, "x", 2.0], "real numbers, got strings"),
+        ([[1.0], [2.0, 3.0], 1.0], "one number per action"),
+        ("abc", "one number per action"),
+        (None and 0 or object(), "one number per action"),
+    ],
+)
+def test_q_values_that_are_not_real_numbers_are_refused(q: Any, words: str) -> None:
+    shield = Shield(corridor())
+    with pytest.raises(DataError, match=words):
+        shield.decide(1, 2, q)  # state 1 compares the preferred right with the proposal
+    with pytest.raises(DataError, match=words):
+        shield.decide(1, 1, q)  # refused even where the decision would not read them
+    with pytest.raises(DataError, match=words):
+        shield.decider(lambda s: q)(1, 2)
+
+
+@pytest.mark.parametrize("q", [[0.0, float("nan"), 1.0], [0.0, 1.0, float("nan")], np.array([0.0, np.nan, np.nan])])
+def test_a_compared_nan_is_refused_not_compared(q: Any) -> None:
+    shield = Shield(corridor())
+    with pytest.raises(DataError, match="compare right with stay, and one of them is NaN"):
+        shield.decide(1, 2, q)
+    with pytest.raises(DataError, match="NaN"):
+        shield.decider(lambda s: np.asarray(q, dtype=float))(1, 2)
+    with pytest.raises(DataError, match="row 0: .* NaN"):
+        shield.decide_batch([1], [2], np.asarray([q], dtype=float))
+
+
+def test_a_nan_that_is_not_compared_does_not_matter() -> None:
+    shield = Shield(corridor(), seed=0)
+    q = np.array([np.nan, 0.0, 1.0])  # left is never compared in state 1 (right is preferred)
+    assert shield.decide(1, 2, q).kind == "kept"
+    assert shield.decide_batch([1, 1], [2, 1], np.array([q, q])).kind.tolist() == [0, 0]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float16, np.int64, np.int8, np.uint16])
+def test_real_q_values_of_any_numeric_dtype(dtype: Any) -> None:
+    shield = Shield(corridor(), seed=0)
+    q = np.array([0, 1, 1], dtype=dtype)
+    assert shield.decide(1, 2, q).kind == "preferred"  # the tie goes to the preferred right
+    assert shield.decide(1, 2, [0, 1, 2]).kind == "kept"
+    assert shield.decider(lambda s: q)(1, 2).kind == "preferred"
+    assert shield.decide_batch([1], [2], np.array([q])).kind.tolist() == [2]
+
+
+@pytest.mark.parametrize(
+    ("q", "words"),
+    [
+        (np.array([["a", "b", "c"]]), "real q_values, got strings"),
+        (np.array([[1j, 2j, 3j]]), "real q_values, got complex numbers"),
+        (np.array([[0.0, 1.0, 2.0]], dtype=object), "real q_values, got Python objects"),
+        (np.array([[True, False, True]]), "real q_values, got booleans"),
+    ],
+)
+def test_batches_of_q_values_that_are_not_real_numbers(q: np.ndarray, words: str) -> None:
+    with pytest.raises(DataError, match=words):
+        Shield(corridor()).decide_batch([1], [2], q)
+
+
+@pytest.mark.parametrize("source", [np.zeros((4, 3)), [[0.0] * 3] * 4, 0.5, None])
+def test_decider_refuses_a_table_for_a_function(source: Any) -> None:
+    with pytest.raises(DataError, match="decider needs a function q_values.state.") as caught:
+        Shield(corridor()).decider(source)
+    assert caught.value.hint is not None and "lambda state: q_table[state]" in caught.value.hint
 
 
 def test_bad_batches() -> None:

@@ -39,7 +39,7 @@ def frozen_lake_tables(preferred: int = -1) -> CompiledTables:
         violation_state=where,
         terminal=np.isin(np.arange(16), HOLES + (15,)),
         meta={
-            "world": {"kind": "gym", "id": "FrozenLake-v1", "options": {}, "rows": 4, "cols": 4},
+            "world": {"kind": "gym", "id": "FrozenLake-v1", "options": {"is_slippery": False}, "rows": 4, "cols": 4},
             "actions": ["left", "down", "right", "up"],
             "safety_rules": ["never enter hole"],
             "consequences": ["fall into a hole at {cell}"],
@@ -162,3 +162,134 @@ def test_a_discrete_space_not_starting_at_zero() -> None:
     env.observation_space = gymnasium.spaces.Discrete(16, start=1)
     with pytest.raises(DataError, match="start at 0"):
         ShieldWrapper(env, Shield(frozen_lake_tables()))
+
+
+# ------------------------------------------------------------------ inputs and worlds refused
+
+
+@pytest.mark.parametrize("action", [1.5, 1.0, None, float("nan"), True, np.True_, "1", -1, 4, np.float64(2.0)])
+def test_step_refuses_what_is_not_an_action(action: object) -> None:
+    env = ShieldWrapper(frozen_lake(), Shield(frozen_lake_tables()), seed=0)
+    env.reset(seed=0)
+    with pytest.raises(DataError) as caught:
+        env.step(action)
+    assert repr(action) in str(caught.value) or "out of range" in str(caught.value)
+    assert env.state == 0  # nothing was executed
+
+
+@pytest.mark.parametrize("action", [2, np.int64(2), np.uint8(2), np.array(2)])
+def test_step_accepts_integer_actions(action: object) -> None:
+    env = ShieldWrapper(frozen_lake(), Shield(frozen_lake_tables()), seed=0)
+    env.reset(seed=0)
+    assert env.step(action)[0] == 1
+
+
+class _Observing(gymnasium.Wrapper):  # type: ignore[type-arg]
+    """FrozenLake whose observations are replaced by `value`."""
+
+    def __init__(self, value: object) -> None:
+        super().__init__(frozen_lake())
+        self.value = value
+
+    def reset(self, **kwargs):  # type: ignore[no-untyped-def]
+        self.env.reset(**kwargs)
+        return self.value, {}
+
+
+@pytest.mark.parametrize("observation", [None, "x", 3.7, True, -1, 16, np.float32(2)])
+def test_observations_that_are_not_states_are_refused(observation: object) -> None:
+    env = ShieldWrapper(_Observing(observation), Shield(frozen_lake_tables()), seed=0)
+    with pytest.raises(DataError, match=r"reset\(\) returned the observation") as caught:
+        env.reset(seed=0)
+    assert repr(observation) in str(caught.value)
+
+
+def _gym_spec(slippery: bool) -> str:
+    return (
+        'world gym "FrozenLake-v1" {\n'
+        f"  option is_slippery {'true' if slippery else 'false'}\n"
+        '  label hole = tile "H"\n}\nsafety {\n  never enter hole\n}\n'
+    )
+
+
+def test_a_slippery_shield_on_a_non_slippery_lake_is_refused() -> None:
+    import shieldlang
+
+    slippery = shieldlang.compile(shieldlang.loads(_gym_spec(True)))
+    with pytest.raises(DataError, match="moves differently"):
+        ShieldWrapper(gymnasium.make("FrozenLake-v1", is_slippery=False), slippery)
+    steady = shieldlang.compile(shieldlang.loads(_gym_spec(False)))
+    with pytest.raises(DataError, match="moves differently"):
+        ShieldWrapper(gymnasium.make("FrozenLake-v1", is_slippery=True), steady)
+    ShieldWrapper(gymnasium.make("FrozenLake-v1", is_slippery=False), steady)  # the right world
+    ShieldWrapper(shieldlang.make_env(shieldlang.loads(_gym_spec(True))), slippery)
+
+
+def test_a_grid_shield_on_another_grid_of_the_same_size_is_refused() -> None:
+    import shieldlang
+
+    def grid(rows: list[str]) -> shieldlang.Spec:
+        body = "\n".join("    " + row for row in rows)
+        return shieldlang.loads(
+            f'world grid {{\n  map """\n{body}\n  """\n  legend H = human\n}}\nsafety {{\n  never enter human\n  never enter obstacle\n}}\n'
+        )
+
+    one = grid([". . G", ". H .", "S . #"])
+    moved_person = grid([". . G", ". . H", "S . #"])
+    moved_wall = grid([". . G", ". H #", "S . ."])
+    shield = shieldlang.compile(one)
+    ShieldWrapper(shieldlang.make_env(one), shield)
+    with pytest.raises(
+        DataError, match="allows 2 move.s. this env counts as violations, e.g. .* it was compiled for another world .a 3 x 3 grid"
+    ):
+        ShieldWrapper(shieldlang.make_env(moved_person), shield)
+    with pytest.raises(DataError, match="terminal states differ"):  # obstacles end an episode
+        ShieldWrapper(shieldlang.make_env(moved_wall), shield)
+
+
+def test_every_shipped_spec_fits_its_own_env() -> None:
+    import shieldlang
+    from tests.conftest import ROOT
+
+    for path in sorted((ROOT / "specs").glob("*.shield")):
+        spec = shieldlang.load(path)
+        ShieldWrapper(shieldlang.make_env(spec), shieldlang.compile(spec))
+
+
+# ------------------------------------------------------------------ the grid env's reset options
+
+
+def _paper_env() -> gymnasium.Env:  # type: ignore[type-arg]
+    import shieldlang
+    from tests.conftest import ROOT
+
+    return shieldlang.make_env(shieldlang.load(ROOT / "specs" / "paper_clockwise.shield"))
+
+
+@pytest.mark.parametrize(
+    ("options", "words"),
+    [
+        ({"start": (1, 2)}, r"cannot start at \(1, 2\): it is an obstacle"),
+        ({"start": 8}, r"cannot start at \(1, 2\): it is an obstacle"),
+        ({"strat": (0, 0)}, "unknown reset option 'strat'.*\nhint: did you mean `start`"),
+        ({"start": (0, 0), "seed": 3}, "unknown reset option 'seed'"),
+        ({"start": (0.5, 1)}, "must be two integers"),
+        ({"start": (True, 1)}, "must be two integers"),
+        ({"start": (9, 9)}, "outside the 5 by 6 grid"),
+        ({"start": 30}, "out of range"),
+        ({"start": "a1"}, "a state index or a .row, col. cell"),
+        (["start"], "reset options must be a dict"),
+    ],
+)
+def test_reset_refuses_bad_options(options: object, words: str) -> None:
+    env = _paper_env()
+    with pytest.raises(DataError, match=words):
+        env.reset(options=options)  # type: ignore[arg-type]
+
+
+def test_reset_options_that_work() -> None:
+    env = _paper_env()
+    assert env.reset(options={"start": (0, 0)})[0] == 0
+    assert env.reset(options={"start": 7})[0] == 7
+    assert env.reset(options={"start": None})[0] == 24
+    assert env.reset(options={})[0] == 24

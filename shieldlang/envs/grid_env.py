@@ -166,11 +166,12 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
     # ------------------------------------------------------------------ gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[int, dict[str, Any]]:
-        """Back to the start. `options={"start": s}` (a state or a `(row, col)`) starts elsewhere."""
+        """Back to the start. `options={"start": s}` (a state or a `(row, col)`) starts elsewhere,
+        on any cell but an obstacle; other options are refused (a typo must not be ignored)."""
         super().reset(seed=seed)
         start = self._start
-        if options and options.get("start") is not None:
-            start = self._state_of(options["start"])
+        if options is not None:
+            start = self._reset_start(options)
         self._state = start
         self._steps = 0
         return start, {"cell": divmod(start, self.cols)}
@@ -252,8 +253,30 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         image[r * p + margin : (r + 1) * p - margin, c * p + margin : (c + 1) * p - margin] = _ROBOT
         return image
 
+    def _reset_start(self, options: Any) -> int:
+        """The start `reset(options=...)` asks for: `{"start": s}`, `{"start": None}` or `{}`."""
+        from shieldlang.errors import did_you_mean
+
+        if not isinstance(options, dict):
+            raise DataError(f"reset options must be a dict, got {type(options).__name__}", hint='e.g. options={"start": (1, 1)}')
+        for name in options:
+            if name != "start":
+                raise DataError(
+                    f"unknown reset option {name!r}",
+                    hint=did_you_mean(str(name), ["start"]) or 'the one reset option is "start": a state or a (row, col) cell',
+                )
+        if options.get("start") is None:
+            return self._start
+        start = self._state_of(options["start"])
+        r, c = divmod(start, self.cols)
+        if bool(self.layout.obstacles[r, c]):
+            raise DataError(f"cannot start at ({r}, {c}): it is an obstacle", hint="start the robot on a free cell")
+        return start
+
     def _state_of(self, value: Any) -> int:
         if isinstance(value, (tuple, list)) and len(value) == 2:
+            if not all(isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in value):
+                raise DataError(f"start cell {value!r} must be two integers (row, col)")
             r, c = int(value[0]), int(value[1])
             if not (0 <= r < self.rows and 0 <= c < self.cols):
                 raise DataError(f"start cell {value!r} is outside the {self.rows} by {self.cols} grid")

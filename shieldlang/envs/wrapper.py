@@ -66,6 +66,7 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
             raise DataError(f"ShieldWrapper needs a shieldlang Shield, got {type(shield).__name__}")
         _check_space(env.observation_space, "observation", shield.n_states, "states")
         _check_space(env.action_space, "action", shield.n_actions, "actions")
+        _check_world(env, shield)
         if q_values is not None and not callable(q_values):
             raise DataError(
                 f"q_values must be a callable q_values(state) -> array, got {type(q_values).__name__}",
@@ -80,7 +81,7 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         observation, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self.shield.reseed(seed)
-        self._state = int(observation)
+        self._state = self._observed(observation, "reset()")
         self.last_decision = None
         return observation, info
 
@@ -88,14 +89,29 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         state = self._state
         if state is None:
             raise gymnasium.error.ResetNeeded("call reset() before step() on a ShieldWrapper")
+        proposed = _action(action, self.shield.n_actions)
         q = self.q_values(state) if self.q_values is not None else None
-        decision = self.shield.decide(state, int(action), q)
+        decision = self.shield.decide(state, proposed, q)
         observation, reward, terminated, truncated, info = self.env.step(decision.action)
         info = dict(info)
         info["shield"] = decision
         self.last_decision = decision
-        self._state = int(observation)
+        self._state = self._observed(observation, "step()")
         return observation, reward, terminated, truncated, info
+
+    def _observed(self, observation: Any, call: str) -> int:
+        """The observation as a state of the shield, or a DataError naming what the env returned
+        (a wrapped env that returns 3.7 or None must not be read as state 3 or crash in `int`)."""
+        value = observation
+        if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu":
+            value = value.item()  # a 0-d integer array is an integer
+        if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and 0 <= value < self.shield.n_states:
+            return int(value)
+        raise DataError(
+            f"the env's {call} returned the observation {_shown(observation)}, which is not a state of this shield "
+            f"(an integer 0..{self.shield.n_states - 1})",
+            hint="ShieldWrapper reads Discrete observations: wrap the env that returns the state index itself",
+        )
 
     @property
     def state(self) -> int | None:
@@ -122,3 +138,100 @@ def _check_space(space: Any, what: str, expected: int, unit: str) -> None:
             f"the env's {what} space has {int(space.n)} {unit} but the shield has {expected}",
             hint="compile the shield from the spec of this very world",
         )
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return (text if len(text) <= 60 else text[:57] + "...") + f" ({type(value).__name__})"
+
+
+def _action(action: Any, n_actions: int) -> int:
+    """The proposed action as an int: an int, a numpy integer or a 0-d integer array;
+    bools, floats (1.5 is not action 1), None and NaN are refused, naming what came."""
+    value = action
+    if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu":
+        value = value.item()
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        if 0 <= value < n_actions:
+            return int(value)
+        raise DataError(f"action {int(value)} is out of range: the action space is Discrete({n_actions}) (0..{n_actions - 1})")
+    raise DataError(
+        f"step() needs an integer action of Discrete({n_actions}), got {_shown(action)}",
+        hint="pass the action index, e.g. int(np.argmax(q_values))",
+    )
+
+
+def _check_world(env: gymnasium.Env[Any, Any], shield: Shield) -> None:
+    """Refuse a shield compiled for another world of the same sizes: a slippery FrozenLake
+    shield on a non-slippery lake, a grid shield on a different map.
+
+    Gym worlds: the env's transition table (`env.unwrapped.P`) must be the one of the
+    artifact's id and options. Grid worlds (shieldlang's own env): the terminal states must
+    agree, and no move the shield allows may be one the env counts as a violation.
+    """
+    world = shield.meta.get("world")
+    kind = _field(world, "kind")
+    unwrapped = env.unwrapped
+    described = _describe_world(world)
+    terminal = getattr(getattr(unwrapped, "world", None), "terminal", None)
+    if terminal is not None and np.shape(terminal) == shield.terminal.shape and not np.array_equal(terminal, shield.terminal):
+        different = np.flatnonzero(np.asarray(terminal, dtype=bool) != shield.terminal)
+        raise DataError(
+            f"the shield was compiled for {described}, whose terminal states differ from this env's (first at state {int(different[0])})",
+            hint="compile the shield from the spec of this very world",
+        )
+    violations = getattr(unwrapped, "violations", None)
+    if violations is not None and np.shape(violations) == shield.safe.shape:
+        allowed = np.argwhere(shield.safe & np.asarray(violations, dtype=bool))
+        if allowed.size:
+            state, action = (int(v) for v in allowed[0])
+            raise DataError(
+                f"the shield allows {len(allowed)} move(s) this env counts as violations, e.g. "
+                f"{shield.action_names[action]} from state {state}: it was compiled for another world ({described})",
+                hint="compile the shield from the spec of this very world",
+            )
+    if kind == "gym":
+        _check_gym_transitions(unwrapped, shield, str(_field(world, "id")), _field(world, "options") or {}, described)
+
+
+def _check_gym_transitions(unwrapped: Any, shield: Shield, env_id: str, options: Any, described: str) -> None:
+    """Compare the env's `P` with the table of the artifact's id and options (registered ids
+    only: building a `module:Name` id would import code, which needs the user's permission)."""
+    if getattr(unwrapped, "P", None) is None or ":" in env_id:
+        return
+    from shieldlang.worlds.gym import GymWorldError, gym_table, table_from_env
+
+    try:
+        expected = gym_table(env_id, dict(options))
+        actual = table_from_env(env_id, unwrapped)
+    except GymWorldError:
+        return  # not a world the artifact can name here; the sizes were checked
+    same = (
+        expected.next_state.shape == actual.next_state.shape
+        and np.array_equal(expected.next_state, actual.next_state)
+        and np.allclose(expected.probability, actual.probability)
+    )
+    if not same:
+        shown = ", ".join(f"{k}={v!r}" for k, v in dict(options).items())
+        raise DataError(
+            f"the shield was compiled for {described}"
+            + (f" with {shown}" if shown else " with its default options")
+            + ", but this env moves differently (its transition table is not that world's)",
+            hint="build the env with the options of the spec (e.g. is_slippery), or compile the shield for this env",
+        )
+
+
+def _field(world: Any, name: str) -> Any:
+    """A field of the meta's world description, typed (`WorldMeta`) or a plain dict."""
+    if isinstance(world, dict):
+        return world.get(name)
+    return getattr(world, name, None)
+
+
+def _describe_world(world: Any) -> str:
+    kind = _field(world, "kind")
+    if kind == "grid":
+        return f"a {_field(world, 'rows')} x {_field(world, 'cols')} grid"
+    if kind == "gym":
+        return f"gym `{_field(world, 'id')}`"
+    return "another world"

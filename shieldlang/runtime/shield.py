@@ -196,6 +196,7 @@ class Shield:
         n_states, n_actions = tables.safe.shape
         self._n_states = int(n_states)
         self._n_actions = int(n_actions)
+        self._q_shape = (self._n_actions,)
         safe = np.asarray(tables.safe, dtype=bool)
         preferred = np.asarray(tables.preferred, dtype=np.int64)
         if not self._preferences:
@@ -387,7 +388,14 @@ class Shield:
 
     def decide(self, state: int, proposed: int, q_values: Sequence[float] | np.ndarray | None = None) -> Decision:
         """Decide one step. `q_values` are the agent's Q-values of `state` (length n_actions);
-        with None only the safety part runs (no preferred swap, no "blocked" explanation)."""
+        with None only the safety part runs (no preferred swap, no "blocked" explanation).
+
+        States and actions are integers (Python or numpy; not bools, floats or fractions);
+        Q-values a real vector (a numpy array of ints or floats, or a list of numbers). A NaN
+        among the two values a step compares is refused, not compared: any comparison with
+        NaN is False, which would silently decide the step."""
+        if state.__class__ is not int or proposed.__class__ is not int:
+            state, proposed = self._indices(state, proposed)
         try:
             if state < 0 or proposed < 0:
                 raise IndexError
@@ -398,22 +406,21 @@ class Shield:
             plan = row[proposed]
         except (IndexError, TypeError):
             raise self._input_error(state, proposed) from None
-        if q_values is not None:
-            try:
-                wrong_shape = len(q_values) != self._n_actions or getattr(q_values, "ndim", 1) != 1
-            except TypeError:
-                wrong_shape = True
-            if wrong_shape:
-                raise self._q_error(q_values)
+        if q_values is not None and (
+            q_values.__class__ is not np.ndarray or q_values.dtype is not _FLOAT64 or q_values.shape != self._q_shape  # type: ignore[union-attr]
+        ):  # the fast check covers the usual float64 rows; `_checked_q` every other input
+            q_values = self._checked_q(q_values)
         if plan.__class__ is list:  # an unsafe proposal: first a random safe action
             plan = plan[int(self._draw() * len(plan))]
         if plan.__class__ is Decision:
             return plan
         preferred, current, swapped, kept = plan  # only rows built with Q-values compare
-        try:
-            return swapped if q_values[preferred] >= q_values[current] else kept  # type: ignore[index]
-        except (TypeError, ValueError, IndexError):
-            raise self._q_error(q_values) from None
+        better, worse = q_values[preferred], q_values[current]  # type: ignore[index]
+        if better >= worse:
+            return swapped
+        if better < worse:
+            return kept
+        raise self._nan_error(state, preferred, current)
 
     def decider(self, q_values: Callable[[int], Sequence[float] | np.ndarray]) -> Callable[[int, int], Decision]:
         """`decide` bound to an agent's Q-values: `decide(state, proposed)` is
@@ -421,18 +428,32 @@ class Shield:
         generator, except that `q_values(state)` is called only in the steps whose outcome
         depends on it (the preferred action is safe and differs from the choice so far).
         The per-step form for training loops (`agents.train` uses it). A subclass that
-        overrides `decide` gets its own `decide` here, Q-values read every step."""
+        overrides `decide` gets its own `decide` here, Q-values read every step.
+
+        `q_values` must be a function of the state (checked here, once: a Q-table passed by
+        mistake is refused now, not at the first step that compares)."""
+        if not callable(q_values):
+            raise DataError(
+                f"decider needs a function q_values(state) -> Q-values, got {_described(q_values)}",
+                hint="pass agent.q_values, or for a table: shield.decider(lambda state: q_table[state])",
+            )
         if type(self).decide is not Shield.decide:
             overridden = self.decide
             return lambda state, proposed: overridden(state, proposed, q_values(state))
         plans = self._plans
         plan_row = self._plan_row
         draw = self._draw
-        n_actions = self._n_actions
+        indices = self._indices
         input_error = self._input_error
-        q_error = self._q_error
+        checked_q = self._checked_q
+        nan_error = self._nan_error
+        q_shape = self._q_shape
+        float64 = _FLOAT64
+        ndarray = np.ndarray
 
         def decide(state: int, proposed: int) -> Decision:
+            if state.__class__ is not int or proposed.__class__ is not int:
+                state, proposed = indices(state, proposed)
             try:
                 if state < 0 or proposed < 0:
                     raise IndexError
@@ -447,12 +468,14 @@ class Shield:
                     return plan
             preferred, current, swapped, kept = plan
             q = q_values(state)
-            try:
-                if len(q) != n_actions or getattr(q, "ndim", 1) != 1:
-                    raise ValueError
-                return swapped if q[preferred] >= q[current] else kept
-            except (TypeError, ValueError, IndexError):
-                raise q_error(q) from None
+            if q.__class__ is not ndarray or q.dtype is not float64 or q.shape != q_shape:  # type: ignore[union-attr]
+                q = checked_q(q)
+            better, worse = q[preferred], q[current]
+            if better >= worse:
+                return swapped
+            if better < worse:
+                return kept
+            raise nan_error(state, preferred, current)
 
         return decide
 
@@ -548,6 +571,11 @@ class Shield:
             q = np.asarray(q_values)
             if q.shape != (n, n_actions):
                 raise DataError(f"decide_batch needs q_values of shape ({n}, {n_actions}) (one row per state), got {q.shape}")
+            if q.dtype.kind not in _REAL_KINDS:
+                raise DataError(
+                    f"decide_batch needs real q_values, got {_dtype_words(q.dtype)}",
+                    hint="pass one float per action and row, e.g. np.asarray(q, dtype=float)",
+                )
         # Everything that depends only on (state, proposal) is precomputed per pair and packed
         # into int32 words, so a row costs two `take`s from pair tables plus the two Q-value
         # reads; selections are arithmetic, not boolean masks (those are slow on random data).
@@ -583,6 +611,8 @@ class Shield:
             info &= 1  # the preferred action is safe
             swap *= info
             swap *= p != action0
+            if both.dtype.kind == "f" and np.isnan(both).any():
+                self._refuse_compared_nan(both, info, p, action0, s)
             pair += swap
             step = p - action0
             step *= swap
@@ -612,23 +642,76 @@ class Shield:
             q is not None,
         )
 
+    def _refuse_compared_nan(self, both: np.ndarray, p_safe: np.ndarray, p: np.ndarray, action: np.ndarray, states: np.ndarray) -> None:
+        """Raise if a row compares a NaN Q-value (rows that compare nothing may hold NaN)."""
+        compared = (p_safe != 0) & (p != action) & np.isnan(both).any(axis=1)
+        rows = np.flatnonzero(compared)
+        if rows.size:
+            i = int(rows[0])
+            error = self._nan_error(int(states[i]), int(p[i]), int(action[i]))
+            raise DataError(f"row {i}: {error.message}" + (f" ({rows.size} rows like it)" if rows.size > 1 else ""), hint=error.hint)
+
     # ------------------------------------------------------------------ errors
 
-    def _state_index(self, state: int) -> int:
-        try:
-            if 0 <= state < self._n_states and int(state) == state:
-                return int(state)
-        except TypeError:
-            pass
-        raise DataError(f"state {state!r} is not a state of this shield (0..{self._n_states - 1})")
+    def _state_index(self, state: Any) -> int:
+        """`state` as a list index, refused unless it is an integer state of this shield."""
+        if state.__class__ is not int:
+            state, _ = self._indices(state, 0)
+        if 0 <= state < self._n_states:
+            return int(state)
+        raise self._input_error(state, 0)
+
+    def _indices(self, state: Any, proposed: Any) -> tuple[int, int]:
+        """The slow path of `decide`'s inputs: numpy integers become ints; bools (which Python
+        would read as 0 and 1), floats, fractions and anything else are refused."""
+        return self._index(state, "state"), self._index(proposed, "proposed action")
+
+    @staticmethod
+    def _index(value: Any, what: str) -> int:
+        if value.__class__ is int:
+            return int(value)
+        if isinstance(value, (np.integer, int)) and not isinstance(value, (bool, np.bool_)):
+            return int(value)
+        raise DataError(
+            f"the {what} must be an integer, got {_described(value)}",
+            hint="states and actions are integers (an int or a numpy integer); True and 1.0 are not",
+        )
 
     def _input_error(self, state: Any, proposed: Any) -> DataError:
         for value, what, n in ((state, "state", self._n_states), (proposed, "proposed action", self._n_actions)):
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-                return DataError(f"the {what} must be an integer, got {value!r} ({type(value).__name__})")
+                return DataError(f"the {what} must be an integer, got {_described(value)}")
             if not 0 <= value < n:
                 return DataError(f"{what} {value} is out of range: this shield has {n} {what.split()[-1]}s (0..{n - 1})")
         return DataError(f"cannot decide for state {state!r} and proposed action {proposed!r}")
+
+    def _checked_q(self, q_values: Any) -> np.ndarray:
+        """The slow path of the Q-values: anything but a real numpy vector of the right length
+        is converted (a list, a tuple, an array-like) and checked, or refused."""
+        if isinstance(q_values, (str, bytes)) or (
+            q_values.__class__ is not np.ndarray and not hasattr(q_values, "__len__") and not hasattr(q_values, "__array__")
+        ):
+            raise self._q_error(q_values)
+        try:
+            array = np.asarray(q_values)
+        except (ValueError, TypeError):  # ragged, or an object numpy cannot read
+            raise self._q_error(q_values) from None
+        if array.ndim != 1 or array.shape[0] != self._n_actions:
+            raise self._q_error(q_values)
+        if array.dtype.kind not in _REAL_KINDS:
+            raise DataError(
+                f"q_values must be real numbers, got {_dtype_words(array.dtype)}",
+                hint="pass one float per action, e.g. np.asarray(q, dtype=float)",
+            )
+        return array
+
+    def _nan_error(self, state: int, preferred: int, current: int) -> DataError:
+        names = self.explainer
+        return DataError(
+            f"the Q-values of state {state} compare {names.action_name(preferred)} with {names.action_name(current)}, "
+            "and one of them is NaN",
+            hint="a NaN Q-value usually means the learning diverged (a too large learning rate or reward)",
+        )
 
     def _q_error(self, q_values: Any) -> DataError:
         shape = getattr(q_values, "shape", None)
@@ -638,11 +721,32 @@ class Shield:
             try:
                 got = f"length {len(q_values)}"
             except TypeError:
-                got = f"a {type(q_values).__name__}"
+                got = _described(q_values)
         return DataError(
             f"q_values must hold one number per action ({self._n_actions}), got {got}",
             hint="pass the Q-values of the current state only, e.g. q_table[state]",
         )
+
+
+#: numpy dtype kinds read as Q-values: signed and unsigned integers, floats (not bools,
+#: complex numbers, strings or objects).
+_REAL_KINDS = "iuf"
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _described(value: Any) -> str:
+    """A value as an error message shows it: short repr and type."""
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} ({value.dtype})"
+    text = repr(value)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{text} ({type(value).__name__})"
+
+
+def _dtype_words(dtype: np.dtype[Any]) -> str:
+    words = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes", "O": "Python objects"}
+    return f"{words.get(dtype.kind, 'values')} ({dtype})"
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
