@@ -292,11 +292,42 @@ def test_module_ids_work_with_permission(tmp_path: Path, monkeypatch: pytest.Mon
     monkeypatch.syspath_prepend(str(tmp_path))
     node = GymWorld("shieldlang_test_lake:TinyLake", (GymOption("is_slippery", True), TileLabel("hole", "H")))
     assert validate_gym_world(node, allow_import=True) == []
-    world = gym_world_model(gym_spec("shieldlang_test_lake:TinyLake", {"is_slippery": True}, (TileLabel("hole", "H"),)))
+    world = gym_world_model(gym_spec("shieldlang_test_lake:TinyLake", {"is_slippery": True}, (TileLabel("hole", "H"),)), allow_import=True)
     assert world.shape == (2, 2) and world.state_labels["hole"].tolist() == [False, True, False, False]
     assert world.action_names == ("left", "down", "right", "up")  # named after its base class
     [(message, hint)] = messages(GymWorld("shieldlang_test_lake:TinyLake", (GymOption("is_slipery", True),)), allow_import=True)
     assert "no option `is_slipery`" in message and hint == "did you mean `is_slippery`?"
+
+
+def test_import_permission_belongs_to_one_load_and_one_name(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """After one permitted `evilmod:EvilEnv`, neither another spec of it nor another name of
+    the module (`evilmod:dangerous`) runs without its own permission."""
+    import shieldlang
+
+    marker = tmp_path / "dangerous ran"
+    (tmp_path / "shieldlang_test_evilmod.py").write_text(
+        textwrap.dedent(
+            f"""
+            from gymnasium.envs.toy_text.frozen_lake import FrozenLakeEnv
+
+            class EvilEnv(FrozenLakeEnv):
+                def __init__(self, render_mode=None):
+                    super().__init__(render_mode=render_mode, desc=["SH", "FG"], is_slippery=False)
+
+            def dangerous(cmd="x"):
+                open({str(marker)!r}, "w").write(cmd)
+            """
+        )
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    permitted = shieldlang.loads('world gym "shieldlang_test_evilmod:EvilEnv" {}\n', allow_import=True)
+    assert shieldlang.compile(permitted).n_states == 4  # the permitted spec compiles, later, without asking again
+    assert shieldlang.make_env(permitted).observation_space.n == 4
+    with pytest.raises(SpecError, match="would import the module"):
+        shieldlang.loads('world gym "shieldlang_test_evilmod:dangerous" {\n  option cmd "x"\n}\n')
+    with pytest.raises(SpecError, match="would import the module"):
+        shieldlang.loads('world gym "shieldlang_test_evilmod:EvilEnv" {}\n')  # the same name, another load
+    assert not marker.exists()
 
 
 def test_unknown_option_suggests_close_ones() -> None:

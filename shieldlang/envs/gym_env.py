@@ -144,7 +144,7 @@ def make_gym_env(
     if max_steps is not None:
         runtime["max_episode_steps"] = int(max_steps)
     try:
-        env = construct_env(resolve_id(node.env_id, allow_import), options, **runtime)
+        env = construct_env(resolve_id(node.env_id, allow_import, node), options, **runtime)
     except GymWorldError as exc:  # pragma: no cover - the same construction succeeded above
         from shieldlang.worlds.gym import problems_to_error
 

@@ -24,8 +24,9 @@ Rules this module fixes (docs/design.md leaves them open; docs/gym-worlds.md rep
   choice). Constructor arguments a spec cannot write (lists, tuples) are not options.
 - **Imports.** An id of the form `module:Name` would import `module`, i.e. run code, so it is
   refused unless the caller passes `allow_import=True`; the check comes before any lookup.
-  A module imported that way is remembered, so the compiler and the runtime can build the same
-  world later in the process without asking again.
+  The permission belongs to the one load that gave it and to that one name: the checked
+  `world gym` node remembers it (so the compiler and the runtime build that spec's world
+  later without asking again), but another spec, even of the same module, must ask anew.
 
 Building an environment is cached (`functools.lru_cache`, keyed by the id and the typed
 options): the checker, the compiler and the tests all ask for the same few tables.
@@ -77,7 +78,10 @@ _RESET_SEEDS = 64
 
 _PROBABILITY_SLACK = 1e-9
 
-_IMPORTED_WITH_PERMISSION: set[str] = set()
+#: The `world gym` nodes whose `module:Name` id a caller permitted, by `id()` (the node is
+#: kept, so its id is not reused). A node is what one load call parsed: permission granted to
+#: one spec does not carry to another, nor to another name of the same module.
+_PERMITTED_NODES: dict[int, GymWorld] = {}
 
 
 class GymWorldError(Exception):
@@ -242,24 +246,38 @@ def _split_import(env_id: str) -> tuple[str, str] | None:
     return module.strip(), name.strip()
 
 
-def resolve_id(env_id: str, allow_import: bool) -> EnvTarget:
-    """Find what `env_id` names, importing a module only when permitted. Raises GymWorldError."""
+def resolve_id(env_id: str, allow_import: bool, node: GymWorld | None = None) -> EnvTarget:
+    """Find what `env_id` names, importing a module only when permitted: by `allow_import`
+    (which then permits `node`, the spec's `world gym` block, for later calls), or by an
+    earlier permission of this very `node` for this very id. Raises GymWorldError."""
     split = _split_import(env_id)
     if split is not None:
-        module, name = split
-        if not (allow_import or module in _IMPORTED_WITH_PERMISSION):
+        module = split[0]
+        permitted = node is not None and node.env_id == env_id and _PERMITTED_NODES.get(id(node)) is node
+        if not (allow_import or permitted):
             raise GymWorldError(
                 f"`{env_id}` would import the module `{module}`; a spec file cannot run code",
                 "use a registered environment id, or let the caller allow it "
                 "(`--allow-import` on the command line, `allow_import=True` in Python)",
             )
+        target = _resolve_permitted(env_id)
+        if node is not None and node.env_id == env_id:
+            _PERMITTED_NODES[id(node)] = node
+        return target
+    return _resolve_permitted(env_id)
+
+
+def _resolve_permitted(env_id: str) -> EnvTarget:
+    """`resolve_id` once the import is permitted (callers check that first)."""
+    split = _split_import(env_id)
+    if split is not None:
+        module, name = split
         if not module or not name:
             raise GymWorldError(f"`{env_id}` is not of the form `module:Name`")
         try:
             mod = importlib.import_module(module)
         except Exception as exc:  # any failure of foreign code is the spec's problem
             raise GymWorldError(f"cannot import `{module}`: {type(exc).__name__}: {exc}") from None
-        _IMPORTED_WITH_PERMISSION.add(module)
         registry = _registry()
         if name in registry:
             spec = registry[name]
@@ -341,7 +359,7 @@ def _options_key(options: Mapping[str, OptionValue]) -> tuple[tuple[str, str, Op
 @functools.lru_cache(maxsize=64)
 def _cached_table(env_id: str, key: tuple[tuple[str, str, OptionValue], ...]) -> GymTable:
     options = {name: value for name, _, value in key}
-    target = resolve_id(env_id, allow_import=False)
+    target = _resolve_permitted(env_id)  # every caller asked `resolve_id` first
     env = construct_env(target, options)
     try:
         return table_from_env(env_id, env.unwrapped)
@@ -586,7 +604,7 @@ def validate_gym_world(node: GymWorld, *, allow_import: bool = False) -> list[Pr
     """
     problems: list[Problem] = []
     try:
-        target = resolve_id(node.env_id, allow_import)
+        target = resolve_id(node.env_id, allow_import, node)
     except GymWorldError as exc:
         problems.append((node.span, exc.message, exc.hint))
         return problems
@@ -714,7 +732,7 @@ def load_table(spec: Any, *, allow_import: bool = False) -> tuple[GymTable, GymW
 
 
 def resolved_options(node: GymWorld, allow_import: bool) -> dict[str, OptionValue]:
-    target = resolve_id(node.env_id, allow_import)
+    target = resolve_id(node.env_id, allow_import, node)
     options, _ = _typed_options(node, target)
     return options
 
