@@ -237,6 +237,12 @@ class RunResult:
     budget: int | None
     """an evaluation succeeds when it reaches a goal in at most this many steps: the length of
     a shortest path that breaks no safety rule (deterministic grids); None: any length"""
+    episode_steps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """int64 [episodes]: the steps of each training episode"""
+    overrides: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """int64 [episodes]: the shield's unsafe and preferred overrides in each training episode"""
+    eval_rewards: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=np.float64))
+    """float64 [k]: the sum of rewards of each greedy evaluation (the sweep's final_reward)"""
 
     @property
     def succeeded(self) -> np.ndarray:
@@ -288,7 +294,7 @@ def run_one(task: Task) -> RunResult:
         shield = Shield(tables, preferences=cond.preferences, explanations=cond.explanations, seed=shield_seed)
         eval_shield = Shield(tables, preferences=cond.preferences, explanations=False, seed=eval_seed)
     env = make_env(spec, max_steps=settings.max_steps, allow_import=task.allow_import)
-    eval_env = make_env(spec, max_steps=settings.max_steps, allow_import=task.allow_import)
+    eval_env = _EpisodeRewards(make_env(spec, max_steps=settings.max_steps, allow_import=task.allow_import))
     eval_env.reset(seed=eval_seed)  # seeds a stochastic world's own generator once
     recorder = _CrashCounter(env)
     n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
@@ -327,7 +333,35 @@ def run_one(task: Task) -> RunResult:
         eval_steps=np.array(steps, dtype=np.int64),
         eval_goal=np.array(reached, dtype=bool),
         budget=budget,
+        episode_steps=np.array([e.steps for e in result.episodes], dtype=np.int64),
+        overrides=np.array([e.overrides["unsafe"] + e.overrides["preferred"] for e in result.episodes], dtype=np.int64),
+        eval_rewards=np.array(eval_env.totals, dtype=np.float64),
     )
+
+
+class _EpisodeRewards:
+    """Passes an environment through, summing the rewards of each episode that takes a step
+    (the greedy evaluations: the seeding reset before them takes none)."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.totals: list[float] = []
+        self._fresh = True
+
+    def reset(self, **kwargs: Any) -> Any:
+        self._fresh = True
+        return self.env.reset(**kwargs)
+
+    def step(self, action: int) -> Any:
+        out = self.env.step(action)
+        if self._fresh:
+            self.totals.append(0.0)
+            self._fresh = False
+        self.totals[-1] += float(out[1])
+        return out
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
 
 
 class _CrashCounter:
