@@ -22,9 +22,10 @@ def test_check_every_example_spec() -> None:
 def test_check_reports_each_malformed_input_with_position(path: Path) -> None:
     relative = str(path.relative_to(ROOT))
     result = run_shieldlang("check", relative)
-    assert result.returncode == 1
+    golden = path.with_suffix(".expected").read_text()
+    expected = golden[: golden.rindex("[codes: ")]  # the codes line is for tests, not printed
+    assert result.returncode == (0 if ": warning: " in expected.split("\n", 1)[0] else 1)
     assert_no_traceback(result)
-    expected = path.with_suffix(".expected").read_text()
     assert result.stderr == expected
 
 

@@ -40,8 +40,32 @@ def test_sentences(sentence: str, rule: ast.PreferenceRule | None) -> None:
         assert shieldlang.parse_preference(sentence) == rule
 
 
-@pytest.mark.parametrize("sentence", ["", "dance", "go sideways", "never enter obstacle", "prefer"])
+@pytest.mark.parametrize("sentence", ["", "dance", "go sideways", "prefer"])
 def test_nonsense_is_a_spec_error_with_a_hint(sentence: str) -> None:
     with pytest.raises(SpecError) as info:
         shieldlang.parse_preference(sentence)
     assert info.value.hint and "clockwise" in info.value.hint
+
+
+@pytest.mark.parametrize(
+    "sentence",
+    [
+        "do not go north",
+        "never go north",
+        "I prefer it not to go north",
+        "don't head north",
+        "the robot shouldn't go around the obstacles clockwise",
+        "Do NOT stay away from the humans",
+        "never enter obstacle",
+    ],
+)
+def test_a_negation_is_refused_never_inverted(sentence: str) -> None:
+    with pytest.raises(SpecError) as info:
+        shieldlang.parse_preference(sentence)
+    assert info.value.code == "negated-preference"
+    assert info.value.hint and "never go" in info.value.hint
+
+
+@pytest.mark.parametrize("sentence", ["head north", "go towards the goal", "stay away from the notebooks"])
+def test_words_that_only_contain_a_negation_are_fine(sentence: str) -> None:
+    shieldlang.parse_preference(sentence)

@@ -9,65 +9,37 @@ know about synonyms.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import re
+from collections import Counter
 from collections.abc import Iterable, Sequence
-from typing import Any
 
 import numpy as np
 
-from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
+from shieldlang.errors import BIDI_MARKS, Diagnostic, SpecError, diagnostic_at, did_you_mean
 from shieldlang.lang import syntax as ast
-from shieldlang.lang.spec import DEFAULT_REWARDS, DEFAULT_TEMPLATES, PLACEHOLDERS, GridLayout, Spec
+from shieldlang.lang.codes import register
+from shieldlang.lang.limits import DEFAULT_MAX_STATES
+from shieldlang.lang.spec import BUILTIN_LABELS, BUILTIN_LETTERS, DEFAULT_REWARDS, DEFAULT_TEMPLATES, GridLayout, Spec
 from shieldlang.lang.syntax import Span
+from shieldlang.lang.templates import TemplateProblem, parse_template
 
-BUILTIN_LETTERS = {".": "free", "#": "obstacle", "S": "start", "G": "goal"}
-BUILTIN_GRID_LABELS = ("obstacle", "goal", "start", "free")
+#: The string escapes `parser.unquote` decodes (any other backslash is kept as written).
+KNOWN_ESCAPES = frozenset('nt"\\')
 
 
 class _Context:
-    """Source text, filename and the growing list of diagnostics of one check."""
+    """Filename, source and the growing list of diagnostics of one check.
+
+    Every position comes from the syntax tree; the source is only where a diagnostic finds the
+    line it quotes (split once for the whole check, see `errors.diagnostic_at`)."""
 
     def __init__(self, source: str, filename: str) -> None:
         self.source = source
         self.filename = filename
-        self.lines = source.splitlines()
         self.errors: list[Diagnostic] = []
 
-    def error(self, span: Span, message: str, hint: str | None = None) -> None:
-        self.errors.append(diagnostic_at(self.source, self.filename, span, message, hint))
-
-    def line(self, number: int) -> str:
-        return self.lines[number - 1] if 0 < number <= len(self.lines) else ""
-
-    def word_span(self, span: Span, word: str, last: bool = False) -> Span:
-        """The span of `word` (a whole word) inside the first line of `span`, else `span` itself."""
-        text = self.line(span.line)
-        start = max(span.column - 1, 0)
-        hits = [m for m in re.finditer(rf"(?<![\w-]){re.escape(word)}(?![\w-])", text) if m.start() >= start]
-        if not hits:
-            return span
-        hit = hits[-1] if last else hits[0]
-        return Span(span.line, hit.start() + 1, span.line, hit.end() + 1)
-
-    def text_after(self, span: Span, keyword: str) -> Span:
-        """The span of the token right after `keyword` on the first line of `span`."""
-        text = self.line(span.line)
-        match = re.search(rf"\b{re.escape(keyword)}\s+(\S+)", text[max(span.column - 1, 0) :])
-        if not match:
-            return span
-        column = max(span.column - 1, 0) + match.start(1) + 1
-        return Span(span.line, column, span.line, column + len(match.group(1)))
-
-
-def _did_you_mean(name: str, known: Iterable[str]) -> str | None:
-    known = sorted(set(known))
-    match = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
-    if match:
-        return f"did you mean `{match[0]}`?"
-    if known:
-        return "known labels here: " + ", ".join(f"`{k}`" for k in known)
-    return None
+    def error(self, code: str, span: Span, message: str, hint: str | None = None) -> None:
+        self.errors.append(diagnostic_at(self.source, self.filename, span, message, hint, code=register(code)))
 
 
 class _Labels:
@@ -87,56 +59,47 @@ class _Labels:
                 return name[: -len(suffix)]
         return None
 
-    def resolve(self, name: str, span: Span, *, last: bool = False) -> str:
+    def resolve(self, name: str, where: Span) -> str:
         found = self._singular(name, self.state)
         if found is not None:
             return found
-        where = self.context.word_span(span, name, last=last)
         if self._singular(name, self.transition) is not None:
             self.context.error(
+                "transition-label-as-place",
                 where,
                 f"`{name}` labels transitions, not places",
                 f"use `never take {name}` for a transition label",
             )
         else:
-            self.context.error(where, f"unknown label `{name}`", _did_you_mean(name, self.state))
+            hint = did_you_mean(name, self.state, known="known labels here")
+            self.context.error("unknown-label", where, f"unknown label `{name}`", hint)
         return name
 
-    def resolve_transition(self, name: str, span: Span) -> str:
+    def resolve_transition(self, name: str, where: Span) -> str:
         found = self._singular(name, self.transition)
         if found is not None:
             return found
-        where = self.context.word_span(span, name, last=True)
         if self._singular(name, self.state) is not None:
             self.context.error(
+                "place-label-as-transition",
                 where,
                 f"`{name}` labels places, not transitions: `never take` needs a transition label",
                 f"use `never enter {name}` for places",
             )
         elif not self.transition:
             self.context.error(
+                "no-transition-labels",
                 where,
                 f"`never take {name}`: this world has no transition labels",
                 "transition labels are declared in a gym world: `label NAME = reward below N`",
             )
         else:
-            self.context.error(where, f"unknown transition label `{name}`", _did_you_mean(name, self.transition))
+            hint = did_you_mean(name, self.transition, known="known transition labels here")
+            self.context.error("unknown-transition-label", where, f"unknown transition label `{name}`", hint)
         return name
 
 
 # ------------------------------------------------------------------ the grid
-
-
-def _map_cell_span(context: _Context, row: ast.MapRow, index: int) -> Span:
-    """Where the `index`-th cell of a map row was written (spaces between cells skipped)."""
-    text = context.line(row.span.line)
-    seen = -1
-    for position in range(max(row.span.column - 1, 0), len(text)):
-        if not text[position].isspace():
-            seen += 1
-            if seen == index:
-                return Span(row.span.line, position + 1, row.span.line, position + 2)
-    return row.span
 
 
 def _check_cells(context: _Context, cells: Sequence[ast.CellRef], rows: int, cols: int) -> list[tuple[int, int]]:
@@ -146,6 +109,7 @@ def _check_cells(context: _Context, cells: Sequence[ast.CellRef], rows: int, col
             inside.append((cell.row, cell.col))
         else:
             context.error(
+                "cell-outside-grid",
                 cell.span,
                 f"cell ({cell.row}, {cell.col}) is outside the grid",
                 f"this grid has rows 0..{rows - 1} and cols 0..{cols - 1}",
@@ -154,7 +118,7 @@ def _check_cells(context: _Context, cells: Sequence[ast.CellRef], rows: int, col
 
 
 def _grid_label_names(world: ast.GridWorld) -> set[str]:
-    names = set(BUILTIN_GRID_LABELS)
+    names = set(BUILTIN_LABELS)
     for item in world.items:
         if isinstance(item, ast.Legend):
             names.add(item.label)
@@ -163,49 +127,87 @@ def _grid_label_names(world: ast.GridWorld) -> set[str]:
     return names
 
 
-def _check_grid(context: _Context, world: ast.GridWorld) -> GridLayout | None:
+def _grid_size(context: _Context, world: ast.GridWorld, layout_map: ast.MapLayout | None, max_states: int) -> bool:
+    """Whether the grid's size is within `max_states`, reported before any array exists."""
+    if layout_map is not None:
+        rows, cols = len(layout_map.rows), max((len(row.cells) for row in layout_map.rows), default=0)
+        where = layout_map.span
+    else:
+        assert world.size is not None
+        rows, cols = world.size
+        where = world.size_span
+    if rows * cols <= max_states:
+        return True
+    context.error(
+        "grid-too-large",
+        where,
+        f"this grid has {rows:,} x {cols:,} = {rows * cols:,} states, more than the limit of {max_states:,}",
+        f"if the size is meant, raise the limit: `--max-states {rows * cols}` on the command line, "
+        f"`load(..., max_states={rows * cols})` in Python (the tables need about {_bytes(rows * cols * 40)})",
+    )
+    return False
+
+
+def _bytes(count: int) -> str:
+    for unit in ("bytes", "KB", "MB", "GB", "TB"):
+        if count < 1000 or unit == "TB":
+            return f"{count:,.0f} {unit}"
+        count //= 1000
+    return f"{count} TB"  # pragma: no cover - the loop always returns
+
+
+def _check_legends(context: _Context, legends: Sequence[ast.Legend]) -> dict[str, str]:
+    legend_letters: dict[str, str] = {}
+    for legend in legends:
+        letter_span = legend.letter_span
+        if len(legend.letter) != 1 or legend.letter.isspace():
+            context.error(
+                "legend-letter-length",
+                letter_span,
+                f"a legend letter is one character, not `{legend.letter}`",
+                "e.g. `legend H = human`",
+            )
+        elif legend.letter in BUILTIN_LETTERS:
+            context.error(
+                "legend-builtin-letter",
+                letter_span,
+                f"`{legend.letter}` is built in ({BUILTIN_LETTERS[legend.letter]}); pick another letter",
+                "the built-in letters are `.` free, `#` obstacle, `S` start, `G` goal",
+            )
+        elif legend.letter in legend_letters:
+            context.error("legend-letter-twice", letter_span, f"the letter `{legend.letter}` is declared twice", None)
+        elif legend.label in ("start", "free"):
+            context.error("legend-builtin-label", legend.label_span, f"`{legend.label}` is built in; a legend letter cannot mean it", None)
+        else:
+            legend_letters[legend.letter] = legend.label
+    return legend_letters
+
+
+def _check_grid(context: _Context, world: ast.GridWorld, max_states: int) -> GridLayout | None:
     maps = [item for item in world.items if isinstance(item, ast.MapLayout)]
-    legends = [item for item in world.items if isinstance(item, ast.Legend)]
     for extra in maps[1:]:
-        context.error(extra.span, "a second map; a grid has one", f"the first map is at line {maps[0].span.line}")
+        context.error("second-map", extra.span, "a second map; a grid has one", f"the first map is at line {maps[0].span.line}")
     layout_map = maps[0] if maps else None
     if layout_map is not None and world.size is not None:
         context.error(
-            context.word_span(world.span, "by"),
+            "size-and-map",
+            world.size_span,
             f"this grid has both a size ({world.size[0]} by {world.size[1]}) and a map",
             "remove `R by C`: the map gives the size",
         )
         return None
     if layout_map is None and world.size is None:
         context.error(
-            context.word_span(world.span, "grid"),
+            "no-map-or-size",
+            world.keyword_span,
             "a grid needs a map or a size",
             'write `world grid { map """ ... """ }` or `world grid 5 by 6 { ... }`',
         )
         return None
+    if not _grid_size(context, world, layout_map, max_states):
+        return None
 
-    legend_letters: dict[str, str] = {}
-    for legend in legends:
-        letter_span = context.word_span(legend.span, legend.letter) if legend.letter.isalnum() else legend.span
-        if len(legend.letter) != 1 or legend.letter.isspace():
-            context.error(letter_span, f"a legend letter is one character, not `{legend.letter}`", "e.g. `legend H = human`")
-        elif legend.letter in BUILTIN_LETTERS:
-            context.error(
-                letter_span,
-                f"`{legend.letter}` is built in ({BUILTIN_LETTERS[legend.letter]}); pick another letter",
-                "the built-in letters are `.` free, `#` obstacle, `S` start, `G` goal",
-            )
-        elif legend.letter in legend_letters:
-            context.error(letter_span, f"the letter `{legend.letter}` is declared twice", None)
-        elif legend.label in ("start", "free"):
-            context.error(
-                context.word_span(legend.span, legend.label, last=True),
-                f"`{legend.label}` is built in; a legend letter cannot mean it",
-                None,
-            )
-        else:
-            legend_letters[legend.letter] = legend.label
-
+    legend_letters = _check_legends(context, [item for item in world.items if isinstance(item, ast.Legend)])
     if layout_map is not None:
         grid = _decode_map(context, layout_map, legend_letters)
         if grid is None:
@@ -215,13 +217,12 @@ def _check_grid(context: _Context, world: ast.GridWorld) -> GridLayout | None:
         assert world.size is not None
         rows, cols = world.size
         if rows < 1 or cols < 1:
-            context.error(world.span, f"a grid needs at least one row and one column, not {rows} by {cols}", None)
+            context.error("empty-grid", world.size_span, f"a grid needs at least one row and one column, not {rows} by {cols}", None)
             return None
         letters = np.full((rows, cols), ord("."), dtype=np.uint8)
 
     obstacles = letters == ord("#")
     goals = letters == ord("G")
-    starts_in_map = [(int(r), int(c)) for r, c in np.argwhere(letters == ord("S"))]
     labels: dict[str, np.ndarray] = {}
     for letter, label in legend_letters.items():
         mask = letters == ord(letter)
@@ -232,137 +233,135 @@ def _check_grid(context: _Context, world: ast.GridWorld) -> GridLayout | None:
         else:
             labels[label] = labels.get(label, np.zeros_like(mask)) | mask
 
-    start_decls = [item for item in world.items if isinstance(item, ast.StartDecl)]
     starts: list[tuple[tuple[int, int], Span]] = []
-    for cell in starts_in_map:
-        map_row = layout_map.rows[cell[0]] if layout_map else None
-        span = _map_cell_span(context, map_row, cell[1]) if map_row else world.span
-        starts.append((cell, span))
-    for decl in start_decls:
-        for inside in _check_cells(context, [decl.cell], rows, cols):
-            starts.append((inside, decl.span))
+    for r, c in np.argwhere(letters == ord("S"))[:2]:
+        cell = (int(r), int(c))
+        starts.append((cell, layout_map.rows[cell[0]].cell_span(cell[1]) if layout_map else world.span))
+    goal_written = False
     for item in world.items:
-        if isinstance(item, ast.GoalDecl):
+        if isinstance(item, ast.StartDecl):
+            for inside in _check_cells(context, [item.cell], rows, cols):
+                starts.append((inside, item.span))
+        elif isinstance(item, ast.GoalDecl):
+            goal_written = True
             for r, c in _check_cells(context, item.cells, rows, cols):
                 goals[r, c] = True
         elif isinstance(item, ast.ObstacleDecl):
             for r, c in _check_cells(context, item.cells, rows, cols):
                 obstacles[r, c] = True
-    if not starts:
-        context.error(
-            context.word_span(world.span, "grid"),
-            "the grid has no start",
-            "mark one cell `S` in the map, or add `start (row, col)`",
-        )
+    starts.sort(key=lambda found: (found[1].line, found[1].column))
+    if not starts and not any(isinstance(item, ast.StartDecl) for item in world.items):
+        context.error("no-start", world.keyword_span, "the grid has no start", "mark one cell `S` in the map, or add `start (row, col)`")
     for cell, span in starts[1:]:
+        context.error("second-start", span, f"a second start at {cell}; a grid has exactly one", f"the first start is at {starts[0][0]}")
+    if not goals.any() and not goal_written:
         context.error(
-            span,
-            f"a second start at {cell}; a grid has exactly one",
-            f"the first start is at {starts[0][0]}",
-        )
-    if not goals.any():
-        context.error(
-            context.word_span(world.span, "grid"),
+            "no-goal",
+            world.keyword_span,
             "the grid has no goal",
             "mark at least one cell `G` in the map, or add `goal (row, col)`",
         )
     clash = obstacles & goals
     if clash.any():
         r, c = (int(v) for v in np.argwhere(clash)[0])
-        context.error(world.span, f"cell ({r}, {c}) is both an obstacle and a goal", None)
+        context.error("obstacle-and-goal", world.keyword_span, f"cell ({r}, {c}) is both an obstacle and a goal", None)
     start = starts[0][0] if starts else (0, 0)
     if starts and (obstacles[start] or goals[start]):
-        context.error(starts[0][1], f"the start {start} is on an {'obstacle' if obstacles[start] else 'goal'}", None)
+        what = "an obstacle" if obstacles[start] else "a goal"
+        context.error("start-not-free", starts[0][1], f"the start {start} is on {what}", "the robot starts on a free cell")
 
+    _check_regions(context, world, labels, rows, cols)
+    free = ~obstacles & ~goals
+    start_mask = np.zeros((rows, cols), dtype=bool)
+    start_mask[start] = True
+    all_labels = {"obstacle": obstacles, "goal": goals, "start": start_mask, "free": free, **labels}
+    return GridLayout(rows, cols, start, obstacles, goals, all_labels, _check_rewards(context, world, all_labels))
+
+
+def _check_regions(context: _Context, world: ast.GridWorld, labels: dict[str, np.ndarray], rows: int, cols: int) -> None:
+    """`label` and `region` declarations, added to `labels` in place."""
     regions: dict[str, Span] = {}
     for item in world.items:
+        if not isinstance(item, (ast.LabelDecl, ast.RegionRect, ast.RegionCells)):
+            continue
+        if item.name in BUILTIN_LABELS:
+            context.error("builtin-label", item.name_span, f"`{item.name}` is a built-in label", "pick another name")
+            continue
         if isinstance(item, ast.LabelDecl):
-            if item.name in BUILTIN_GRID_LABELS:
-                context.error(context.word_span(item.span, item.name), f"`{item.name}` is a built-in label", "pick another name")
-                continue
             if item.name in regions:
-                context.error(
-                    context.word_span(item.span, item.name), f"`{item.name}` is already a region (line {regions[item.name].line})", None
-                )
+                message = f"`{item.name}` is already a region (line {regions[item.name].line})"
+                context.error("label-defined-twice", item.name_span, message, "a label and a region need names of their own")
                 continue
             mask = labels.get(item.name, np.zeros((rows, cols), dtype=bool)).copy()
             for r, c in _check_cells(context, item.cells, rows, cols):
                 mask[r, c] = True
             labels[item.name] = mask
-        elif isinstance(item, (ast.RegionRect, ast.RegionCells)):
-            name_span = context.word_span(item.span, item.name)
-            if item.name in BUILTIN_GRID_LABELS:
-                context.error(name_span, f"`{item.name}` is a built-in label", "pick another name")
+            continue
+        if item.name in labels or item.name in regions:
+            context.error("label-defined-twice", item.name_span, f"`{item.name}` is already defined", "a region needs a name of its own")
+            continue
+        mask = np.zeros((rows, cols), dtype=bool)
+        if isinstance(item, ast.RegionRect):
+            (a, b), (c, d) = item.rows, item.cols
+            if a > b or c > d:
+                context.error(
+                    "region-range-reversed",
+                    item.span,
+                    f"region `{item.name}`: a range runs from low to high, not {a}..{b} / {c}..{d}",
+                    f"write `rows {min(a, b)}..{max(a, b)} cols {min(c, d)}..{max(c, d)}`",
+                )
                 continue
-            if item.name in labels or item.name in regions:
-                context.error(name_span, f"`{item.name}` is already defined", "a region needs a name of its own")
+            if b >= rows or d >= cols:
+                context.error(
+                    "region-outside-grid",
+                    item.span,
+                    f"region `{item.name}` (rows {a}..{b}, cols {c}..{d}) is outside the grid",
+                    f"this grid has rows 0..{rows - 1} and cols 0..{cols - 1}",
+                )
                 continue
-            mask = np.zeros((rows, cols), dtype=bool)
-            if isinstance(item, ast.RegionRect):
-                (a, b), (c, d) = item.rows, item.cols
-                if a > b or c > d:
-                    context.error(item.span, f"region `{item.name}`: a range runs from low to high, not {a}..{b} / {c}..{d}", None)
-                    continue
-                if b >= rows or d >= cols:
-                    context.error(
-                        item.span,
-                        f"region `{item.name}` (rows {a}..{b}, cols {c}..{d}) is outside the grid",
-                        f"this grid has rows 0..{rows - 1} and cols 0..{cols - 1}",
-                    )
-                    continue
-                mask[a : b + 1, c : d + 1] = True
-            else:
-                for r, c in _check_cells(context, item.cells, rows, cols):
-                    mask[r, c] = True
-            regions[item.name] = item.span
-            labels[item.name] = mask
+            mask[a : b + 1, c : d + 1] = True
+        else:
+            for r, c in _check_cells(context, item.cells, rows, cols):
+                mask[r, c] = True
+        regions[item.name] = item.span
+        labels[item.name] = mask
 
-    free = ~obstacles & ~goals
-    start_mask = np.zeros((rows, cols), dtype=bool)
-    start_mask[start] = True
-    all_labels = {"obstacle": obstacles, "goal": goals, "start": start_mask, "free": free, **labels}
 
+def _check_rewards(context: _Context, world: ast.GridWorld, all_labels: dict[str, np.ndarray]) -> dict[str, float]:
     rewards = dict(DEFAULT_REWARDS)
     seen_rewards: dict[str, Span] = {}
     for item in world.items:
         if not isinstance(item, ast.RewardDecl):
             continue
-        target_span = context.word_span(item.span, item.target)
         if item.target in seen_rewards:
-            context.error(target_span, f"`reward {item.target}` is given twice", f"the first is at line {seen_rewards[item.target].line}")
+            first = seen_rewards[item.target].line
+            context.error("reward-twice", item.target_span, f"`reward {item.target}` is given twice", f"the first is at line {first}")
             continue
         if item.target != "step" and item.target not in all_labels:
-            context.error(target_span, f"`reward {item.target}`: unknown label", _did_you_mean(item.target, ["step", *all_labels]))
+            hint = did_you_mean(item.target, ["step", *all_labels], known="rewards can be given for")
+            context.error("reward-unknown-label", item.target_span, f"`reward {item.target}`: unknown label", hint)
             continue
         seen_rewards[item.target] = item.span
         rewards[item.target] = item.value
-    return GridLayout(rows, cols, start, obstacles, goals, all_labels, rewards)
+    return rewards
 
 
 def _decode_map(context: _Context, layout: ast.MapLayout, legend: dict[str, str]) -> tuple[np.ndarray, int, int] | None:
     """The map as a uint8 letter array, checked with numpy (no Python loop per cell)."""
     rows = layout.rows
     if not rows:
-        context.error(layout.span, "the map is empty", 'give one line per row between the `"""`, e.g. `S . G`')
+        context.error("empty-map", layout.span, "the map is empty", 'give one line per row between the `"""`, e.g. `S . G`')
+        return None
+    if not _check_row_widths(context, rows, legend):
         return None
     width = len(rows[0].cells)
-    ragged = False
-    for index, row in enumerate(rows[1:], start=1):
-        if len(row.cells) != width:
-            ragged = True
-            context.error(
-                row.span,
-                f"map row {index} has {len(row.cells)} cells, but row 0 has {width}",
-                "every row of the map needs the same number of cells",
-            )
-    if ragged:
-        return None
     text = "".join(row.cells for row in rows)
     if not text.isascii():
         position = next(i for i, ch in enumerate(text) if not ch.isascii())
         row_index, col_index = divmod(position, width)
         context.error(
-            _map_cell_span(context, rows[row_index], col_index),
+            "map-not-ascii",
+            rows[row_index].cell_span(col_index),
             f"map letter `{text[position]}` is not ASCII",
             "map cells are `.`, `#`, `S`, `G` or a letter declared with `legend`",
         )
@@ -375,11 +374,31 @@ def _decode_map(context: _Context, layout: ast.MapLayout, legend: dict[str, str]
             continue
         row_index, col_index = (int(v) for v in np.argwhere(letters == code)[0])
         context.error(
-            _map_cell_span(context, rows[row_index], col_index),
+            "undeclared-letter",
+            rows[row_index].cell_span(col_index),
             f"map letter `{letter}` is not declared",
             f"declare it in the world block, e.g. `legend {letter} = NAME`",
         )
     return letters.copy(), len(rows), width
+
+
+def _check_row_widths(context: _Context, rows: Sequence[ast.MapRow], legend: dict[str, str]) -> bool:
+    """Every row as wide as most rows are; the odd rows are the ones blamed (a comment written
+    inside a map widens its own row, and that row is the one to fix)."""
+    widths = Counter(len(row.cells) for row in rows)
+    if len(widths) == 1:
+        return True
+    usual = max(widths, key=lambda w: (widths[w], -w))
+    known = set(BUILTIN_LETTERS) | set(legend) | {" "}
+    for index, row in enumerate(rows):
+        if len(row.cells) == usual:
+            continue
+        hint = "every row of the map needs the same number of cells"
+        comment = row.raw.find("#")
+        if comment >= 0 and any(ch not in known for ch in row.raw[comment:]):
+            hint = "`#` inside a map is an obstacle, not a comment: put the comment on a line above the map"
+        context.error("ragged-map", row.span, f"map row {index} has {len(row.cells)} cells, but most rows have {usual}", hint)
+    return False
 
 
 # ------------------------------------------------------------------ rules
@@ -387,101 +406,95 @@ def _decode_map(context: _Context, layout: ast.MapLayout, legend: dict[str, str]
 
 def _check_safety(context: _Context, safety: ast.Safety, labels: _Labels, is_grid: bool) -> ast.Safety:
     for extra in safety.lookahead_spans[1:]:
-        context.error(extra, "`lookahead` is given twice", None)
+        context.error("lookahead-twice", extra, "`lookahead` is given twice", "keep one `lookahead 1` line")
     if safety.lookahead_spans:
         first = safety.lookahead_spans[0]
         if safety.lookahead != 1:
             context.error(
-                context.text_after(first, "lookahead"),
+                "lookahead-unsupported",
+                safety.lookahead_value_span,
                 f"`lookahead {safety.lookahead}` is not supported; only `lookahead 1` (the paper's one-step shield)",
                 "remove the line for the full shield (the default)",
             )
         if safety.rules and safety.rules[0].span.line < first.line:
-            context.error(first, "`lookahead` must be the first line of the safety block", None)
+            context.error("lookahead-not-first", first, "`lookahead` must be the first line of the safety block", "move it up")
     rules: list[ast.SafetyRule] = []
     for rule in safety.rules:
         if isinstance(rule, ast.NeverEnter):
-            label = labels.resolve(rule.label, rule.span)
+            label = labels.resolve(rule.label, rule.label_span)
             if rule.probability is not None and not 0.0 <= rule.probability <= 1.0:
                 context.error(
-                    context.text_after(rule.span, "above"),
+                    "probability-range",
+                    rule.probability_span,
                     f"a probability is between 0 and 1, not {rule.probability:g}",
                     "e.g. `never enter hole with probability above 0.1`",
                 )
             rules.append(dataclasses.replace(rule, label=label))
         elif isinstance(rule, ast.NeverLeaveGrid):
             if not is_grid:
-                context.error(rule.span, "`never leave grid` needs a grid world", "a gym world keeps to its own edges")
+                context.error("leave-grid-on-gym", rule.span, "`never leave grid` needs a grid world", "a gym world keeps to its own edges")
             rules.append(rule)
-        elif isinstance(rule, ast.NeverGo):
-            rules.append(dataclasses.replace(rule, label=labels.resolve(rule.label, rule.span, last=True)))
-        elif isinstance(rule, ast.NeverComeWithin):
-            rules.append(dataclasses.replace(rule, label=labels.resolve(rule.label, rule.span, last=True)))
+        elif isinstance(rule, (ast.NeverGo, ast.NeverComeWithin)):
+            rules.append(dataclasses.replace(rule, label=labels.resolve(rule.label, rule.label_span)))
         elif isinstance(rule, ast.NeverTake):
-            rules.append(dataclasses.replace(rule, label=labels.resolve_transition(rule.label, rule.span)))
+            rules.append(dataclasses.replace(rule, label=labels.resolve_transition(rule.label, rule.label_span)))
     return dataclasses.replace(safety, rules=tuple(rules))
 
 
 def _check_preferences(context: _Context, preferences: ast.Preferences, labels: _Labels) -> ast.Preferences:
     rules: list[ast.PreferenceRule] = []
     for rule in preferences.rules:
-        scope = labels.resolve(rule.scope, rule.span, last=True) if rule.scope is not None else None
+        scope = labels.resolve(rule.scope, rule.scope_span) if rule.scope is not None else None
         if isinstance(rule, ast.PreferAwayFrom):
-            label = labels.resolve(rule.label, rule.span)
+            label = labels.resolve(rule.label, rule.label_span)
             rules.append(dataclasses.replace(rule, label=label, scope=scope))
             continue
         if isinstance(rule, ast.PreferTowardsGoal) and "goal" not in labels.state:
-            context.error(rule.span, "`prefer going towards goal` needs a `goal` label", 'in a gym world: `label goal = tile "G"`')
+            context.error(
+                "goal-preference-without-goal",
+                rule.span,
+                "`prefer going towards goal` needs a `goal` label",
+                'in a gym world: `label goal = tile "G"`',
+            )
         if isinstance(rule, ast.PreferAvoiding) and "obstacle" not in labels.state:
-            context.error(rule.span, "`prefer avoiding obstacles` needs an `obstacle` label", 'in a gym world: `label obstacle = tile "H"`')
+            context.error(
+                "avoiding-without-obstacle",
+                rule.span,
+                "`prefer avoiding obstacles` needs an `obstacle` label",
+                'in a gym world: `label obstacle = tile "H"`',
+            )
         rules.append(dataclasses.replace(rule, scope=scope))
     return dataclasses.replace(preferences, rules=tuple(rules))
 
 
-def _check_template(context: _Context, template: ast.Template) -> None:
-    """Placeholders, braces: positions are read from the raw string on its line."""
-    line = context.line(template.span.line)
-    start = template.span.column - 1
-    end = template.span.end_column - 1 if template.span.end_line == template.span.line else len(line)
-    raw = line[start:end]
-    position = 1  # skip the opening quote
+def _raw_offsets(raw: str) -> list[int]:
+    """For each character of the decoded string, its offset in the token as written (after the
+    opening quote); one more entry for the end. Known escapes decode two characters to one."""
+    offsets: list[int] = []
+    position = 1
     while position < len(raw) - 1:
-        char = raw[position]
-        column = template.span.column + position
-        if char == "{":
-            if raw.startswith("{{", position):
-                position += 2
-                continue
-            close = raw.find("}", position)
-            if close < 0 or close >= len(raw) - 1:
-                context.error(
-                    Span(template.span.line, column, template.span.line, column + 1),
-                    "unclosed `{` in this template",
-                    "close the placeholder with `}`, or write `{{` for a literal brace",
-                )
-                return
-            name = raw[position + 1 : close]
-            if name not in PLACEHOLDERS:
-                match = difflib.get_close_matches(name, PLACEHOLDERS, n=1, cutoff=0.5)
-                hint = f"did you mean `{{{match[0]}}}`?" if match else "placeholders: " + ", ".join(f"{{{p}}}" for p in PLACEHOLDERS)
-                context.error(
-                    Span(template.span.line, column, template.span.line, column + close - position + 1),
-                    f"unknown placeholder `{{{name}}}`",
-                    hint,
-                )
-            position = close + 1
-            continue
-        if char == "}":
-            if raw.startswith("}}", position):
-                position += 2
-                continue
-            context.error(
-                Span(template.span.line, column, template.span.line, column + 1),
-                "a `}` with no `{` before it",
-                "write `}}` for a literal brace",
-            )
-            return
-        position += 2 if char == "\\" else 1
+        offsets.append(position)
+        if raw[position] == "\\" and raw[position + 1 : position + 2] in KNOWN_ESCAPES:
+            position += 2
+        else:
+            position += 1
+    offsets.append(position)
+    return offsets
+
+
+def _check_template(context: _Context, template: ast.Template) -> None:
+    """The template through the one template parser (the runtime's too); the problem's position
+    is mapped back from the decoded text into the token as written."""
+    parsed = parse_template(template.text)
+    if not isinstance(parsed, TemplateProblem):
+        return
+    span = template.span
+    if template.raw and span.line == span.end_line:
+        offsets = _raw_offsets(template.raw)
+        start = offsets[min(parsed.start, len(offsets) - 1)]
+        end = offsets[min(parsed.end, len(offsets) - 1)]
+        span = Span(span.line, span.column + start, span.line, span.column + max(end, start + 1))
+    context.error(parsed.code, span, parsed.message, parsed.hint)
 
 
 def _check_explanations(context: _Context, explanations: ast.Explanations) -> dict[ast.TemplateKind, str]:
@@ -489,7 +502,12 @@ def _check_explanations(context: _Context, explanations: ast.Explanations) -> di
     seen: dict[ast.TemplateKind, Span] = {}
     for template in explanations.templates:
         if template.kind in seen:
-            context.error(template.span, f"a second `{template.kind.value}` template", f"the first is at line {seen[template.kind].line}")
+            context.error(
+                "second-template",
+                template.span,
+                f"a second `{template.kind.value}` template",
+                f"the first is at line {seen[template.kind].line}",
+            )
             continue
         seen[template.kind] = template.span
         _check_template(context, template)
@@ -500,12 +518,21 @@ def _check_explanations(context: _Context, explanations: ast.Explanations) -> di
 # ------------------------------------------------------------------ the file
 
 
-def check(tree: ast.SpecFile, source: str, filename: str = "<string>", *, allow_import: bool = False) -> Spec:
-    """Check a parsed file; raise one SpecError holding every problem, sorted by position."""
+def check(
+    tree: ast.SpecFile,
+    source: str,
+    filename: str = "<string>",
+    *,
+    allow_import: bool = False,
+    max_states: int = DEFAULT_MAX_STATES,
+) -> Spec:
+    """Check a parsed file; raise one SpecError holding every problem, sorted by position.
+
+    `max_states` bounds a grid's rows x cols (checked before any array is allocated)."""
     context = _Context(source, filename)
     world: GridLayout | ast.GymWorld | None
     if isinstance(tree.world, ast.GridWorld):
-        world = _check_grid(context, tree.world)
+        world = _check_grid(context, tree.world, max_states)
         labels = _Labels(context, _grid_label_names(tree.world), ())
         is_grid = True
     else:
@@ -524,7 +551,24 @@ def check(tree: ast.SpecFile, source: str, filename: str = "<string>", *, allow_
     assert world is not None
     resolved = dataclasses.replace(tree, safety=safety, preferences=preferences)
     name = tree.name or _stem(filename)
-    return Spec(resolved, name, filename, source, world, templates)
+    return Spec(resolved, name, filename, source, world, templates, _bidi_warnings(source, filename))
+
+
+def _bidi_warnings(source: str, filename: str) -> tuple[Diagnostic, ...]:
+    """A warning at the first bidirectional-text mark: it can make a line read unlike it parses."""
+    if source.isascii():
+        return ()
+    found = _BIDI.search(source)
+    if found is None:
+        return ()
+    line = source.count("\n", 0, found.start()) + 1
+    column = found.start() - (source.rfind("\n", 0, found.start()) + 1) + 1
+    message = f"this spec holds a bidirectional-text mark (U+{ord(found.group()):04X}): a line may read unlike it parses"
+    span = Span(line, column, line, column + 1)
+    return (diagnostic_at(source, filename, span, message, "remove the mark", "warning", register("bidi-mark")),)
+
+
+_BIDI = re.compile("[" + "".join(sorted(BIDI_MARKS)) + "]")
 
 
 def _check_gym(context: _Context, world: ast.GymWorld, allow_import: bool) -> None:
@@ -532,15 +576,14 @@ def _check_gym(context: _Context, world: ast.GymWorld, allow_import: bool) -> No
     for item in world.items:
         key = ("option " if isinstance(item, ast.GymOption) else "label ") + item.name
         if key in seen:
-            context.error(context.word_span(item.span, item.name), f"`{key}` is given twice", f"the first is at line {seen[key].line}")
+            context.error("gym-item-twice", item.name_span, f"`{key}` is given twice", f"the first is at line {seen[key].line}")
         seen[key] = item.span
-    try:
-        from shieldlang.worlds.gym import validate_gym_world
-    except ImportError:  # pragma: no cover - only while the gym world module is absent
-        return
-    problems: Sequence[tuple[Span, str, Any]] = validate_gym_world(world, allow_import=allow_import)
-    for span, message, hint in problems:
-        context.error(span, message, hint)
+    from shieldlang.worlds.gym import validate_gym_world
+
+    for problem in validate_gym_world(world, allow_import=allow_import):
+        span, message, hint = problem[:3]
+        code = problem[3] if len(problem) > 3 else "gym-world"  # type: ignore[misc]
+        context.error(code, span, message, hint)
 
 
 def _stem(filename: str) -> str:

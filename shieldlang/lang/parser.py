@@ -7,8 +7,8 @@ reported with the checker's errors in one `SpecError`.
 
 from __future__ import annotations
 
-import difflib
 import functools
+import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -17,9 +17,11 @@ from typing import Any
 
 from lark import Lark, Token, Transformer, Tree, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+from lark.lexer import PatternStr
 
-from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
+from shieldlang.errors import Diagnostic, SpecError, closest, diagnostic_at
 from shieldlang.lang import syntax as ast
+from shieldlang.lang.codes import register
 from shieldlang.lang.syntax import Span
 
 # ------------------------------------------------------------------ the parser
@@ -70,11 +72,12 @@ TERMINAL_NAMES: dict[str, str] = {
 
 @functools.cache
 def keyword_terminals() -> dict[str, str]:
-    """Keyword terminal name -> the word, read from the grammar (`NEVER: "never"`)."""
-    words: dict[str, str] = {}
-    for match in re.finditer(r'^([A-Z_]+)(?:\.\d+)?:\s*"([^"]+)"\s*$', grammar_text(), re.M):
-        words[match.group(1)] = match.group(2)
-    return words
+    """Keyword terminal name -> the word (`NEVER` -> "never"), as Lark built them from the grammar."""
+    return {
+        terminal.name: terminal.pattern.value
+        for terminal in lark_parser().terminals
+        if isinstance(terminal.pattern, PatternStr) and re.fullmatch(r"[a-z][a-z-]*", terminal.pattern.value)
+    }
 
 
 def human_name(terminal: str) -> str:
@@ -100,7 +103,7 @@ def describe_token(token: Token) -> str:
     if token.type == "ESCAPED_STRING":
         return f"string {token.value}"
     if token.type == "MAP_STRING":
-        return "a map string"
+        return "map string"
     return human_name(token.type)
 
 
@@ -134,16 +137,8 @@ def unquote(raw: str) -> str:
     return re.sub(r"\\(.)", lambda m: _ESCAPES.get(m.group(1), m.group(0)), body)
 
 
-DIRECTION_WORDS: dict[str, ast.Direction] = {
-    "up": ast.Direction.UP,
-    "north": ast.Direction.UP,
-    "right": ast.Direction.RIGHT,
-    "east": ast.Direction.RIGHT,
-    "down": ast.Direction.DOWN,
-    "south": ast.Direction.DOWN,
-    "left": ast.Direction.LEFT,
-    "west": ast.Direction.LEFT,
-}
+#: The direction words the grammar accepts (action and compass words; `ast.Direction` owns them).
+DIRECTION_WORDS: dict[str, ast.Direction] = {word: d for d in ast.Direction for word in (d.word, d.compass)}
 
 
 @dataclass(frozen=True)
@@ -160,15 +155,76 @@ class _Word:
     span: Span
 
 
+@dataclass(frozen=True)
+class _Scope:
+    """`in LABEL` after a preference (name None when absent)."""
+
+    name: str | None
+    span: Span
+
+
+@dataclass(frozen=True)
+class _Lookahead:
+    value: int
+    span: Span
+    value_span: Span
+
+
+#: Whole numbers (sizes, cells, distances) have at most this many digits: more is surely a typo,
+#: and Python refuses to convert more than 4300 digits at all.
+MAX_WHOLE_DIGITS = 18
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """A problem the builder sees in one token (a number too large); reported by `parse`."""
+
+    span: Span
+    code: str
+    message: str
+    hint: str | None
+
+
 @v_args(meta=True)
 class _Builder(Transformer[Token, Any]):
-    """Lark tree -> syntax nodes. Never raises: validation is the checker's job."""
+    """Lark tree -> syntax nodes. Never raises: the few problems a token itself shows (a number
+    too large) are collected in `problems` and reported by `parse`; the rest is the checker's job."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.problems: list[_Problem] = []
+
+    def _whole(self, token: Token) -> int:
+        if len(token.value) > MAX_WHOLE_DIGITS:
+            self.problems.append(
+                _Problem(
+                    _token_span(token),
+                    "number-too-large",
+                    f"this whole number has {len(token.value):,} digits; at most {MAX_WHOLE_DIGITS} are allowed",
+                    "sizes, cells and distances are small whole numbers",
+                )
+            )
+            return 0
+        return int(token.value)
 
     # ---- shared pieces
     def number(self, meta: Any, children: list[Any]) -> _Word:
         token = _tokens(children)[0]
-        whole = re.fullmatch(r"[+-]?[0-9]+", token.value) is not None
-        return _Word(int(token.value) if whole else float(token.value), _token_span(token))
+        text = token.value
+        value: float = float(text[:400]) if len(text) > 400 else float(text)
+        if len(text) > 400 or not math.isfinite(value):
+            shown = text if len(text) <= 20 else f"{text[:12]}... ({len(text):,} characters)"
+            self.problems.append(
+                _Problem(
+                    _token_span(token),
+                    "number-too-large",
+                    f"the number `{shown}` is too large",
+                    "a number here is at most about 1.8e308 (and should be far smaller)",
+                )
+            )
+            return _Word(0, _token_span(token))
+        whole = re.fullmatch(r"[+-]?[0-9]{1,18}", text) is not None
+        return _Word(int(text) if whole else value, _token_span(token))
 
     def label_word(self, meta: Any, children: list[Any]) -> _Word:
         token = _tokens(children)[0]
@@ -192,12 +248,13 @@ class _Builder(Transformer[Token, Any]):
     def rotation_phrase(self, meta: Any, children: list[Any]) -> _Word:
         return _nodes(children, _Word)[0]
 
-    def scope(self, meta: Any, children: list[Any]) -> _Word:
-        return _nodes(children, _Word)[0]
+    def scope(self, meta: Any, children: list[Any]) -> _Scope:
+        word = _nodes(children, _Word)[0]
+        return _Scope(word.value, word.span)
 
     def cell(self, meta: Any, children: list[Any]) -> ast.CellRef:
         row, col = _tokens(children, "INT")
-        return ast.CellRef(int(row.value), int(col.value), _span(meta))
+        return ast.CellRef(self._whole(row), self._whole(col), _span(meta))
 
     def cell_list(self, meta: Any, children: list[Any]) -> tuple[ast.CellRef, ...]:
         return tuple(_nodes(children, ast.CellRef))
@@ -217,9 +274,11 @@ class _Builder(Transformer[Token, Any]):
     # ---- world grid
     def grid_world(self, meta: Any, children: list[Any]) -> ast.GridWorld:
         ints = [t for t in children[2:5] if isinstance(t, Token) and t.type == "INT"]
-        size = (int(ints[0].value), int(ints[1].value)) if len(ints) == 2 else None
+        size = (self._whole(ints[0]), self._whole(ints[1])) if len(ints) == 2 else None
+        size_span = Span(ints[0].line or 1, ints[0].column or 1, ints[1].end_line or 1, ints[1].end_column or 1) if size else ast.NO_SPAN
+        keyword = _tokens(children, "GRID")[0]
         items = tuple(c for c in children if isinstance(c, ast.GridItem.__args__))  # type: ignore[attr-defined]
-        return ast.GridWorld(size, items, _span(meta))
+        return ast.GridWorld(size, items, _span(meta), _token_span(keyword), size_span)
 
     def map_layout(self, meta: Any, children: list[Any]) -> ast.MapLayout:
         token = _tokens(children, "MAP_STRING")[0]
@@ -227,7 +286,7 @@ class _Builder(Transformer[Token, Any]):
 
     def legend(self, meta: Any, children: list[Any]) -> ast.Legend:
         letter, label = _nodes(children, _Word)
-        return ast.Legend(letter.value, label.value, _span(meta))
+        return ast.Legend(letter.value, label.value, _span(meta), letter.span, label.span)
 
     def start_decl(self, meta: Any, children: list[Any]) -> ast.StartDecl:
         return ast.StartDecl(_nodes(children, ast.CellRef)[0], _span(meta))
@@ -239,21 +298,21 @@ class _Builder(Transformer[Token, Any]):
         return ast.ObstacleDecl(_nodes(children, tuple)[0], _span(meta))
 
     def label_decl(self, meta: Any, children: list[Any]) -> ast.LabelDecl:
-        name = _nodes(children, _Word)[0].value
-        return ast.LabelDecl(name, _nodes(children, tuple)[0], _span(meta))
+        name = _nodes(children, _Word)[0]
+        return ast.LabelDecl(name.value, _nodes(children, tuple)[0], _span(meta), name.span)
 
     def region_rect(self, meta: Any, children: list[Any]) -> ast.RegionRect:
-        name = _nodes(children, _Word)[0].value
-        a, b, c, d = (int(t.value) for t in _tokens(children, "INT"))
-        return ast.RegionRect(name, (a, b), (c, d), _span(meta))
+        name = _nodes(children, _Word)[0]
+        a, b, c, d = (self._whole(t) for t in _tokens(children, "INT"))
+        return ast.RegionRect(name.value, (a, b), (c, d), _span(meta), name.span)
 
     def region_cells(self, meta: Any, children: list[Any]) -> ast.RegionCells:
-        name = _nodes(children, _Word)[0].value
-        return ast.RegionCells(name, _nodes(children, tuple)[0], _span(meta))
+        name = _nodes(children, _Word)[0]
+        return ast.RegionCells(name.value, _nodes(children, tuple)[0], _span(meta), name.span)
 
     def reward_decl(self, meta: Any, children: list[Any]) -> ast.RewardDecl:
         target, value = _nodes(children, _Word)
-        return ast.RewardDecl(target.value, float(value.value), _span(meta))
+        return ast.RewardDecl(target.value, float(value.value), _span(meta), target.span)
 
     # ---- world gym
     def gym_world(self, meta: Any, children: list[Any]) -> ast.GymWorld:
@@ -262,9 +321,9 @@ class _Builder(Transformer[Token, Any]):
         return ast.GymWorld(env_id, items, _span(meta))
 
     def gym_option(self, meta: Any, children: list[Any]) -> ast.GymOption:
-        name = _tokens(children, "NAME")[0].value
+        name = _tokens(children, "NAME")[0]
         value = _nodes(children, _Word)[0].value
-        return ast.GymOption(name, value, _span(meta))
+        return ast.GymOption(name.value, value, _span(meta), _token_span(name))
 
     def option_string(self, meta: Any, children: list[Any]) -> _Word:
         return _Word(unquote(_tokens(children)[0].value), _span(meta))
@@ -279,43 +338,53 @@ class _Builder(Transformer[Token, Any]):
         return _Word(False, _span(meta))
 
     def tile_label(self, meta: Any, children: list[Any]) -> ast.TileLabel:
-        name = _nodes(children, _Word)[0].value
+        name = _nodes(children, _Word)[0]
         tile = unquote(_tokens(children, "ESCAPED_STRING")[0].value)
-        return ast.TileLabel(name, tile, _span(meta))
+        return ast.TileLabel(name.value, tile, _span(meta), name.span)
 
     def reward_below_label(self, meta: Any, children: list[Any]) -> ast.RewardBelowLabel:
         name, threshold = _nodes(children, _Word)
-        return ast.RewardBelowLabel(name.value, float(threshold.value), _span(meta))
+        return ast.RewardBelowLabel(name.value, float(threshold.value), _span(meta), name.span)
 
     # ---- safety
     def safety(self, meta: Any, children: list[Any]) -> ast.Safety:
         lines = [c for c in children if c is not None and not isinstance(c, (Token, Tree))]
-        lookaheads = [line for line in lines if isinstance(line, _Word)]
-        rules = tuple(line for line in lines if not isinstance(line, _Word))
-        lookahead = lookaheads[0].value if lookaheads else None
-        return ast.Safety(rules, lookahead, _span(meta), tuple(w.span for w in lookaheads))
+        lookaheads = [line for line in lines if isinstance(line, _Lookahead)]
+        rules = tuple(line for line in lines if not isinstance(line, _Lookahead))
+        first = lookaheads[0] if lookaheads else None
+        return ast.Safety(
+            rules,
+            first.value if first else None,
+            _span(meta),
+            tuple(w.span for w in lookaheads),
+            first.value_span if first else ast.NO_SPAN,
+        )
 
-    def lookahead(self, meta: Any, children: list[Any]) -> _Word:
-        return _Word(int(_tokens(children, "INT")[0].value), _span(meta))
+    def lookahead(self, meta: Any, children: list[Any]) -> _Lookahead:
+        token = _tokens(children, "INT")[0]
+        return _Lookahead(self._whole(token), _span(meta), _token_span(token))
 
     def never_enter(self, meta: Any, children: list[Any]) -> ast.NeverEnter:
         words = _nodes(children, _Word)
         probability = float(words[1].value) if len(words) > 1 else None
-        return ast.NeverEnter(words[0].value, probability, _span(meta))
+        probability_span = words[1].span if len(words) > 1 else ast.NO_SPAN
+        return ast.NeverEnter(words[0].value, probability, _span(meta), words[0].span, probability_span)
 
     def never_leave_grid(self, meta: Any, children: list[Any]) -> ast.NeverLeaveGrid:
         return ast.NeverLeaveGrid(_span(meta))
 
     def never_go(self, meta: Any, children: list[Any]) -> ast.NeverGo:
         direction, label = _nodes(children, _Word)
-        return ast.NeverGo(direction.value, label.value, _span(meta))
+        return ast.NeverGo(direction.value, label.value, _span(meta), label.span)
 
     def never_come_within(self, meta: Any, children: list[Any]) -> ast.NeverComeWithin:
-        distance = int(_tokens(children, "INT")[0].value)
-        return ast.NeverComeWithin(distance, _nodes(children, _Word)[0].value, _span(meta))
+        distance = self._whole(_tokens(children, "INT")[0])
+        label = _nodes(children, _Word)[0]
+        return ast.NeverComeWithin(distance, label.value, _span(meta), label.span)
 
     def never_take(self, meta: Any, children: list[Any]) -> ast.NeverTake:
-        return ast.NeverTake(_nodes(children, _Word)[0].value, _span(meta))
+        label = _nodes(children, _Word)[0]
+        return ast.NeverTake(label.value, _span(meta), label.span)
 
     # ---- preferences
     def preferences(self, meta: Any, children: list[Any]) -> ast.Preferences:
@@ -326,26 +395,29 @@ class _Builder(Transformer[Token, Any]):
         return [c for c in children if c is not None and not isinstance(c, Token)][0]
 
     @staticmethod
-    def _scope(children: list[Any]) -> str | None:
-        """`[scope]` is the last slot of every preference form (None when absent)."""
+    def _scope(children: list[Any]) -> _Scope:
+        """`[scope]` is the last slot of every preference form (an empty scope when absent)."""
         last = children[-1] if children else None
-        return str(last.value) if isinstance(last, _Word) else None
+        return last if isinstance(last, _Scope) else _Scope(None, ast.NO_SPAN)
 
     def prefer_direction(self, meta: Any, children: list[Any]) -> ast.PreferDirection:
         direction = [w for w in _nodes(children, _Word) if isinstance(w.value, ast.Direction)][0]
-        return ast.PreferDirection(direction.value, self._scope(children), _span(meta))
+        scope = self._scope(children)
+        return ast.PreferDirection(direction.value, scope.name, _span(meta), scope.span)
 
     def prefer_avoiding(self, meta: Any, children: list[Any]) -> ast.PreferAvoiding:
         rotation = [w for w in _nodes(children, _Word) if isinstance(w.value, ast.Rotation)][0]
-        return ast.PreferAvoiding(rotation.value, self._scope(children), _span(meta))
+        scope = self._scope(children)
+        return ast.PreferAvoiding(rotation.value, scope.name, _span(meta), scope.span)
 
     def prefer_goal(self, meta: Any, children: list[Any]) -> ast.PreferTowardsGoal:
-        return ast.PreferTowardsGoal(self._scope(children), _span(meta))
+        scope = self._scope(children)
+        return ast.PreferTowardsGoal(scope.name, _span(meta), scope.span)
 
     def prefer_away(self, meta: Any, children: list[Any]) -> ast.PreferAwayFrom:
-        words = _nodes(children, _Word)
+        label = _nodes(children, _Word)[0]
         scope = self._scope(children)
-        return ast.PreferAwayFrom(words[0].value, scope, _span(meta))
+        return ast.PreferAwayFrom(label.value, scope.name, _span(meta), label.span, scope.span)
 
     # ---- explanations
     def explanations(self, meta: Any, children: list[Any]) -> ast.Explanations:
@@ -354,7 +426,7 @@ class _Builder(Transformer[Token, Any]):
     def template(self, meta: Any, children: list[Any]) -> ast.Template:
         kind = _nodes(children, ast.TemplateKind)[0]
         token = _tokens(children, "ESCAPED_STRING")[0]
-        return ast.Template(kind, unquote(token.value), _token_span(token))
+        return ast.Template(kind, unquote(token.value), _token_span(token), token.value)
 
     def template_kind(self, meta: Any, children: list[Any]) -> ast.TemplateKind:
         return ast.TemplateKind(_tokens(children)[0].value)
@@ -373,7 +445,8 @@ def decode_map(token: Token) -> list[ast.MapRow]:
         start_col = (token.column or 1) + 3 if offset == 0 else 1
         column = start_col + (len(raw) - len(raw.lstrip()))
         end_column = start_col + len(raw.rstrip())
-        rows.append(ast.MapRow("".join(stripped.split()), Span(line, column, line, end_column)))
+        raw_row = raw.strip()
+        rows.append(ast.MapRow("".join(raw_row.split()), Span(line, column, line, end_column), raw_row))
     return rows
 
 
@@ -383,15 +456,23 @@ def decode_map(token: Token) -> list[ast.MapRow]:
 def parse(text: str, filename: str = "<string>") -> ast.SpecFile:
     """Parse one file. Raises SpecError for syntax errors and for a block given twice or missing."""
     tree = _parse_tree(text, filename, "start")
-    parts = _Builder().transform(tree)
-    return _assemble(parts, text, filename)
+    builder = _Builder()
+    parts = builder.transform(tree)
+    return _assemble(parts, builder.problems, text, filename)
 
 
 def parse_preference_text(text: str, filename: str = "<preference>") -> ast.PreferenceRule:
     """Parse one `prefer ...` line on its own (the free-sentence API builds on this)."""
     tree = _parse_tree(text, filename, "preference_sentence")
-    result: ast.PreferenceRule = _Builder().transform(tree)
+    builder = _Builder()
+    result: ast.PreferenceRule = builder.transform(tree)
+    if builder.problems:
+        raise SpecError([_problem_diagnostic(p, text, filename) for p in builder.problems])
     return result
+
+
+def _problem_diagnostic(problem: _Problem, text: str, filename: str) -> Diagnostic:
+    return diagnostic_at(text, filename, problem.span, problem.message, problem.hint, code=register(problem.code))
 
 
 def _parse_tree(text: str, filename: str, start: str) -> Tree[Token]:
@@ -411,8 +492,8 @@ _BLOCK_NAMES = {
 }
 
 
-def _assemble(parts: Sequence[Any], text: str, filename: str) -> ast.SpecFile:
-    errors: list[Diagnostic] = []
+def _assemble(parts: Sequence[Any], problems: Sequence[_Problem], text: str, filename: str) -> ast.SpecFile:
+    errors: list[Diagnostic] = [_problem_diagnostic(p, text, filename) for p in problems]
     seen: dict[str, Any] = {}
     for part in parts:
         block = _BLOCK_NAMES[type(part)]
@@ -425,16 +506,22 @@ def _assemble(parts: Sequence[Any], text: str, filename: str) -> ast.SpecFile:
                     part.span,
                     f"a second `{block}` block; a spec has at most one",
                     f"the first one is at line {first.line}; merge the two",
+                    code="second-block",
                 )
             )
             continue
         seen[block] = part
     if "world" not in seen:
         if not text.strip():
-            message, hint = "the file is empty", 'a spec needs at least a world, e.g. `world grid { map """ S . G """ }`'
+            code, message, hint = (
+                "empty-file",
+                "the file is empty",
+                'a spec needs at least a world, e.g. `world grid { map """ S . G """ }`',
+            )
         else:
-            message, hint = "the spec has no `world` block", 'add `world grid { map """ ... """ }` or `world gym "ID" { }`'
-        errors.append(diagnostic_at(text, filename, Span(1, 1, 1, 2), message, hint))
+            code, message = "no-world", "the spec has no `world` block"
+            hint = 'add `world grid { map """ ... """ }` or `world gym "ID" { }`'
+        errors.append(diagnostic_at(text, filename, Span(1, 1, 1, 2), message, hint, code=code))
     if errors:
         raise SpecError(errors)
     header = seen.get("shield")
@@ -444,8 +531,50 @@ def _assemble(parts: Sequence[Any], text: str, filename: str) -> ast.SpecFile:
         safety=seen.get("safety"),
         preferences=seen.get("preferences"),
         explanations=seen.get("explanations"),
-        span=Span(1, 1, max(1, len(text.splitlines())), 1),
+        span=Span(1, 1, max(1, text.count("\n") + 1), 1),
+        header_span=header.span if header else ast.NO_SPAN,
     )
+
+
+@dataclass(frozen=True)
+class Comment:
+    """A `# ...` comment: its line, its column, and its text from `#` on (trailing spaces cut)."""
+
+    line: int
+    column: int
+    text: str
+
+
+def comments(text: str) -> list[Comment]:
+    """Every comment of a spec, in order, read from the lexer's tokens (comments fold into the
+    end-of-line token, so those are read too): what `fmt` keeps. Raises SpecError as `parse` does."""
+    found: list[Comment] = []
+    try:
+        tokens = list(lark_parser().lex(text, dont_ignore=True))
+    except UnexpectedInput as error:
+        raise syntax_error(error, text, "<string>") from None
+    for token in tokens:
+        if token.type == "COMMENT":
+            found.append(Comment(token.line or 1, token.column or 1, token.value.rstrip()))
+        elif token.type == "_NL" and "#" in token.value:
+            line, column = token.line or 1, token.column or 1
+            position = 0
+            value = token.value
+            while position < len(value):
+                char = value[position]
+                if char == "\n":
+                    line, column = line + 1, 1
+                    position += 1
+                elif char == "#":
+                    end = value.find("\n", position)
+                    end = len(value) if end < 0 else end
+                    found.append(Comment(line, column, value[position:end].rstrip()))
+                    column += end - position
+                    position = end
+                else:
+                    column += 1
+                    position += 1
+    return found
 
 
 # ------------------------------------------------------------------ Lark errors -> SpecError
@@ -473,22 +602,27 @@ def _expected_list(expected: Iterable[str]) -> str:
     if len(expected & _DIRECTIONS) > 1:
         expected = (expected - _DIRECTIONS) | {"<direction>"}
     names = sorted({"a direction" if t == "<direction>" else human_name(t) for t in expected})
-    if len(names) > 8:
-        names = names[:8] + ["..."]
     if len(names) == 1:
         return names[0]
     return ", ".join(names[:-1]) + " or " + names[-1]
 
 
-def _suggest_keyword(word: str, expected: Iterable[str]) -> str | None:
+def _suggest_keyword(word: str, expected: Iterable[str], *, is_keyword: bool) -> str | None:
+    """A keyword the parser expects that `word` may be a misspelling of. A correctly spelt
+    keyword in the wrong place is only compared with the expected ones (`with` is not `within`)."""
     words = keyword_terminals()
-    candidates = [words[t] for t in expected if t in words]
-    candidates = [c for c in candidates if c != word]
-    match = difflib.get_close_matches(word.lower(), candidates, n=1, cutoff=0.6)
-    if not match:
-        others = [w for w in words.values() if w != word]
-        match = difflib.get_close_matches(word.lower(), others, n=1, cutoff=0.75)
-    return f"did you mean `{match[0]}`?" if match else None
+    candidates = [words[t] for t in expected if t in words and words[t] != word]
+    match = closest(word.lower(), candidates)
+    if match is None and not is_keyword:
+        match = closest(word.lower(), [w for w in words.values() if w != word], cutoff=0.75)
+    return f"did you mean `{match}`?" if match else None
+
+
+#: Hints for a keyword that stands where it cannot, keyed by the keyword's terminal.
+_MISPLACED_HINTS = {
+    "WITH": "`with probability above P` follows `never enter LABEL` only; `never take LABEL` ends at its label",
+    "PROBABILITY": "write `never enter LABEL with probability above P`",
+}
 
 
 def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
@@ -499,6 +633,7 @@ def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
         expected = set(getattr(error, "expected", ()) or ())
         if isinstance(error, UnexpectedToken):
             expected = set(error.accepts or error.expected)
+        code = "syntax"
         if token is None or token.type == "$END":
             line, column = _end_position(text)
             got = "end of file"
@@ -507,8 +642,12 @@ def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
         else:
             line, column = token.line or 1, token.column or 1
             got = describe_token(token)
-            if token.type in ("NAME",) or token.type in keyword_terminals():
-                hint = _suggest_keyword(token.value, expected)
+            if token.type in _MISPLACED_HINTS and token.type not in expected:
+                hint = _MISPLACED_HINTS[token.type]
+            if token.type == "MAP_STRING" and "MAP" in expected:
+                hint = 'a map follows the word `map`: `map """ ... """`'
+            if hint is None and (token.type == "NAME" or token.type in keyword_terminals()):
+                hint = _suggest_keyword(token.value, expected, is_keyword=token.type != "NAME")
             if token.type == "_NL" and "\n" in token.value:
                 line, column = _line_end(text, line, column)
                 got = "end of line"
@@ -520,30 +659,36 @@ def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
         message = f"unexpected {got}; expected {_expected_list(expected)}"
         width = max(1, len(token.value)) if token is not None and token.type not in ("$END", "_NL") else 1
         source_line = _line(text, line)
-        return SpecError(Diagnostic(filename, line, column, message, hint, "error", source_line, width))
+        return SpecError(Diagnostic(filename, line, column, message, hint, "error", source_line, width, code))
     if isinstance(error, UnexpectedCharacters):
         line, column = error.line, error.column
         position = error.pos_in_stream or 0
         char = text[position] if 0 <= position < len(text) else ""
         if char == '"':
             if text.startswith('"""', position):
-                message, hint = "this map string is never closed", 'end the map with `"""`'
+                code, message, hint = "unclosed-map", "this map string is never closed", 'end the map with `"""`'
             else:
-                message, hint = "this string is never closed", 'end it with `"` on the same line'
+                code, message, hint = "unclosed-string", "this string is never closed", 'end it with `"` on the same line'
         elif char == "'":
-            message, hint = "unexpected `'`", 'strings use double quotes: "..."'
+            code, message, hint = "single-quote", "unexpected `'`", 'strings use double quotes: "..."'
         else:
-            shown = repr(char)[1:-1] if char.isprintable() else f"U+{ord(char):04X}" if char else "?"
-            message = f"unexpected character `{shown}`"
+            shown = char if char.isprintable() else f"U+{ord(char):04X}" if char else "?"
+            code, message = "unexpected-character", f"unexpected character `{shown}`"
             hint = "names are letters, digits and `_`; text goes in double quotes"
-        return SpecError(Diagnostic(filename, line, column, message, hint, "error", _line(text, line), 1))
+        return SpecError(Diagnostic(filename, line, column, message, hint, "error", _line(text, line), 1, code))
     line, column = getattr(error, "line", 1) or 1, getattr(error, "column", 1) or 1
-    return SpecError(Diagnostic(filename, line, column, "the spec could not be parsed", None, "error", _line(text, line)))
+    return SpecError(Diagnostic(filename, line, column, "the spec could not be parsed", None, "error", _line(text, line), 1, "syntax"))
 
 
 def _line(text: str, line: int) -> str:
-    lines = text.splitlines()
-    return lines[line - 1] if 0 < line <= len(lines) else ""
+    """One line of `text` (a syntax error reports one, so a scan of the text is paid once)."""
+    start = 0
+    for _ in range(line - 1):
+        start = text.find("\n", start) + 1
+        if start == 0:
+            return ""
+    end = text.find("\n", start)
+    return text[start : end if end >= 0 else len(text)].rstrip("\r")
 
 
 def _line_end(text: str, line: int, column: int) -> tuple[int, int]:

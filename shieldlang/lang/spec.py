@@ -12,12 +12,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shieldlang.lang.syntax import Cell, GymWorld, PreferenceRule, SafetyRule, SpecFile, TemplateKind
+from shieldlang.errors import Diagnostic
+from shieldlang.lang.syntax import Cell, Direction, GymWorld, PreferenceRule, SafetyRule, SpecFile, TemplateKind
 
-ACTION_NAMES: tuple[str, ...] = ("up", "right", "down", "left")
+#: A grid world's action names, in action index order (`Direction` owns the words).
+ACTION_NAMES: tuple[str, ...] = tuple(d.word for d in Direction)
 
 #: Row and column offset of each grid action, in action index order.
-MOVES: tuple[Cell, ...] = ((-1, 0), (0, 1), (1, 0), (0, -1))
+MOVES: tuple[Cell, ...] = tuple(d.offset for d in Direction)
+
+#: The map letters every grid has, and the labels they define.
+BUILTIN_LETTERS: Mapping[str, str] = {".": "free", "#": "obstacle", "S": "start", "G": "goal"}
+
+#: Labels every grid has (`show` draws them as cell kinds, not as labels).
+BUILTIN_LABELS: tuple[str, ...] = ("obstacle", "goal", "start", "free")
 
 DEFAULT_REWARDS: Mapping[str, float] = {"step": -1.0, "goal": 10.0, "obstacle": -10.0}
 
@@ -69,6 +77,8 @@ class Spec:
     source: str
     world: GridLayout | GymWorld
     templates: Mapping[TemplateKind, str] = field(default_factory=lambda: dict(DEFAULT_TEMPLATES))
+    #: What the checker warns about without refusing the spec (a bidirectional-text mark).
+    warnings: tuple[Diagnostic, ...] = ()
 
     @property
     def sha256(self) -> str:

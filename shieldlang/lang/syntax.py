@@ -14,7 +14,11 @@ from shieldlang.errors import NO_SPAN, Span
 
 
 class Direction(enum.Enum):
-    """A grid move; the value is the action index of a grid world."""
+    """A grid move; the value is the action index of a grid world.
+
+    The one home of the direction words: the action word (`up`), the compass word (`north`)
+    and the letter (`n`) a world may call its action, and the move's (row, col) offset.
+    """
 
     UP = 0
     RIGHT = 1
@@ -23,7 +27,40 @@ class Direction(enum.Enum):
 
     @property
     def word(self) -> str:
+        """The action word: `up`, `right`, `down`, `left` (a grid world's action names)."""
         return self.name.lower()
+
+    @property
+    def compass(self) -> str:
+        """The compass word: `north`, `east`, `south`, `west` (the paper's phrasing)."""
+        return _DIRECTION_TABLE[self][0]
+
+    @property
+    def words(self) -> tuple[str, ...]:
+        """Every word that names this direction: action word, compass word, compass letter."""
+        compass, letter, _ = _DIRECTION_TABLE[self]
+        return (self.word, compass, letter)
+
+    @property
+    def offset(self) -> tuple[int, int]:
+        """The (row, col) displacement of this move on a grid."""
+        return _DIRECTION_TABLE[self][2]
+
+    @classmethod
+    def from_word(cls, word: str) -> Direction | None:
+        """The direction `word` names (any case, surrounding space ignored), or None."""
+        return _BY_WORD.get(word.strip().lower())
+
+
+#: compass word, compass letter, (row, col) offset of each direction.
+_DIRECTION_TABLE: dict[Direction, tuple[str, str, tuple[int, int]]] = {
+    Direction.UP: ("north", "n", (-1, 0)),
+    Direction.RIGHT: ("east", "e", (0, 1)),
+    Direction.DOWN: ("south", "s", (1, 0)),
+    Direction.LEFT: ("west", "w", (0, -1)),
+}
+
+_BY_WORD: dict[str, Direction] = {word: d for d in Direction for word in d.words}
 
 
 class Rotation(enum.Enum):
@@ -53,6 +90,19 @@ class MapRow:
 
     cells: str
     span: Span = _span()
+    #: The row as written from its first cell on (spaces kept), so an error can point at one cell.
+    raw: str = field(default="", compare=False, repr=False)
+
+    def cell_span(self, index: int) -> Span:
+        """Where the `index`-th cell of this row was written (spaces between cells skipped)."""
+        seen = -1
+        for offset, char in enumerate(self.raw):
+            if not char.isspace():
+                seen += 1
+                if seen == index:
+                    column = self.span.column + offset
+                    return Span(self.span.line, column, self.span.line, column + 1)
+        return self.span
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +116,8 @@ class Legend:
     letter: str
     label: str
     span: Span = _span()
+    letter_span: Span = _span()
+    label_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +154,7 @@ class LabelDecl:
     name: str
     cells: tuple[CellRef, ...]
     span: Span = _span()
+    name_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,6 +165,7 @@ class RegionRect:
     rows: tuple[int, int]
     cols: tuple[int, int]
     span: Span = _span()
+    name_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +173,7 @@ class RegionCells:
     name: str
     cells: tuple[CellRef, ...]
     span: Span = _span()
+    name_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,6 +183,7 @@ class RewardDecl:
     target: str
     value: float
     span: Span = _span()
+    target_span: Span = _span()
 
 
 GridItem = MapLayout | Legend | StartDecl | GoalDecl | ObstacleDecl | LabelDecl | RegionRect | RegionCells | RewardDecl
@@ -140,6 +196,9 @@ class GridWorld:
     size: tuple[int, int] | None
     items: tuple[GridItem, ...]
     span: Span = _span()
+    #: The word `grid`, and `R by C` when a size is given: what world-level errors point at.
+    keyword_span: Span = _span()
+    size_span: Span = _span()
 
 
 # ---------------------------------------------------------------- world gym items
@@ -152,6 +211,7 @@ class GymOption:
     name: str
     value: OptionValue
     span: Span = _span()
+    name_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,6 +221,7 @@ class TileLabel:
     name: str
     tile: str
     span: Span = _span()
+    name_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,6 +231,7 @@ class RewardBelowLabel:
     name: str
     threshold: float
     span: Span = _span()
+    name_span: Span = _span()
 
 
 GymItem = GymOption | TileLabel | RewardBelowLabel
@@ -194,6 +256,8 @@ class NeverEnter:
     label: str
     probability: float | None = None
     span: Span = _span()
+    label_span: Span = _span()
+    probability_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,6 +272,7 @@ class NeverGo:
     direction: Direction
     label: str
     span: Span = _span()
+    label_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,6 +282,7 @@ class NeverComeWithin:
     distance: int
     label: str
     span: Span = _span()
+    label_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,6 +291,7 @@ class NeverTake:
 
     label: str
     span: Span = _span()
+    label_span: Span = _span()
 
 
 SafetyRule = NeverEnter | NeverLeaveGrid | NeverGo | NeverComeWithin | NeverTake
@@ -237,6 +304,8 @@ class Safety:
     span: Span = _span()
     #: Where each `lookahead` line stood, so the checker can report a repeated or late one.
     lookahead_spans: tuple[Span, ...] = field(default=(), compare=False, repr=False)
+    #: Where the first `lookahead` line's number stood.
+    lookahead_value_span: Span = _span()
 
 
 # ---------------------------------------------------------------- preferences
@@ -247,6 +316,7 @@ class PreferDirection:
     direction: Direction
     scope: str | None = None
     span: Span = _span()
+    scope_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,12 +324,14 @@ class PreferAvoiding:
     rotation: Rotation
     scope: str | None = None
     span: Span = _span()
+    scope_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
 class PreferTowardsGoal:
     scope: str | None = None
     span: Span = _span()
+    scope_span: Span = _span()
 
 
 @dataclass(frozen=True, slots=True)
@@ -267,6 +339,8 @@ class PreferAwayFrom:
     label: str
     scope: str | None = None
     span: Span = _span()
+    label_span: Span = _span()
+    scope_span: Span = _span()
 
 
 PreferenceRule = PreferDirection | PreferAvoiding | PreferTowardsGoal | PreferAwayFrom
@@ -286,6 +360,8 @@ class Template:
     kind: TemplateKind
     text: str
     span: Span = _span()
+    #: The string token as written (quotes and escapes kept): template errors point inside it.
+    raw: str = field(default="", compare=False, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -305,3 +381,5 @@ class SpecFile:
     preferences: Preferences | None = None
     explanations: Explanations | None = None
     span: Span = _span()
+    #: Where the `shield "NAME"` line stood (NO_SPAN without one).
+    header_span: Span = _span()

@@ -34,7 +34,6 @@ options): the checker, the compiler and the tests all ask for the same few table
 
 from __future__ import annotations
 
-import difflib
 import functools
 import importlib
 import inspect
@@ -46,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from shieldlang.errors import SpecError, diagnostic_at
+from shieldlang.errors import DataError, SpecError, diagnostic_at, did_you_mean
 from shieldlang.lang.syntax import GymOption, GymWorld, OptionValue, RewardBelowLabel, Span, TileLabel
 from shieldlang.worlds.model import WorldModel
 
@@ -84,13 +83,13 @@ _PROBABILITY_SLACK = 1e-9
 _PERMITTED_NODES: dict[int, GymWorld] = {}
 
 
-class GymWorldError(Exception):
-    """A problem found while building a gym world; internal, turned into a SpecError."""
+class GymWorldError(DataError):
+    """A problem found while building a gym world: a `DataError` of the one error family (it
+    pickles, and a caller outside the checker sees a clean message); the checker turns it into
+    a positioned SpecError."""
 
-    def __init__(self, message: str, hint: str | None = None) -> None:
-        super().__init__(message)
-        self.message = message
-        self.hint = hint
+    def __init__(self, message: str, hint: str | None = None, where: str | None = None, code: str = "gym-world") -> None:
+        super().__init__(message, hint, where, code)
 
 
 # ---------------------------------------------------------------- options
@@ -311,13 +310,7 @@ def _entry_point(entry_point: Any) -> Callable[..., Any] | None:
 
 
 def _did_you_mean(word: str, candidates: Sequence[str]) -> str | None:
-    close = difflib.get_close_matches(word, candidates, n=3, cutoff=0.6)
-    if not close:
-        lowered = {c.lower(): c for c in candidates}
-        close = [lowered[c] for c in difflib.get_close_matches(word.lower(), list(lowered), n=3, cutoff=0.6)]
-    if not close:
-        return None
-    return "did you mean " + " or ".join(f"`{c}`" for c in close) + "?"
+    return did_you_mean(word, candidates)
 
 
 # ---------------------------------------------------------------- the transition table
@@ -713,7 +706,7 @@ def _tile_problems(item: TileLabel, table: GymTable, env_id: str) -> list[Proble
 
 
 def problems_to_error(spec: Any, problems: list[Problem]) -> SpecError:
-    return SpecError([diagnostic_at(spec.source, spec.filename, span, message, hint) for span, message, hint in problems])
+    return SpecError([diagnostic_at(spec.source, spec.filename, span, message, hint, code="gym-world") for span, message, hint in problems])
 
 
 def load_table(spec: Any, *, allow_import: bool = False) -> tuple[GymTable, GymWorld]:
@@ -767,9 +760,15 @@ def gym_world_model(spec: Any, *, allow_import: bool = False) -> WorldModel:
         transition_labels=transition_labels,
         bump=np.zeros((n_states, n_actions), dtype=bool),
         shape=table.shape,
+        description=_description(node, table.shape),
     )
 
 
-def gym_world_meta(node: GymWorld, *, allow_import: bool = False) -> dict[str, Any]:
-    """The `world` entry of an artifact's meta: kind, id, and the options as the env got them."""
-    return {"kind": "gym", "id": node.env_id, "options": resolved_options(node, allow_import)}
+def _description(node: GymWorld, shape: tuple[int, int] | None) -> dict[str, Any]:
+    """The `world` entry of an artifact's meta: kind, id, the options as written, and the
+    rows and columns when the states form a grid."""
+    options = {item.name: item.value for item in node.items if isinstance(item, GymOption)}
+    description: dict[str, Any] = {"kind": "gym", "id": node.env_id, "options": options}
+    if shape is not None:
+        description["rows"], description["cols"] = shape
+    return description
