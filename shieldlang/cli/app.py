@@ -25,6 +25,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("verify", "run property-based checks on a spec's shield"),
     ("sweep", "run a sweep file's specs x conditions x agents x parameters x seeds, locally or on Ray"),
     ("report", "aggregate a sweep's results: bootstrap intervals, IQM, learning curves, plots"),
+    ("studio", "a local web page: draw a grid, train, watch explanations; run a user study"),
+    ("analyze", "a study's statistics: means, Wilcoxon tests, Cronbach's alpha, charts"),
 )
 
 DESCRIPTION = """\
