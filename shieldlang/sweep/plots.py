@@ -37,7 +37,7 @@ def plot_paths(path: str | os.PathLike[str], comparisons: Sequence[Comparison]) 
 
 def _slug(text: str) -> str:
     stem = Path(text).stem if text.endswith(".shield") else text
-    return re.sub(r"[^A-Za-z0-9_.]+", "_", stem).strip("_") or "x"
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", stem).strip("_") or "x"
 
 
 def plot_comparison(

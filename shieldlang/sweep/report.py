@@ -275,7 +275,15 @@ def format_report(comparisons: Sequence[Comparison], *, source: str = "") -> str
         left = (True, False, False, False, False, False, False, False, False, True)
 
         total = sum(s.runs for s in comparison.conditions)
-        blocks.append("\n".join([f"{comparison.title} ({total} runs)", "  " + _row(head, widths, left), *("  " + _row(line, widths, left) for line in lines)]))
+        blocks.append(
+            "\n".join(
+                [
+                    f"{comparison.title} ({total} runs)",
+                    "  " + _row(head, widths, left),
+                    *("  " + _row(line, widths, left) for line in lines),
+                ]
+            )
+        )
     notes = (
         "  mean ± std over runs; 95% CI: percentile bootstrap of the mean; IQM: interquartile mean (middle 50% of runs)\n"
         "  violations, crashes: totals over runs; overrides: mean per run; reached goal: runs whose final greedy episode\n"
