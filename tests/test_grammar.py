@@ -35,3 +35,24 @@ def test_large_map_is_one_token() -> None:
 def test_keywords_are_read_from_the_grammar() -> None:
     words = keyword_terminals()
     assert words["NEVER"] == "never" and words["ANTI_CLOCKWISE"] == "anti-clockwise"
+
+
+def test_a_map_lexes_in_memory_linear_in_its_size() -> None:
+    # `(.|\n)*?` kept a backtracking frame per map byte: about 150 bytes per byte.
+    import tracemalloc
+
+    rows = ["S" + " ." * 499] + [". " * 499 + "." for _ in range(998)] + [". " * 499 + "G"]
+    text = 'world grid {\n  map """\n' + "\n".join(rows) + '\n  """\n}\n'
+    tracemalloc.start()
+    try:
+        parse(text)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 20 * len(text), f"{peak / len(text):.0f} bytes per map byte"
+
+
+def test_keyword_terminals_come_from_lark() -> None:
+    names = {t.name for t in lark_parser().terminals}
+    assert set(keyword_terminals()) <= names
+    assert "NAME" not in keyword_terminals() and "LBRACE" not in keyword_terminals()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 import shieldlang
@@ -248,3 +250,131 @@ def test_the_built_in_scenario_loads() -> None:
     assert spec.name == "paper" and spec.is_grid
     with pytest.raises(shieldlang.DataError, match="no built-in scenario"):
         load_builtin("nope")
+
+
+# ---- issue 12: what hostile and new users broke
+
+
+@pytest.mark.parametrize(
+    "number",
+    ["1" + "0" * 309, "1e309", "-1e309", "9" * 5000, "1" + "0" * 400 + ".5"],
+    ids=["309-zeros", "1e309", "-1e309", "5000-digits", "401-digits"],
+)
+def test_numbers_too_large_are_positioned_errors(number: str) -> None:
+    text = f'world grid {{\n  map """\n  S . G\n  """\n  reward step {number}\n}}\n'
+    with pytest.raises(SpecError) as info:
+        loads(text)
+    assert info.value.code == "number-too-large"
+    assert (info.value.line, info.value.column) == (5, 15)
+
+
+def test_a_whole_number_with_thousands_of_digits_is_a_clean_error() -> None:
+    with pytest.raises(SpecError) as info:
+        loads("world grid " + "9" * 5000 + " by 2 { start (0, 0); goal (0, 1) }\n")
+    assert info.value.code == "number-too-large" and info.value.column == 12
+
+
+@pytest.mark.parametrize("size", ["100000 by 100000", "20000 by 20000", "2001 by 2000"])
+def test_a_huge_grid_is_refused_before_any_allocation(size: str) -> None:
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        with pytest.raises(SpecError) as info:
+            loads(f"world grid {size} {{ start (0, 0); goal (1, 1) }}\n")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert info.value.code == "grid-too-large" and "--max-states" in (info.value.hint or "")
+    assert peak < 5_000_000
+
+
+def test_max_states_raises_the_limit() -> None:
+    text = "world grid 3 by 3 { start (0, 0); goal (2, 2) }\n"
+    with pytest.raises(SpecError, match="limit of 8"):
+        loads(text, max_states=8)
+    assert loads(text, max_states=9).world.n_states == 9  # type: ignore[union-attr]
+
+
+def test_a_huge_map_is_refused_by_its_size_too() -> None:
+    with pytest.raises(SpecError) as info:
+        loads('world grid {\n  map """\n  S . . .\n  . . . G\n  """\n}\n', max_states=7)
+    assert info.value.code == "grid-too-large" and info.value.line == 2
+
+
+@pytest.mark.parametrize(
+    ("template", "code"),
+    [
+        ('"I went \\{chosen\\}"', "template-backslash-brace"),
+        ('"I went { chosen }"', "template-unknown-placeholder"),
+        ('"I went {chosen"', "template-unclosed-brace"),
+        ('"I went chosen}"', "template-stray-brace"),
+    ],
+)
+def test_templates_one_verdict_for_checker_and_runtime(template: str, code: str) -> None:
+    from shieldlang.errors import DataError
+    from shieldlang.lang.parser import unquote
+    from shieldlang.runtime.explain import compile_template
+
+    with pytest.raises(SpecError) as info:
+        loads(GRID + f"explanations {{\n  unsafe {template}\n}}\n")
+    assert info.value.code == code
+    with pytest.raises(DataError) as runtime:
+        compile_template(unquote(template), "unsafe")
+    assert runtime.value.code == code
+
+
+def test_a_template_error_points_inside_the_string_past_escapes() -> None:
+    with pytest.raises(SpecError) as info:
+        loads(GRID + 'explanations {\n  unsafe "a \\"q\\" {nope}"\n}\n')
+    line = GRID.count("\n") + 2
+    assert (info.value.line, info.value.column) == (line, 19)
+
+
+def test_the_expected_list_is_never_cut() -> None:
+    with pytest.raises(SpecError) as info:
+        loads('world grid {\n  """\n  S . G\n  """\n}\n')
+    assert "..." not in info.value.message and "`map`" in info.value.message and "`start`" in info.value.message
+
+
+def test_a_keyword_out_of_place_gets_no_misspelling_hint() -> None:
+    with pytest.raises(SpecError) as info:
+        loads(GRID + "safety {\n  never take cliff with probability above 0.1\n}\n")
+    assert "within" not in (info.value.hint or "") and "never enter" in (info.value.hint or "")
+
+
+def test_messages_use_the_right_article_and_do_not_repeat() -> None:
+    with pytest.raises(SpecError) as info:
+        loads('world grid {\n  map """\n  . . G\n  """\n  start (0, 2)\n}\n')
+    assert info.value.message == "the start (0, 2) is on a goal"
+    with pytest.raises(SpecError) as outside:
+        loads('world grid {\n  map """\n  S . .\n  """\n  goal (4, 4)\n}\n')
+    assert outside.value.codes == ("cell-outside-grid",)
+
+
+def test_a_comment_inside_a_map_blames_its_own_row() -> None:
+    with pytest.raises(SpecError) as info:
+        loads('world grid {\n  map """\n  S . .  # top\n  . # .\n  . . G\n  """\n}\n')
+    assert [d.line for d in info.value.diagnostics] == [3] and "not a comment" in (info.value.hint or "")
+
+
+def test_check_goes_on_after_a_bad_file(tmp_path: Path, shieldlang_cli) -> None:  # type: ignore[no-untyped-def]
+    good = tmp_path / "b.shield"
+    good.write_text("world grid 1 by 2 { start (0, 0); goal (0, 1) }\n")
+    result = shieldlang_cli("check", "n" * 5000, "/dev/zero", str(good))
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert f"{good}: ok" in result.stdout and "1 of 3 files ok" in result.stdout
+
+
+def test_the_syntax_tree_carries_the_spans_errors_point_at() -> None:
+    tree = parse(
+        'world grid {\n  legend H = human\n  map """\n  S H G\n  """\n  reward human -5\n}\nsafety {\n  never enter the human\n}\n'
+    )
+    legend = tree.world.items[0]
+    assert isinstance(legend, ast.Legend) and (legend.letter_span.column, legend.label_span.column) == (10, 14)
+    reward = tree.world.items[2]
+    assert isinstance(reward, ast.RewardDecl) and reward.target_span.column == 10
+    rule = tree.safety.rules[0]  # type: ignore[union-attr]
+    assert isinstance(rule, ast.NeverEnter) and (rule.label_span.line, rule.label_span.column) == (9, 19)
+    row = tree.world.items[1].rows[0]  # type: ignore[union-attr]
+    assert row.cell_span(1).column == 5

@@ -41,3 +41,83 @@ def test_spans_do_not_affect_equality() -> None:
     b = parse('\n\n# moved\nworld grid {\n map """ S . G """\n}')
     assert a == b
     assert a.world.items[0].span != b.world.items[0].span  # type: ignore[union-attr]
+
+
+def _fmt(text: str) -> str:
+    from shieldlang.lang.parser import comments
+
+    return format_spec(parse(text), comments(text))
+
+
+def test_fmt_keeps_every_comment_where_it_was_written() -> None:
+    text = (
+        "# the header comment\n"
+        'shield "x"   # after the name\n'
+        "world grid {  # the world\n"
+        "  # above the map\n"
+        '  map """\n'
+        "    S . G\n"
+        '  """  # after the map\n'
+        "  reward step -1 # a trailing one\n"
+        "  # before the closing brace\n"
+        "}\n"
+        "safety {\n"
+        "  never go up in free; never leave grid  # two statements, one comment\n"
+        "}\n"
+        "# the last words\n"
+    )
+    out = _fmt(text)
+    assert out == (
+        "# the header comment\n"
+        'shield "x"  # after the name\n'
+        "\n"
+        "world grid {  # the world\n"
+        "  # above the map\n"
+        '  map """\n'
+        "    S . G\n"
+        '  """  # after the map\n'
+        "  reward step -1  # a trailing one\n"
+        "  # before the closing brace\n"
+        "}\n"
+        "\n"
+        "safety {\n"
+        "  never go north in free\n"
+        "  never leave grid  # two statements, one comment\n"
+        "}\n"
+        "# the last words\n"
+    )
+    assert _fmt(out) == out, "fmt is not idempotent with comments"
+    assert parse(out) == parse(text)
+
+
+@pytest.mark.parametrize("path", SPECS, ids=lambda p: p.name)
+def test_every_shipped_spec_is_in_canonical_layout_with_its_comments(path: Path) -> None:
+    text = path.read_text()
+    assert _fmt(text) == text
+
+
+def test_fmt_prints_compass_words_everywhere() -> None:
+    out = _fmt(
+        "world grid 2 by 2 { start (0, 0); goal (1, 1) }\nsafety {\n  never go up in free\n}\npreferences {\n  prefer heading left\n}\n"
+    )
+    assert "never go north in free" in out and "prefer going west" in out
+
+
+def test_fmt_output_always_parses_back() -> None:
+    tree = parse('world grid {\n  legend "é" = human\n  map """\n  S é G\n  """\n}\n')
+    out = format_spec(tree)
+    assert 'legend "é" = human' in out and parse(out) == tree
+
+
+def test_fmt_write_never_deletes_a_comment(tmp_path: Path, shieldlang_cli) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "mine.shield"
+    path.write_text('world grid {\n  map """\n  S . G\n  """   # the map\n}\n# end\n')
+    result = shieldlang_cli("fmt", "--write", str(path))
+    assert result.returncode == 0, result.stderr
+    assert "# the map" in path.read_text() and "# end" in path.read_text()
+    assert shieldlang_cli("fmt", "--check", str(path)).returncode == 0
+
+
+def test_fmt_check_passes_on_the_shipped_specs(shieldlang_cli) -> None:  # type: ignore[no-untyped-def]
+    result = shieldlang_cli("fmt", "--check", *(str(p) for p in SPECS))
+    assert result.returncode == 0, result.stderr
