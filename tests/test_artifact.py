@@ -16,6 +16,8 @@ from shieldlang.tables.artifact import ARRAYS, CHECKSUM_KEY, load_tables, save_t
 from shieldlang.tables.compiled import CompiledTables
 from tests.reference import grid_from_rows, make_spec
 
+ROOT = Path(__file__).resolve().parent.parent
+
 RULES = (ast.NeverEnter("obstacle"), ast.NeverLeaveGrid())
 PREFS = (ast.PreferAvoiding(ast.Rotation.CLOCKWISE),)
 
@@ -80,14 +82,15 @@ def test_save_does_not_leave_temporary_files(saved) -> None:  # type: ignore[no-
 
 def test_missing_file_and_directory(tmp_path: Path) -> None:
     assert "no such file" in error_of(tmp_path / "nope.npz").message
-    assert "directory" in error_of(tmp_path).message
+    assert "folder" in error_of(tmp_path).message
 
 
 @pytest.mark.parametrize(
     "content, words",
     [
         (b"", "empty"),
-        (b'shield "x"\nworld grid {}\n', "not an .npz"),
+        (b'shield "x"\nworld grid {}\n', "this is a spec (.shield), not a compiled artifact"),
+        (b"\x00\x01binary", "not an .npz"),
         (b"PK\x03\x04garbage that is no zip", "not a readable"),
     ],
 )
@@ -201,11 +204,12 @@ def test_spec_mismatch(saved) -> None:  # type: ignore[no-untyped-def]
     path, _ = saved
     other_world = make_spec(grid_from_rows(["S.", ".G"]), RULES)
     assert "5 x 6 grid" in error_of(path, other_world).message
-    same_world = make_spec(grid_from_rows([".....G", "..##..", "..#...", "....#.", "S....."]), RULES)
-    object.__setattr__(same_world, "source", "never enter obstacle\n")  # another version of the text
-    assert "compiled from the spec `paper`, not from" in error_of(path, same_world).message
-    object.__setattr__(same_world, "name", "paper")
-    assert "different version" in error_of(path, same_world).message
+    fewer_rules = make_spec(grid_from_rows([".....G", "..##..", "..#...", "....#.", "S....."]), RULES[:1], None, PREFS, name="paper")
+    message = error_of(path, fewer_rules).message
+    assert "stale" in message and "`safety` block has changed" in message
+    renamed = make_spec(grid_from_rows([".....G", "..##..", "..#...", "....#.", "S....."]), RULES, None, (), name="other")
+    message = error_of(path, renamed).message
+    assert "compiled from the spec `paper`, not from" in message and "`preferences` block" in message
 
 
 def test_write_errors(tmp_path: Path) -> None:
@@ -213,7 +217,7 @@ def test_write_errors(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="does not exist"):
         save_tables(tables, tmp_path / "no" / "such" / "dir.npz")
     (tmp_path / "d.npz").mkdir()
-    with pytest.raises(DataError, match="directory"):
+    with pytest.raises(DataError, match="this is a folder"):
         save_tables(tables, tmp_path / "d.npz")
 
 
@@ -225,3 +229,288 @@ def test_world_model_mismatch(saved) -> None:  # type: ignore[no-untyped-def]
     assert load_tables(path, same).n_states == 30
     other = grid_world_model(make_spec(grid_from_rows(["S.", ".G"])).world)
     assert "30 states" in error_of(path, other).message
+
+
+# ---------------------------------------------------------------- issue 12: hostile files
+
+
+def rewrite_meta(path: Path, change) -> None:  # type: ignore[no-untyped-def]
+    """Edit the meta JSON and recompute the plain checksum, as anyone can."""
+    from shieldlang.tables.artifact import tables_checksum
+
+    def edit(arrays):  # type: ignore[no-untyped-def]
+        meta = json.loads(str(arrays["meta"]))
+        change(meta)
+        meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
+        arrays["meta"] = np.array(json.dumps(meta))
+
+    rewrite(path, edit)
+
+
+def rewrite_tables(path: Path, change) -> None:  # type: ignore[no-untyped-def]
+    """Edit the arrays and recompute the plain checksum: a tampered file that still checks out."""
+    from shieldlang.tables.artifact import tables_checksum
+
+    def edit(arrays):  # type: ignore[no-untyped-def]
+        change(arrays)
+        meta = json.loads(str(arrays["meta"]))
+        meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
+        arrays["meta"] = np.array(json.dumps(meta))
+
+    rewrite(path, edit)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "words"),
+    [
+        ("consequences", 5, "meta `consequences` must be a list of strings, not a number"),
+        ("actions", [{"name": "up"}], "meta `actions` must be a list of strings, not a list holding an object"),
+        ("world", "grid", "meta `world` must be a JSON object, not a string"),
+        ("world", {"kind": "grid", "rows": "5", "cols": 6}, "meta `world.rows` must be a whole number"),
+        ("templates", {"praise": "well done"}, "unknown kind 'praise'"),
+        ("templates", {"unsafe": 3}, "meta `templates.unsafe` must be a string"),
+        ("start", [1.5], "meta `start` must be a list of state numbers"),
+        ("start", [999], "meta `start` holds state 999"),
+        ("labels", {"human": [1, "x"]}, "meta `labels.human` must be a list of state numbers"),
+        ("lookahead", -1, "meta `lookahead` must be a whole number >= 0"),
+        ("name", None, "meta `name` is missing"),
+        ("cells", ["...."], "meta `cells` does not have one string per row"),
+        ("surprise", json.loads("[" * 20 + "]" * 20), "meta `surprise` nests deeper than 16"),
+    ],
+)
+def test_wrong_types_in_meta_name_the_field(saved, field, value, words) -> None:  # type: ignore[no-untyped-def]
+    path, _ = saved
+    rewrite_meta(path, lambda meta: meta.__setitem__(field, value))
+    assert words in error_of(path).message
+
+
+def test_meta_nested_very_deep(saved) -> None:  # type: ignore[no-untyped-def]
+    path, _ = saved
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {name: data[name] for name in data.files}
+    arrays["meta"] = np.array('{"format": "shieldlang/1", "x": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    np.savez(path, **arrays)
+    assert "nests too deeply" in error_of(path).message
+
+
+def test_a_member_of_raw_bytes(saved) -> None:  # type: ignore[no-untyped-def]
+    path, _ = saved
+    with zipfile.ZipFile(path) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    members["safe.npy"] = b"raw bytes, not an npy header at all"
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    assert "damaged (`safe`)" in error_of(path).message
+
+
+def test_object_arrays_are_refused_unread(saved) -> None:  # type: ignore[no-untyped-def]
+    path, _ = saved
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {name: data[name] for name in data.files}
+    arrays["safe"] = np.array([object()] * 4, dtype=object)
+    np.savez(path, **arrays, allow_pickle=True)
+    assert "holds Python objects" in error_of(path).message
+
+
+def test_a_header_that_lies_about_its_size(saved) -> None:  # type: ignore[no-untyped-def]
+    """A tiny member whose header claims 2**40 elements: refused before numpy allocates."""
+    path, _ = saved
+    with zipfile.ZipFile(path) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    header = {"descr": "|b1", "fortran_order": False, "shape": (2**20, 2**20)}
+    import io
+
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buffer, header)
+    members["safe.npy"] = buffer.getvalue() + b"\x01" * 64
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    assert "says it holds (1048576, 1048576)" in error_of(path).message
+
+
+def test_declared_sizes_are_checked_before_reading(saved) -> None:  # type: ignore[no-untyped-def]
+    path, _ = saved
+    with pytest.raises(DataError, match="declares .* bytes uncompressed, more than the 5,000 allowed"):
+        load_tables(path, max_bytes=5000)
+
+
+def test_a_spec_given_as_artifact(tmp_path: Path) -> None:
+    from shieldlang.runtime.shield import Shield
+
+    with pytest.raises(DataError) as info:
+        Shield.load(ROOT / "specs" / "paper_clockwise.shield")
+    assert "this is a spec (.shield), not a compiled artifact" in info.value.message
+    assert info.value.hint is not None and "shieldlang compile" in info.value.hint
+
+
+def test_non_regular_inputs(tmp_path: Path) -> None:
+    import os
+
+    fifo = tmp_path / "pipe.npz"
+    os.mkfifo(fifo)
+    assert "FIFO" in error_of(fifo).message
+
+
+def test_tables_and_meta_round_trip_through_json(saved) -> None:  # type: ignore[no-untyped-def]
+    from shieldlang.tables.compiled import Meta
+
+    path, tables = saved
+    loaded = load_tables(path)
+    assert isinstance(loaded.meta, Meta)
+    assert Meta.from_json(loaded.meta.to_json()) == loaded.meta
+    assert loaded.meta.replace(tables_sha256=None) == tables.meta
+    assert loaded.meta.actions == ("up", "right", "down", "left") and loaded.meta.world is not None
+    assert loaded.meta.world.shape == (5, 6) and loaded.shape == (5, 6)
+
+
+# ---------------------------------------------------------------- what the hash covers
+
+
+PAPER_TEXT = (ROOT / "specs" / "paper_clockwise.shield").read_text()
+
+
+def _compiled(tmp_path: Path, text: str):  # type: ignore[no-untyped-def]
+    import shieldlang
+
+    spec_path = tmp_path / "paper.shield"
+    spec_path.write_text(text)
+    spec = shieldlang.load(spec_path)
+    save_tables(compile_tables(spec).tables, tmp_path / "paper.npz")
+    return tmp_path / "paper.npz"
+
+
+def test_edits_the_shield_cannot_depend_on_keep_the_artifact_current(tmp_path: Path) -> None:
+    import shieldlang
+
+    path = _compiled(tmp_path, PAPER_TEXT)
+    for edit in (
+        "# a comment the shield cannot see\n" + PAPER_TEXT,
+        PAPER_TEXT.replace("reward step -1", "reward step -5").replace("reward goal 10", "reward goal 99"),
+        PAPER_TEXT.replace('shield "paper-clockwise"', 'shield "renamed"'),
+    ):
+        assert edit != PAPER_TEXT
+        shield = shieldlang.Shield.load(path, spec=shieldlang.loads(edit, filename="paper.shield"))
+        assert shield.n_states == 30
+
+
+def test_a_stale_artifact_says_what_changed(tmp_path: Path) -> None:
+    import shieldlang
+
+    path = _compiled(tmp_path, PAPER_TEXT)
+    changed = PAPER_TEXT.replace("prefer avoiding obstacles clockwise", "prefer going towards goal")
+    assert changed != PAPER_TEXT
+    with pytest.raises(DataError, match="stale.*`preferences` block has changed"):
+        shieldlang.Shield.load(path, spec=shieldlang.loads(changed, filename="paper.shield"))
+
+
+# ---------------------------------------------------------------- tampering and signing
+
+
+def test_a_tampered_artifact_loads_without_a_spec_but_not_with_one(tmp_path: Path) -> None:
+    """The plain checksum can be recomputed: only the spec (or a key) catches the edit."""
+    import shieldlang
+
+    path = _compiled(tmp_path, PAPER_TEXT)
+    rewrite_tables(path, lambda arrays: arrays["safe"].fill(True))
+    assert load_tables(path).safe.all()  # what the docs say: the checksum does not protect this
+    with pytest.raises(DataError, match="tables differ from what paper.shield compiles to: `safe` differs"):
+        shieldlang.Shield.load(path, spec=shieldlang.loads(PAPER_TEXT, filename="paper.shield"))
+
+
+def test_signed_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from shieldlang.runtime.shield import Shield
+
+    monkeypatch.delenv("SHIELDLANG_KEY", raising=False)
+    tables = compile_tables(paper_spec()).tables
+    signed, unsigned = tmp_path / "signed.npz", tmp_path / "unsigned.npz"
+    save_tables(tables, signed, key=b"a secret of sixteen+ bytes")
+    save_tables(tables, unsigned)
+    assert Shield.load(signed, key=b"a secret of sixteen+ bytes").n_states == 30
+    assert Shield.load(signed).n_states == 30  # no key in effect: the signature is not checked
+    with pytest.raises(DataError, match="not signed"):
+        load_tables(unsigned, key="a secret of sixteen+ bytes")
+    with pytest.raises(DataError, match="signature does not match"):
+        load_tables(signed, key="another key")
+    rewrite_tables(signed, lambda arrays: arrays["safe"].fill(True))
+    with pytest.raises(DataError, match="signature does not match"):
+        load_tables(signed, key="a secret of sixteen+ bytes")
+    monkeypatch.setenv("SHIELDLANG_KEY", "from the environment")
+    with pytest.raises(DataError, match="not signed"):
+        Shield.load(unsigned)
+
+
+# ---------------------------------------------------------------- writing
+
+
+def test_targets_that_are_not_plain_files_are_refused(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    tables = compile_tables(paper_spec()).tables
+    os.mkfifo(tmp_path / "pipe.npz")
+    with pytest.raises(DataError, match="a FIFO"):
+        save_tables(tables, tmp_path / "pipe.npz")
+    with pytest.raises(DataError, match="a character device"):
+        save_tables(tables, "/dev/null")
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)  # untouched
+    real = tmp_path / "real.npz"
+    real.write_bytes(b"x")
+    (tmp_path / "link.npz").symlink_to(real)
+    with pytest.raises(DataError, match="symbolic link"):
+        save_tables(tables, tmp_path / "link.npz")
+    assert real.read_bytes() == b"x"
+    real.chmod(0o444)
+    with pytest.raises(DataError, match="read-only"):
+        save_tables(tables, real)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.npz", "pipe.npz", "real.npz"]
+
+
+def test_an_interrupted_write_removes_its_temporary_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from shieldlang.tables import artifact
+
+    def interrupted(file, arrays):  # type: ignore[no-untyped-def]
+        file.write(b"half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(artifact, "_write_npz", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        save_tables(compile_tables(paper_spec()).tables, tmp_path / "x.npz")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sigterm_while_writing_removes_the_temporary_file(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = f"""
+import sys, time
+sys.path.insert(0, {str(ROOT)!r})
+from shieldlang.tables import artifact
+from tests.test_artifact import paper_spec
+from shieldlang.synthesis.compiler import compile_tables
+def slow(file, arrays):
+    file.write(b"half")
+    print("writing", flush=True)
+    time.sleep(30)
+artifact._write_npz = slow
+artifact.save_tables(compile_tables(paper_spec()).tables, {str(tmp_path / "x.npz")!r})
+"""
+    process = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    assert process.stdout is not None and process.stdout.readline().strip() == "writing"
+    assert any(p.name.startswith(".shieldlang-") for p in tmp_path.iterdir())
+    os.kill(process.pid, signal.SIGTERM)
+    assert process.wait(timeout=30) == 128 + signal.SIGTERM
+    time.sleep(0.1)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_negative_seed_is_a_clean_error() -> None:
+    import shieldlang
+
+    with pytest.raises(DataError, match="seed must be a whole number >= 0"):
+        shieldlang.compile(paper_spec(), seed=-1)

@@ -130,3 +130,86 @@ def test_show_marks_labelled_cells_but_not_regions(tmp_path) -> None:  # type: i
     assert run_shieldlang("compile", "specs/household.shield", "-o", str(artifact), "-q").returncode == 0
     from_artifact = run_shieldlang("show", str(artifact), "--limit", "0")
     assert "labels: human: (3, 6)" in from_artifact.stdout
+
+
+# ---------------------------------------------------------------- issue 12: targets and pictures
+
+
+def test_compile_into_a_folder(paper: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    result = run_shieldlang("compile", str(paper), "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    assert (out / "paper.npz").exists() and f"-> {out / 'paper.npz'}" in result.stdout
+
+
+@pytest.mark.parametrize(("target", "words"), [("/dev/null", "a character device"), ("fifo", "a FIFO"), ("link", "symbolic link")])
+def test_compile_refuses_targets_that_are_not_plain_files(paper: Path, tmp_path: Path, target: str, words: str) -> None:
+    import os
+
+    if target == "fifo":
+        os.mkfifo(tmp_path / "fifo")
+    if target == "link":
+        (tmp_path / "real.npz").write_bytes(b"keep me")
+        (tmp_path / "link").symlink_to(tmp_path / "real.npz")
+    path = target if target.startswith("/") else str(tmp_path / target)
+    result = run_shieldlang("compile", str(paper), "-o", path)
+    assert result.returncode == 1 and words in result.stderr, result.stderr
+    assert_no_traceback(result)
+    if target == "link":
+        assert (tmp_path / "real.npz").read_bytes() == b"keep me"
+
+
+def test_compile_refuses_a_read_only_file(paper: Path, tmp_path: Path) -> None:
+    target = tmp_path / "locked.npz"
+    target.write_bytes(b"old")
+    target.chmod(0o444)
+    result = run_shieldlang("compile", str(paper), "-o", str(target))
+    assert result.returncode == 1 and "read-only" in result.stderr
+    assert target.read_bytes() == b"old"
+
+
+def test_signed_artifacts_from_the_command_line(paper: Path, tmp_path: Path) -> None:
+    import os
+
+    key = tmp_path / "shield.key"
+    key.write_text("correct horse battery staple\n")
+    signed = tmp_path / "signed.npz"
+    result = run_shieldlang("compile", str(paper), "-o", str(signed), "--key-file", str(key))
+    assert result.returncode == 0 and "signed        yes" in result.stdout, result.stdout
+    unsigned = tmp_path / "unsigned.npz"
+    assert run_shieldlang("compile", str(paper), "-o", str(unsigned), "-q").returncode == 0
+    os.environ["SHIELDLANG_KEY"] = "correct horse battery staple"
+    try:
+        assert run_shieldlang("show", str(signed), "--limit", "0").returncode == 0
+        refused = run_shieldlang("show", str(unsigned), "--limit", "0")
+        assert refused.returncode == 1 and "not signed" in refused.stderr
+    finally:
+        del os.environ["SHIELDLANG_KEY"]
+
+
+def test_show_png_without_an_extension_says_what_it_wrote(paper: Path, tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    result = run_shieldlang("show", str(paper), "--png", str(tmp_path / "picture"))
+    assert result.returncode == 0, result.stderr
+    assert f"wrote {tmp_path / 'picture.png'}" in result.stdout
+    assert (tmp_path / "picture.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "picture").exists()
+    wrong = run_shieldlang("show", str(paper), "--png", str(tmp_path / "picture.jpg"))
+    assert wrong.returncode == 1 and "writes a PNG" in wrong.stderr
+
+
+def test_show_png_reports_a_failed_write() -> None:
+    pytest.importorskip("matplotlib")
+    result = run_shieldlang("show", str(PAPER), "--png", "/dev/full")
+    assert result.returncode == 1 and "cannot write the picture: No space left on device" in result.stderr
+    assert "wrote" not in result.stdout
+    assert_no_traceback(result)
+
+
+def test_show_lists_regions_and_marks_holes() -> None:
+    house = run_shieldlang("show", "specs/household.shield", "--limit", "0")
+    assert "regions: doorway: (0, 3), (1, 3)" in house.stdout
+    lake = run_shieldlang("show", "specs/frozenlake_4x4.shield", "--limit", "0")
+    assert lake.returncode == 0, lake.stderr
+    assert "1  ↓  H  ↓  H" in lake.stdout and "labels: hole: (1, 1)" in lake.stdout

@@ -45,7 +45,7 @@ def test_tables_match_reference(grid, safety, lookahead, preferences) -> None:  
     assert meta["format"] == FORMAT
     assert len(meta["safety_rules"]) == len(meta["consequences"]) == len(safety)
     assert len(meta["preference_rules"]) == len(meta["preference_phrases"]) == len(preferences)
-    json.dumps(meta)  # JSON-able
+    json.dumps(meta.to_json())  # JSON-able
     assert all(d.severity == "warning" for d in result.diagnostics)
 
 

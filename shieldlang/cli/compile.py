@@ -14,6 +14,11 @@ Compile a spec into a shield artifact: one .npz file holding the safe actions of
 the winning region, the preferred action of every state, and which safety rule each unsafe move
 would break. `shieldlang run`, `shieldlang.Shield.load(PATH)` and `numpy.load(PATH)` read it.
 
+With --key-file KEY (or the environment variable SHIELDLANG_KEY) the artifact is signed:
+an HMAC-SHA256 with that secret, which `Shield.load` and the commands check whenever a key
+is set. Without a key the artifact carries only a plain checksum, which catches damage but
+not a deliberate edit (docs/compiling.md, "What the checksum protects").
+
 Warnings (reachable states with no safe action, a start outside the winning region, a goal that
 cannot be reached safely, preferences that never apply or choose unsafe moves) go to stderr in
 the same FILE:LINE:COL form as errors; --strict turns them into errors.
@@ -24,6 +29,8 @@ examples:
   shieldlang compile specs/paper_clockwise.shield            writes specs/paper_clockwise.npz
   shieldlang compile specs/household.shield -o household.npz
   shieldlang compile specs/household.shield --strict         exit 1 if the compiler warns
+  shieldlang compile specs/household.shield -o out/          writes out/household.npz
+  shieldlang compile specs/household.shield --key-file shield.key   a signed artifact
   python -c "import numpy; print(numpy.load('household.npz')['safe'].shape)"
 
 exit codes: 0 written, 1 an error in the spec (or a warning with --strict), 2 usage.
@@ -32,10 +39,17 @@ exit codes: 0 written, 1 an error in the spec (or a warning with --strict), 2 us
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE", help="the spec (.shield) to compile")
-    parser.add_argument("-o", "--output", metavar="OUT", help="where to write the artifact (default: FILE with .npz)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        metavar="OUT",
+        help="where to write the artifact: a file, or a folder to write FILE's name .npz into (default: FILE with .npz)",
+    )
+    parser.add_argument("--key-file", metavar="KEY", help="sign the artifact with the secret in KEY (default: $SHIELDLANG_KEY, if set)")
     parser.add_argument("--strict", action="store_true", help="treat compiler warnings as errors")
     parser.add_argument("-q", "--quiet", action="store_true", help="print no summary, only warnings")
     arguments.add_allow_import(parser)
+    arguments.add_max_states(parser)
 
 
 def default_output(path: str) -> str:
@@ -43,28 +57,39 @@ def default_output(path: str) -> str:
     return (root if ext == ".shield" else path) + ".npz"
 
 
+def output_path(spec_path: str, output: str | None) -> str:
+    """Where to write: `output`, or inside it when it is a folder, or next to the spec."""
+    if output is None:
+        return default_output(spec_path)
+    if os.path.isdir(output) and not os.path.islink(output):
+        return os.path.join(output, os.path.basename(default_output(spec_path)))
+    return output
+
+
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     from shieldlang.errors import format_all
     from shieldlang.lang.loading import load
     from shieldlang.synthesis.compiler import compile_tables, strict_error
-    from shieldlang.tables.artifact import save_tables
+    from shieldlang.tables.artifact import KEY_ENV, check_output_path, read_key_file, save_tables
 
-    spec = load(args.file, allow_import=args.allow_import)
+    output = output_path(args.file, args.output)
+    check_output_path(output)  # a bad target fails before the work, not after it
+    key = read_key_file(args.key_file) if args.key_file else (os.environ.get(KEY_ENV) or None)
+    spec = load(args.file, allow_import=args.allow_import, max_states=args.max_states)
     result = compile_tables(spec)
     if result.diagnostics:
         if args.strict:
             raise strict_error(result.diagnostics)
         print(format_all(result.diagnostics), file=sys.stderr)
-    output = args.output or default_output(args.file)
-    save_tables(result.tables, output)
+    save_tables(result.tables, output, key=key)
     elapsed = time.perf_counter() - started
     if not args.quiet:
-        print(summary(result, args.file, output, elapsed))
+        print(summary(result, args.file, output, elapsed, signed=key is not None))
     return 0
 
 
-def summary(result: object, source: str, output: str, seconds: float) -> str:
+def summary(result: object, source: str, output: str, seconds: float, *, signed: bool = False) -> str:
     """The lines `compile` prints: states, actions, unsafe pairs, winning, preferences, time."""
     from shieldlang.synthesis.compiler import CompileResult
     from shieldlang.synthesis.preferences import eligible_states
@@ -86,6 +111,7 @@ def summary(result: object, source: str, output: str, seconds: float) -> str:
         ("winning", f"{int(tables.winning.sum())} of {n} states"),
         ("preferences", f"{covered} of {free} free states have a preferred action ({_percent(covered, free)})"),
         ("warnings", str(len(result.diagnostics))),
+        ("signed", "yes (HMAC-SHA256)" if signed else "no (checksum only)"),
         ("time", f"{seconds:.2f} s"),
     ]
     width = max(len(k) for k, _ in rows)

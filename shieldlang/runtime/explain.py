@@ -19,8 +19,7 @@ In a world without rows and columns (a gym world whose meta has none) `{state}` 
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Mapping
 
 from shieldlang.errors import DataError
 from shieldlang.lang.spec import PLACEHOLDERS
@@ -102,27 +101,16 @@ class Explainer:
     """Renders explanations and consequence phrases from one set of compiled tables."""
 
     def __init__(self, tables: CompiledTables) -> None:
-        meta: Mapping[str, Any] = tables.meta or {}
-        self.action_names: tuple[str, ...] = _names(meta.get("actions"), tables.n_actions)
-        self.shape: tuple[int, int] | None = _shape(meta, tables)
-        templates = dict(DEFAULT_TEMPLATES)
-        given = meta.get("templates") or {}
-        if not isinstance(given, Mapping):
-            raise DataError("meta['templates'] must map unsafe/preferred/blocked to template text")
-        for key, text in given.items():
-            if key not in DEFAULT_TEMPLATES:
-                raise DataError(
-                    f"meta['templates'] has an unknown kind {key!r}",
-                    hint="kinds: unsafe, preferred, blocked",
-                )
-            if not isinstance(text, str):
-                raise DataError(f"meta['templates'][{key!r}] must be a string")
-            templates[key] = text
-        self.templates: dict[str, str] = templates
-        self._compiled: dict[str, Compiled] = {k: compile_template(t, k) for k, t in templates.items()}
-        self.consequences: tuple[str, ...] = tuple(str(c) for c in meta.get("consequences") or ())
-        self.winning_consequence: str = str(meta.get("winning_consequence") or FALLBACK_WINNING_CONSEQUENCE)
-        self.preference_phrases: tuple[str, ...] = _phrases(meta)
+        meta = tables.meta  # typed and checked once (`Meta.from_json`)
+        self.action_names: tuple[str, ...] = _names(meta.actions, tables.n_actions)
+        self.shape: tuple[int, int] | None = tables.shape
+        self.templates: dict[str, str] = {**DEFAULT_TEMPLATES, **dict(meta.templates.items())}
+        self._compiled: dict[str, Compiled] = {k: compile_template(t, k) for k, t in self.templates.items()}
+        self.consequences: tuple[str, ...] = meta.consequences
+        self.winning_consequence: str = meta.winning_consequence or FALLBACK_WINNING_CONSEQUENCE
+        self.preference_phrases: tuple[str, ...] = meta.preference_phrases or tuple(
+            r.removeprefix("prefer ") for r in meta.preference_rules
+        )
         # Plain lists: rendering indexes one cell at a time, numpy scalars would be slower.
         self._violation: list[list[int]] = tables.violation.tolist()
         self._violation_state: list[list[int]] = tables.violation_state.tolist()
@@ -198,29 +186,9 @@ class Explainer:
         return render_compiled(template, self.values(kind, state, chosen, proposed, preferred))
 
 
-def _names(actions: Any, n_actions: int) -> tuple[str, ...]:
+def _names(actions: tuple[str, ...] | None, n_actions: int) -> tuple[str, ...]:
     if not actions:
         return tuple(str(a) for a in range(n_actions))
-    names = tuple(str(a) for a in actions)
-    if len(names) != n_actions:
-        raise DataError(f"meta['actions'] names {len(names)} actions but the tables have {n_actions}")
-    return names
-
-
-def _shape(meta: Mapping[str, Any], tables: CompiledTables) -> tuple[int, int] | None:
-    shape = tables.shape
-    if shape is not None:
-        return shape
-    world = meta.get("world") or {}
-    rows, cols = world.get("rows"), world.get("cols")
-    if isinstance(rows, int) and isinstance(cols, int) and rows * cols == tables.n_states:
-        return rows, cols
-    return None
-
-
-def _phrases(meta: Mapping[str, Any]) -> tuple[str, ...]:
-    phrases: Sequence[Any] = meta.get("preference_phrases") or ()
-    if phrases:
-        return tuple(str(p) for p in phrases)
-    rules: Sequence[Any] = meta.get("preference_rules") or ()
-    return tuple(str(r).removeprefix("prefer ") for r in rules)
+    if len(actions) != n_actions:
+        raise DataError(f"meta `actions` names {len(actions)} actions but the tables have {n_actions}")
+    return actions

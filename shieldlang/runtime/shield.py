@@ -31,7 +31,7 @@ import numpy as np
 
 from shieldlang.errors import DataError
 from shieldlang.runtime.explain import Explainer
-from shieldlang.tables.compiled import CompiledTables
+from shieldlang.tables.compiled import CompiledTables, Meta
 
 #: `Decision.kind` values, in the order of their codes in `BatchDecision.kind`.
 KINDS: tuple[str, ...] = ("kept", "unsafe", "preferred", "no_safe_action")
@@ -264,7 +264,8 @@ class Shield:
         return self._tables
 
     @property
-    def meta(self) -> dict[str, Any]:
+    def meta(self) -> Meta:
+        """The tables' typed meta (also readable as a mapping: `shield.meta["actions"]`)."""
         return self._tables.meta
 
     @property
@@ -326,10 +327,10 @@ class Shield:
         if kind in ("unsafe", "no_safe_action"):
             if rule == -2:
                 return "leaves the winning region"
-            texts = self.meta.get("safety_rules") or ()
+            texts = self.meta.safety_rules
             return str(texts[rule]) if 0 <= rule < len(texts) else (f"safety rule {rule}" if rule >= 0 else None)
         if kind == "preferred":
-            texts = self.meta.get("preference_rules") or ()
+            texts = self.meta.preference_rules
             return str(texts[rule]) if 0 <= rule < len(texts) else (f"preference rule {rule}" if rule >= 0 else None)
         return None
 
@@ -337,6 +338,8 @@ class Shield:
 
     def reseed(self, seed: int | None) -> None:
         """Restart the generator behind random safe replacements."""
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise DataError(f"seed must be a whole number >= 0, or None, got {seed!r}", hint="e.g. seed=0")
         self._seed = seed
         self._rng = np.random.default_rng(seed)
         self._random: list[float] = []  # uniform draws, buffered; decide pops from the end
@@ -356,11 +359,13 @@ class Shield:
             seed=self._seed if seed is _KEEP else seed,
         )
 
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the tables as a `.npz` artifact (docs/design.md, "The compiled artifact")."""
+    def save(self, path: str | os.PathLike[str], *, key: bytes | str | None = None) -> None:
+        """Write the tables as a `.npz` artifact (docs/compiling.md, "The artifact"); with
+        `key`, signed with it (HMAC-SHA256), so `Shield.load(path, key=key)` can tell the file
+        was not edited by anyone without the key."""
         from shieldlang.tables.artifact import save_tables
 
-        save_tables(self._tables, path)
+        save_tables(self._tables, path, key=key)
 
     @classmethod
     def load(
@@ -368,17 +373,29 @@ class Shield:
         path: str | os.PathLike[str],
         spec: Any = None,
         *,
+        key: bytes | str | None = None,
         preferences: bool = True,
         explanations: bool = True,
         seed: int | None = None,
     ) -> Shield:
-        """Read an artifact; with `spec`, refuse one compiled for a different world."""
-        from shieldlang.tables.artifact import load_tables
+        """Read an artifact (docs/compiling.md, "The artifact").
 
-        return cls(load_tables(path, spec), preferences=preferences, explanations=explanations, seed=seed)
+        With `spec` (a Spec or a WorldModel): refuse one compiled for another world; a Spec
+        is also compiled again and the artifact refused unless it holds exactly those tables
+        (stale, or edited after compiling). With a key (`key`, else the environment variable
+        `SHIELDLANG_KEY`): refuse an artifact not signed with it.
+        """
+        from shieldlang.lang.spec import Spec
+        from shieldlang.synthesis.compiler import compile_tables
+        from shieldlang.tables.artifact import compare_tables, load_tables
+
+        tables = load_tables(path, spec, key=key)
+        if isinstance(spec, Spec):
+            compare_tables(tables, compile_tables(spec).tables, os.fspath(path), spec.filename)
+        return cls(tables, preferences=preferences, explanations=explanations, seed=seed)
 
     def __repr__(self) -> str:
-        name = self.meta.get("name") or "?"
+        name = self.meta.name or "?"
         return (
             f"Shield(name={name!r}, states={self._n_states}, actions={self._n_actions}, "
             f"preferences={self._preferences}, explanations={self._explanations})"
@@ -800,5 +817,5 @@ def _check_tables(tables: CompiledTables) -> None:
     where = np.asarray(tables.violation_state)
     if where.size and (where.min() < -1 or where.max() >= n_states):
         raise DataError(f"tables.violation_state holds a state outside -1..{n_states - 1}")
-    if not isinstance(tables.meta, dict):
-        raise DataError(f"tables.meta must be a dict, got {type(tables.meta).__name__}")
+    if not isinstance(tables.meta, Meta):
+        raise DataError(f"tables.meta must be a Meta, got {type(tables.meta).__name__}")

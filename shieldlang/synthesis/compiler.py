@@ -23,7 +23,8 @@ from shieldlang.lang.spec import GridLayout, Spec
 from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymOption, GymWorld, RegionCells, RegionRect, Span
 from shieldlang.synthesis.preferences import PreferenceResult, compile_preferences, eligible_states
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
-from shieldlang.tables.compiled import FORMAT, CompiledTables
+from shieldlang.tables.artifact import spec_blocks
+from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
 from shieldlang.worlds.graph import forward_reachable
 from shieldlang.worlds.model import WorldModel
 
@@ -99,7 +100,7 @@ def region_names(spec: Spec) -> frozenset[str]:
     return frozenset()
 
 
-def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> dict[str, Any]:
+def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> Meta:
     """The `meta` of tables.py, plus `start` and (grids) `cells`, what `show` draws."""
     if isinstance(spec.world, GridLayout):
         world_meta: dict[str, Any] = {"kind": "grid", "rows": spec.world.rows, "cols": spec.world.cols}
@@ -122,11 +123,17 @@ def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> dict[str,
         "preference_phrases": [_preference_words(r) for r in spec.preference_rules],
         "templates": {kind.value: text for kind, text in spec.templates.items()},
         "start": [int(s) for s in np.asarray(world.start).reshape(-1)],
+        "spec_blocks": spec_blocks(spec),
     }
     if isinstance(spec.world, GridLayout):
         meta["cells"] = grid_cells(spec.world)
         meta["labels"] = labelled_states(spec.world, region_names(spec))
-    return meta
+        meta["regions"] = {
+            name: np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1)).tolist()
+            for name, mask in spec.world.labels.items()
+            if name in region_names(spec) and np.asarray(mask).any()
+        }
+    return Meta.from_json(meta)
 
 
 #: Labels every grid has; `show` draws them as cell kinds, not as labels.

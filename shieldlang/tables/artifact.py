@@ -1,28 +1,57 @@
-"""The compiled artifact: `CompiledTables` as one `.npz` file (docs/design.md, "The compiled artifact").
+"""The compiled artifact: `CompiledTables` as one `.npz` file (docs/compiling.md, "The artifact").
 
 Arrays `safe, winning, preferred, preference_rule, violation, violation_state, terminal`, and
-`meta`, a 0-d unicode array holding JSON. Nothing is pickled: the file loads with
-`numpy.load(path, allow_pickle=False)`. `meta["tables_sha256"]` is a SHA-256 over every array
-(name, dtype, shape, bytes) and the rest of the meta, so an edited file is refused rather than
-silently giving a different shield. Every problem with a file is a `DataError`, never a
-traceback.
+`meta`, a 0-d unicode array holding JSON (`Meta`). Nothing is pickled: the file loads with
+`numpy.load(path, allow_pickle=False)`.
+
+What the checks protect (docs/compiling.md says the same to users):
+- `meta["tables_sha256"]`, a plain SHA-256 over every array and the rest of the meta, catches
+  damage and careless edits; anyone can recompute it, so it proves nothing about who wrote
+  the file.
+- `meta["tables_hmac"]`, an HMAC-SHA256 with a secret key (`compile --key-file`,
+  `SHIELDLANG_KEY`), proves the file was written by someone holding the key.
+- `Shield.load(path, spec=spec)` compiles the spec again and refuses tables that differ.
+
+The reader never trusts a size it has not checked: every zip member's declared size is
+weighed against a budget, and every array header against its member, before a byte is read,
+so a zip bomb or a lying header is a `DataError`, not an out-of-memory kill.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import hmac
 import json
 import os
+import signal
+import stat
 import tempfile
+import threading
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shieldlang.errors import DataError
-from shieldlang.tables.compiled import FORMAT, CompiledTables
+from shieldlang.tables.compiled import CHECKSUM_KEY, FORMAT, HMAC_KEY, LEAVES_WINNING, CompiledTables, Meta, WorldMeta
+
+__all__ = [
+    "ARRAYS",
+    "CHECKSUM_KEY",
+    "HMAC_KEY",
+    "KEY_ENV",
+    "MAX_ARTIFACT_BYTES",
+    "check_matches",
+    "compare_tables",
+    "load_tables",
+    "read_key_file",
+    "save_tables",
+    "spec_blocks",
+    "tables_checksum",
+]
 
 #: Array name -> (dtype, shape in terms of S and A).
 ARRAYS: Mapping[str, tuple[np.dtype[Any], str]] = {
@@ -35,57 +64,229 @@ ARRAYS: Mapping[str, tuple[np.dtype[Any], str]] = {
     "terminal": (np.dtype(bool), "S"),
 }
 
-CHECKSUM_KEY = "tables_sha256"
+#: The environment variable holding the key of signed artifacts.
+KEY_ENV = "SHIELDLANG_KEY"
+
+#: Largest artifact read, uncompressed (every member's declared size together): a
+#: 3000 x 3000 grid's tables are about 330 MB.
+MAX_ARTIFACT_BYTES = 1 << 30
+
+#: The spec blocks the tables depend on, in the order messages name them.
+BLOCKS: tuple[str, ...] = ("world", "safety", "preferences", "explanations")
 
 _RECOMPILE = "compile the spec again: shieldlang compile SPEC -o ARTIFACT"
+_HEADER_LIMIT = 1 << 16
+
+
+# ---------------------------------------------------------------- hashing
+
+
+def _digest_input(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Iterator[bytes]:
+    """The bytes the checksum and the HMAC cover: every array (fixed order, with dtype and
+    shape) and the meta without the checksum and the HMAC."""
+    for name in ARRAYS:
+        array = np.ascontiguousarray(arrays[name])
+        yield f"{name}:{array.dtype.str}:{array.shape}\n".encode()
+        yield array.tobytes()
+    rest = {k: v for k, v in meta.items() if k not in (CHECKSUM_KEY, HMAC_KEY)}
+    yield json.dumps(rest, sort_keys=True, ensure_ascii=False).encode("utf-8", "surrogatepass")
 
 
 def tables_checksum(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
-    """SHA-256 of the arrays (fixed order, with dtype and shape) and of the meta without the
-    checksum itself."""
+    """SHA-256 of the arrays and the meta (without the checksum and HMAC themselves)."""
     digest = hashlib.sha256()
-    for name in ARRAYS:
-        array = np.ascontiguousarray(arrays[name])
-        digest.update(f"{name}:{array.dtype.str}:{array.shape}\n".encode())
-        digest.update(array.tobytes())
-    rest = {k: v for k, v in meta.items() if k != CHECKSUM_KEY}
-    digest.update(json.dumps(rest, sort_keys=True, ensure_ascii=False).encode("utf-8"))
+    for chunk in _digest_input(arrays, meta):
+        digest.update(chunk)
     return digest.hexdigest()
 
 
-def save_tables(tables: CompiledTables, path: str | os.PathLike[str]) -> None:
-    """Write `tables` to `path` (compressed npz, written to a temporary file then renamed, so a
-    crash never leaves half an artifact)."""
+def _tables_hmac(key: bytes, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
+    mac = hmac.new(key, digestmod=hashlib.sha256)
+    for chunk in _digest_input(arrays, meta):
+        mac.update(chunk)
+    return mac.hexdigest()
+
+
+def _key_bytes(key: bytes | str | None, *, from_env: bool = True) -> bytes | None:
+    """The key in effect: `key`, else `SHIELDLANG_KEY` (when `from_env`), else None."""
+    if key is None and from_env:
+        key = os.environ.get(KEY_ENV) or None
+    if key is None:
+        return None
+    if isinstance(key, str):
+        key = key.encode("utf-8", "surrogateescape")
+    if not isinstance(key, bytes):
+        raise DataError(f"a key is bytes or a string, not {type(key).__name__}")
+    if not key:
+        raise DataError("the key is empty", f"give a secret of at least 16 bytes (--key-file FILE or {KEY_ENV})")
+    return key
+
+
+def read_key_file(path: str | os.PathLike[str]) -> bytes:
+    """The key in a file (surrounding whitespace ignored): what `compile --key-file` reads."""
+    where = os.fspath(path)
+    try:
+        with open(path, "rb") as handle:
+            key = handle.read(1 << 16).strip()
+    except OSError as error:
+        raise DataError(f"cannot read the key file: {error.strerror or error}", None, where) from None
+    if not key:
+        raise DataError("the key file is empty", "put a secret of at least 16 bytes in it, e.g. `head -c 32 /dev/urandom | base64`", where)
+    return key
+
+
+def spec_blocks(spec: Any) -> dict[str, str]:
+    """Per block, a SHA-256 of what the tables depend on in it: the world's cells and labels
+    (not its rewards: only the environment uses them), the safety rules and lookahead, the
+    preference rules, the explanation templates. Comments and layout are in none of them."""
+    from shieldlang.lang.printer import format_gym_item, format_preference_rule, format_safety_rule
+    from shieldlang.lang.spec import GridLayout
+    from shieldlang.lang.syntax import GridWorld, RegionCells, RegionRect
+
+    world = hashlib.sha256()
+    if isinstance(spec.world, GridLayout):
+        layout = spec.world
+        world.update(f"grid {layout.rows} {layout.cols} start {tuple(layout.start)}\n".encode())
+        for name, mask in (("obstacles", layout.obstacles), ("goals", layout.goals), *sorted(layout.labels.items())):
+            world.update(f"{name}:".encode("utf-8", "surrogatepass") + np.packbits(np.asarray(mask, dtype=bool)).tobytes() + b"\n")
+        tree_world = spec.tree.world
+        if isinstance(tree_world, GridWorld):
+            regions = sorted(item.name for item in tree_world.items if isinstance(item, (RegionRect, RegionCells)))
+            world.update(("regions " + " ".join(regions)).encode("utf-8", "surrogatepass"))
+    else:
+        world.update(f"gym {spec.world.env_id}\n".encode("utf-8", "surrogatepass"))
+        for item in spec.world.items:
+            world.update((format_gym_item(item) + "\n").encode("utf-8", "surrogatepass"))
+
+    def text_digest(lines: Any) -> str:
+        return hashlib.sha256("\n".join(lines).encode("utf-8", "surrogatepass")).hexdigest()
+
+    templates = {getattr(kind, "value", str(kind)): text for kind, text in spec.templates.items()}
+    return {
+        "world": world.hexdigest(),
+        "safety": text_digest([f"lookahead {spec.lookahead}", *(format_safety_rule(r) for r in spec.safety_rules)]),
+        "preferences": text_digest(format_preference_rule(r) for r in spec.preference_rules),
+        "explanations": text_digest(json.dumps(templates, sort_keys=True, ensure_ascii=False).splitlines()),
+    }
+
+
+# ---------------------------------------------------------------- writing
+
+
+def save_tables(tables: CompiledTables, path: str | os.PathLike[str], *, key: bytes | str | None = None) -> None:
+    """Write `tables` to `path`: a compressed npz, written to a temporary file in the same
+    folder and renamed over the target, so a crash never leaves half an artifact. With `key`,
+    the artifact is signed (meta `tables_hmac`). Refuses targets that are not plain files
+    (folders, devices, FIFOs, symbolic links) and read-only files."""
+    target = check_output_path(path)
+    signing_key = _key_bytes(key, from_env=False)
     arrays: dict[str, np.ndarray] = {}
     for name, (dtype, _) in ARRAYS.items():
         arrays[name] = np.ascontiguousarray(np.asarray(getattr(tables, name)).astype(dtype, copy=False))
-    meta = {k: v for k, v in dict(tables.meta).items() if k != CHECKSUM_KEY}
-    meta.setdefault("format", FORMAT)
+    meta = tables.meta.to_json()
+    meta.pop(CHECKSUM_KEY, None)
+    meta.pop(HMAC_KEY, None)
+    meta["format"] = FORMAT
+    where = os.fspath(path)
     try:
         meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
+        if signing_key is not None:
+            meta[HMAC_KEY] = _tables_hmac(signing_key, arrays, meta)
         text = json.dumps(meta, ensure_ascii=False, allow_nan=False)
     except (TypeError, ValueError) as error:
-        raise DataError(f"the tables' meta cannot be stored as JSON: {error}", where=str(path)) from None
-    target = Path(path)
-    directory = target.parent if str(target.parent) else Path(".")
+        raise DataError(f"the tables' meta cannot be stored as JSON: {error}", where=where) from None
+    directory = target.parent
     try:
         handle, temporary = tempfile.mkstemp(prefix=".shieldlang-", suffix=".npz", dir=directory)
     except FileNotFoundError:
-        raise DataError("the folder to write the artifact into does not exist", where=str(path)) from None
+        raise DataError("the folder to write the artifact into does not exist", where=where) from None
     except PermissionError:
-        raise DataError("permission denied: cannot write here", where=str(path)) from None
-    try:
-        with os.fdopen(handle, "wb") as file:
-            _write_npz(file, {"meta": np.array(text), **arrays})
-        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it private; give it the usual mode
-        os.replace(temporary, target)
-    except IsADirectoryError:
-        os.unlink(temporary)
-        raise DataError("this is a directory; give a file name ending in .npz", where=str(path)) from None
+        raise DataError("permission denied: cannot write in this folder", where=where) from None
     except OSError as error:
-        if os.path.exists(temporary):
+        raise DataError(f"cannot write the artifact: {error.strerror or error}", where=where) from None
+    try:
+        with _terminate_raises(), os.fdopen(handle, "wb") as file:
+            _write_npz(file, {"meta": np.array(text), **arrays})
+            file.flush()
+            os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it private; give it the usual mode
+            os.replace(temporary, target)
+    except OSError as error:
+        raise DataError(f"cannot write the artifact: {error.strerror or error}", where=where) from None
+    finally:
+        # Every way out (an error, Ctrl-C, SIGTERM) removes the temporary file; after the
+        # rename it no longer exists.
+        with contextlib.suppress(OSError):
             os.unlink(temporary)
-        raise DataError(f"cannot write the artifact: {error.strerror or error}", where=str(path)) from None
+
+
+def check_output_path(path: str | os.PathLike[str]) -> Path:
+    """The target of `save_tables`, refused with a message when it is not a plain writable
+    file (or a new name in an existing folder). Commands call it before compiling."""
+    where = os.fspath(path)
+    if not where:
+        raise DataError("no file name given", "give a file name ending in .npz")
+    target = Path(where)
+    try:
+        info = os.lstat(target)
+    except FileNotFoundError:
+        info = None
+    except OSError as error:
+        raise DataError(f"cannot write the artifact: {error.strerror or error}", where=where) from None
+    if info is not None:
+        if stat.S_ISLNK(info.st_mode):
+            raise DataError(
+                f"this is a symbolic link (to {os.readlink(target)}); shieldlang does not write through links",
+                "give the real path of the file to write",
+                where,
+            )
+        if stat.S_ISDIR(info.st_mode):
+            raise DataError("this is a folder", f"give a file name in it, e.g. {os.path.join(where, 'shield.npz')}", where)
+        if not stat.S_ISREG(info.st_mode):
+            raise DataError(
+                f"this is {_file_kind(info.st_mode)}, not a regular file; an artifact is only written to a file",
+                "give a file name ending in .npz",
+                where,
+            )
+        if not info.st_mode & 0o222 or not os.access(target, os.W_OK):  # the mode bits too: root may write anything
+            raise DataError("this file is read-only: not replacing it", "choose another name, or make it writable first", where)
+    parent = target.parent
+    if not parent.is_dir():
+        raise DataError("the folder to write the artifact into does not exist", where=where)
+    return target
+
+
+def _file_kind(mode: int) -> str:
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "a special file"
+
+
+@contextlib.contextmanager
+def _terminate_raises() -> Iterator[None]:
+    """While writing, SIGTERM (and SIGHUP) raise SystemExit, so the temporary file is removed
+    on the way out; outside the main thread, or with a handler already set, nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous: dict[int, Any] = {}
+
+    def stop(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None and signal.getsignal(sig) is signal.SIG_DFL:
+            previous[sig] = signal.signal(sig, stop)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _umask() -> int:
@@ -103,82 +304,221 @@ def _write_npz(file: Any, arrays: Mapping[str, np.ndarray]) -> None:
                 np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
 
 
-def load_tables(path: str | os.PathLike[str], spec: Any = None) -> CompiledTables:
-    """Read and validate an artifact. With `spec`, refuse one compiled for another world or
-    another version of the spec."""
-    where = str(path)
-    file = Path(path)
-    if file.is_dir():
-        raise DataError("this is a directory, not an artifact", "give the .npz file `shieldlang compile` wrote", where)
-    if not file.exists():
-        raise DataError("no such file", "compile a spec first: shieldlang compile SPEC -o ARTIFACT", where)
-    try:
-        with open(file, "rb") as handle:
-            magic = handle.read(6)
-    except PermissionError:
-        raise DataError("permission denied", "check that the file is readable", where) from None
-    except OSError as error:
-        raise DataError(f"cannot read the file: {error.strerror or error}", None, where) from None
-    if magic.startswith(b"\x93NUMPY"):
-        raise DataError("this is a single numpy array (.npy), not a shield artifact", _RECOMPILE, where)
-    if not magic.startswith(b"PK"):
-        what = "it is empty" if not magic else "it is not an .npz (zip) file"
-        raise DataError(f"this is not a shield artifact: {what}", _RECOMPILE, where)
-    try:
-        data = np.load(file, allow_pickle=False)
-    except Exception as error:  # BadZipFile, EOFError, ValueError, OSError, zlib.error, ...
-        raise DataError(f"this is not a readable shield artifact (.npz): {_reason(error)}", _RECOMPILE, where) from None
-    try:
-        names = set(data.files)
-        missing = [n for n in ("meta", *ARRAYS) if n not in names]
-        if missing:
-            raise DataError(
-                "this is not a shield artifact: it lacks " + ", ".join(f"`{n}`" for n in missing),
-                _RECOMPILE,
-                where,
-            )
-        arrays = {name: data[name] for name in ARRAYS}
-        meta_array = data["meta"]
-    except DataError:
-        raise
-    except Exception as error:  # a damaged member fails in zipfile, zlib or the npy header parser
-        raise DataError(f"this shield artifact is damaged: {_reason(error)}", _RECOMPILE, where) from None
-    finally:
-        data.close()
+# ---------------------------------------------------------------- reading
 
-    meta = _read_meta(meta_array, where)
-    _check_arrays(arrays, where)
-    expected = meta.get(CHECKSUM_KEY)
+
+def load_tables(
+    path: str | os.PathLike[str],
+    spec: Any = None,
+    *,
+    key: bytes | str | None = None,
+    max_bytes: int = MAX_ARTIFACT_BYTES,
+) -> CompiledTables:
+    """Read and validate an artifact. With `spec`, refuse one compiled for another world or
+    from a spec whose rules have changed since (`Shield.load` also compiles the spec again and
+    compares). With a key (`key`, else `SHIELDLANG_KEY`), refuse one that is not signed with it.
+    """
+    where = os.fspath(path)
+    signing_key = _key_bytes(key)
+    size = _check_input_file(where)
+    if size > max_bytes:
+        raise DataError(f"the file is {size:,} bytes, more than the {max_bytes:,} an artifact may have", None, where)
+    with _open_zip(where) as archive:
+        infos = _members(archive, where, max_bytes)
+        meta_array = _read_member(archive, infos["meta"], np.dtype("U"), 0, where)
+        arrays = {name: _read_member(archive, infos[name], dtype, len(dims), where) for name, (dtype, dims) in ARRAYS.items()}
+    raw = _parse_meta(meta_array, where)
+    _check_shapes(arrays, where)
+    expected = raw.get(CHECKSUM_KEY)
     if not isinstance(expected, str):
         raise DataError("the artifact has no checksum (meta `tables_sha256`)", _RECOMPILE, where)
-    if tables_checksum(arrays, meta) != expected:
-        raise DataError(
-            "the artifact's contents do not match its checksum: the file was edited or damaged",
-            _RECOMPILE,
-            where,
-        )
-    _check_meta(meta, arrays, where)
+    if tables_checksum(arrays, raw) != expected:
+        raise DataError("the artifact's contents do not match its checksum: the file was damaged or edited", _RECOMPILE, where)
+    if signing_key is not None:
+        signature = raw.get(HMAC_KEY)
+        if not isinstance(signature, str):
+            raise DataError(
+                "the artifact is not signed, and a key was given: refusing it",
+                "sign it when compiling: shieldlang compile SPEC -o ARTIFACT --key-file KEY",
+                where,
+            )
+        if not hmac.compare_digest(signature, _tables_hmac(signing_key, arrays, raw)):
+            raise DataError(
+                "the artifact's signature does not match the key: it was edited, or signed with another key",
+                "compile and sign it again with the right key (--key-file KEY)",
+                where,
+            )
+    meta = Meta.from_json(raw, where, complete=True)
+    n_states, n_actions = arrays["safe"].shape
+    meta.check_sizes(n_states, n_actions, where)
+    _check_values(arrays, meta, where)
     tables = CompiledTables(meta=meta, **arrays)
     if spec is not None:
         check_matches(tables, spec, where)
     return tables
 
 
+def _check_input_file(where: str) -> int:
+    """The size of a readable regular file at `where`, or the DataError saying what it is."""
+    try:
+        info = os.stat(where)
+    except FileNotFoundError:
+        raise DataError("no such file", "compile a spec first: shieldlang compile SPEC -o ARTIFACT", where) from None
+    except OSError as error:
+        raise DataError(f"cannot read the file: {error.strerror or error}", None, where) from None
+    if stat.S_ISDIR(info.st_mode):
+        raise DataError("this is a folder, not an artifact", "give the .npz file `shieldlang compile` wrote", where)
+    if not stat.S_ISREG(info.st_mode):
+        raise DataError(f"this is {_file_kind(info.st_mode)}, not an artifact file", "give the .npz file `shieldlang compile` wrote", where)
+    try:
+        with open(where, "rb") as handle:
+            head = handle.read(512)
+    except PermissionError:
+        raise DataError("permission denied", "check that the file is readable", where) from None
+    except OSError as error:
+        raise DataError(f"cannot read the file: {error.strerror or error}", None, where) from None
+    if head.startswith(b"\x93NUMPY"):
+        raise DataError("this is a single numpy array (.npy), not a shield artifact", _RECOMPILE, where)
+    if not head.startswith(b"PK"):
+        if _looks_like_spec(where, head):
+            raise DataError(
+                "this is a spec (.shield), not a compiled artifact",
+                f"compile it first: shieldlang compile {where} -o SHIELD.npz, or in Python shieldlang.compile({where!r})",
+                where,
+            )
+        what = "it is empty" if not head else "it is not an .npz (zip) file"
+        raise DataError(f"this is not a shield artifact: {what}", _RECOMPILE, where)
+    return info.st_size
+
+
+def _looks_like_spec(where: str, head: bytes) -> bool:
+    if where.endswith(".shield"):
+        return True
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    words = [line.split()[0] for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
+    return bool(words) and words[0] in ("shield", "world")
+
+
+@contextlib.contextmanager
+def _open_zip(where: str) -> Iterator[zipfile.ZipFile]:
+    try:
+        archive = zipfile.ZipFile(where)
+    except Exception as error:  # BadZipFile, OSError, ValueError, EOFError: a damaged directory
+        raise DataError(f"this is not a readable shield artifact (.npz): {_reason(error)}", _RECOMPILE, where) from None
+    try:
+        yield archive
+    finally:
+        archive.close()
+
+
+def _members(archive: zipfile.ZipFile, where: str, max_bytes: int) -> dict[str, zipfile.ZipInfo]:
+    """The members to read, by array name; refused before reading when any is missing, is
+    compressed in a way numpy never writes, or when together they declare more than
+    `max_bytes` uncompressed."""
+    infos: dict[str, zipfile.ZipInfo] = {}
+    for info in archive.infolist():
+        name = info.filename.removesuffix(".npy")
+        if name in infos:
+            raise DataError(f"the artifact holds `{name}` twice", _RECOMPILE, where)
+        infos[name] = info
+    missing = [n for n in ("meta", *ARRAYS) if n not in infos]
+    if missing:
+        raise DataError("this is not a shield artifact: it lacks " + ", ".join(f"`{n}`" for n in missing), _RECOMPILE, where)
+    wanted = [infos[n] for n in ("meta", *ARRAYS)]
+    for info in wanted:
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            raise DataError(f"`{info.filename}` uses a compression numpy never writes", _RECOMPILE, where)
+    declared = sum(info.file_size for info in wanted)
+    if declared > max_bytes:
+        raise DataError(
+            f"the artifact declares {declared:,} bytes uncompressed, more than the {max_bytes:,} allowed; "
+            "refused before reading (a zip bomb, or tables far larger than any compiled spec)",
+            "if you trust this file and have the memory, pass a larger max_bytes to load_tables",
+            where,
+        )
+    return {n: infos[n] for n in ("meta", *ARRAYS)}
+
+
+def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, dtype: np.dtype[Any], ndim: int, where: str) -> np.ndarray:
+    """One `.npy` member, read only after its header's dtype, rank and size check out against
+    the member's declared size (so the header cannot make numpy allocate more than the file
+    holds). Object arrays are refused without reading a byte of them."""
+    name = info.filename.removesuffix(".npy")
+    try:
+        with archive.open(info) as member:
+            version = np.lib.format.read_magic(member)
+            if version == (1, 0):
+                header = np.lib.format.read_array_header_1_0(member, max_header_size=_HEADER_LIMIT)
+            elif version == (2, 0):
+                header = np.lib.format.read_array_header_2_0(member, max_header_size=_HEADER_LIMIT)
+            else:
+                raise DataError(f"`{name}` is in .npy version {version}, which shieldlang does not read", _RECOMPILE, where)
+            shape, fortran, found = header
+            offset = member.tell()
+            _check_header(name, shape, found, dtype, ndim, where)
+            count = 1
+            for side in shape:
+                count *= int(side)
+            nbytes = count * found.itemsize
+            if offset + nbytes != info.file_size:
+                raise DataError(
+                    f"`{name}` says it holds {shape} {found} ({nbytes:,} bytes) but its member has {info.file_size - offset:,}",
+                    _RECOMPILE,
+                    where,
+                )
+            buffer = bytearray(nbytes)
+            filled = 0
+            while filled < nbytes:
+                chunk = member.read(min(1 << 22, nbytes - filled))
+                if not chunk:
+                    raise DataError(f"`{name}` is cut short", _RECOMPILE, where)
+                buffer[filled : filled + len(chunk)] = chunk
+                filled += len(chunk)
+            member.read(1)  # reach the end, so zipfile checks the CRC
+    except DataError:
+        raise
+    except Exception as error:  # zlib.error, BadZipFile (CRC), EOFError, ValueError from the header parser
+        raise DataError(f"this shield artifact is damaged (`{name}`): {_reason(error)}", _RECOMPILE, where) from None
+    array = np.frombuffer(buffer, dtype=found)
+    return array.reshape(shape, order="F" if fortran else "C")
+
+
+def _check_header(name: str, shape: Any, found: np.dtype[Any], dtype: np.dtype[Any], ndim: int, where: str) -> None:
+    if found.hasobject:
+        raise DataError(f"`{name}` holds Python objects; an artifact never does, and shieldlang will not unpickle them", _RECOMPILE, where)
+    if name == "meta":
+        if found.kind != "U" or found.byteorder == ">":
+            raise DataError("the artifact's `meta` is not a JSON string", _RECOMPILE, where)
+    elif found != dtype:
+        raise DataError(f"`{name}` has dtype {found}, expected {dtype}", _RECOMPILE, where)
+    if len(shape) != ndim:
+        what = "a JSON string" if name == "meta" else f"a {ndim}-d array"
+        raise DataError(f"`{name}` must be {what}, not shape {tuple(shape)}", _RECOMPILE, where)
+
+
 def _reason(error: BaseException) -> str:
     text = str(error).strip()
-    return text.splitlines()[0] if text else type(error).__name__
+    return text.splitlines()[0][:200] if text else type(error).__name__
 
 
-def _read_meta(meta_array: np.ndarray, where: str) -> dict[str, Any]:
-    if meta_array.shape != () or meta_array.dtype.kind != "U":
-        raise DataError("the artifact's `meta` is not a JSON string", _RECOMPILE, where)
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def _parse_meta(meta_array: np.ndarray, where: str) -> dict[str, Any]:
+    text = str(meta_array[()])
     try:
-        meta = json.loads(str(meta_array))
+        raw = json.loads(text, parse_constant=_reject_constant)
+    except RecursionError:
+        raise DataError("the artifact's `meta` nests too deeply to be a shield's", _RECOMPILE, where) from None
     except ValueError as error:
-        raise DataError(f"the artifact's `meta` is not valid JSON: {error}", _RECOMPILE, where) from None
-    if not isinstance(meta, dict):
+        raise DataError(f"the artifact's `meta` is not valid JSON: {_reason(error)}", _RECOMPILE, where) from None
+    if not isinstance(raw, dict):
         raise DataError("the artifact's `meta` is not a JSON object", _RECOMPILE, where)
-    fmt = meta.get("format")
+    fmt = raw.get("format")
     if fmt != FORMAT:
         found = f"`{fmt}`" if isinstance(fmt, str) else "none"
         raise DataError(
@@ -186,55 +526,54 @@ def _read_meta(meta_array: np.ndarray, where: str) -> dict[str, Any]:
             "compile the spec again with this version of shieldlang",
             where,
         )
-    return meta
+    try:
+        json.dumps(raw)  # the checksum re-encodes it: deep nesting must fail here, cleanly
+    except RecursionError:
+        raise DataError("the artifact's `meta` nests too deeply to be a shield's", _RECOMPILE, where) from None
+    return raw
 
 
-def _check_arrays(arrays: Mapping[str, np.ndarray], where: str) -> None:
-    safe = arrays["safe"]
-    if safe.ndim != 2:
-        raise DataError(f"`safe` must be a 2-d [states, actions] array, not shape {safe.shape}", _RECOMPILE, where)
-    n_states, n_actions = safe.shape
-    sizes = {"S": n_states, "A": n_actions}
-    for name, (dtype, dims) in ARRAYS.items():
-        array = arrays[name]
-        shape = tuple(sizes[d] for d in dims)
-        if array.dtype != dtype:
-            raise DataError(f"`{name}` has dtype {array.dtype}, expected {dtype}", _RECOMPILE, where)
-        if array.shape != shape:
-            raise DataError(f"`{name}` has shape {array.shape}, expected {shape}", _RECOMPILE, where)
-
-
-def _check_meta(meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray], where: str) -> None:
+def _check_shapes(arrays: Mapping[str, np.ndarray], where: str) -> None:
     n_states, n_actions = arrays["safe"].shape
-    actions = meta.get("actions")
-    if actions is not None and (not isinstance(actions, list) or len(actions) != n_actions):
-        raise DataError(f"meta `actions` must name the {n_actions} actions", _RECOMPILE, where)
-    world = meta.get("world")
-    if not isinstance(world, dict):
-        raise DataError("meta `world` is missing", _RECOMPILE, where)
-    if world.get("kind") == "grid":
-        rows, cols = world.get("rows"), world.get("cols")
-        if not isinstance(rows, int) or not isinstance(cols, int) or rows * cols != n_states:
-            raise DataError(f"meta `world` says {rows} x {cols} but the tables have {n_states} states", _RECOMPILE, where)
-    preferred = arrays["preferred"]
-    if preferred.size and (int(preferred.min()) < -1 or int(preferred.max()) >= n_actions):
-        raise DataError("`preferred` holds an action index out of range", _RECOMPILE, where)
-    state = arrays["violation_state"]
-    if state.size and (int(state.min()) < -1 or int(state.max()) >= n_states):
-        raise DataError("`violation_state` holds a state index out of range", _RECOMPILE, where)
+    if n_states < 1 or n_actions < 1:
+        raise DataError(f"`safe` has shape {arrays['safe'].shape}: a shield needs at least one state and one action", _RECOMPILE, where)
+    sizes = {"S": n_states, "A": n_actions}
+    for name, (_, dims) in ARRAYS.items():
+        shape = tuple(sizes[d] for d in dims)
+        if arrays[name].shape != shape:
+            raise DataError(f"`{name}` has shape {arrays[name].shape}, expected {shape}", _RECOMPILE, where)
+
+
+def _check_values(arrays: Mapping[str, np.ndarray], meta: Meta, where: str) -> None:
+    """Every index in the tables points at something that exists."""
+    n_states, n_actions = arrays["safe"].shape
+    limits = {
+        "preferred": (-1, n_actions - 1, "an action"),
+        "preference_rule": (-1, len(meta.preference_rules) - 1, "a preference rule"),
+        "violation": (LEAVES_WINNING, len(meta.safety_rules) - 1, "a safety rule"),
+        "violation_state": (-1, n_states - 1, "a state"),
+    }
+    for name, (low, high, what) in limits.items():
+        array = arrays[name]
+        if array.size and (int(array.min()) < low or int(array.max()) > high):
+            raise DataError(f"`{name}` holds {what} index outside {low}..{high}", _RECOMPILE, where)
+
+
+# ---------------------------------------------------------------- against a spec
 
 
 def check_matches(tables: CompiledTables, spec: Any, where: str = "artifact") -> None:
-    """Refuse tables compiled for another world or another version of `spec` (a Spec, or a
-    WorldModel when only the world is at hand)."""
+    """Refuse tables compiled for another world, or from a spec whose rules, cells or
+    templates have changed since (`spec` a Spec, or a WorldModel when only the world is at
+    hand). An edit the shield cannot depend on (a comment, a reward, the name) is no change."""
     from shieldlang.lang.spec import GridLayout, Spec
     from shieldlang.worlds.model import WorldModel
 
     meta = tables.meta
-    world = meta.get("world") or {}
+    world = meta.world or WorldMeta("unknown")
     if isinstance(spec, WorldModel):
         sizes = (spec.n_states, spec.n_actions)
-        if (tables.n_states, tables.n_actions) != sizes or (spec.shape is not None and tables.shape not in (None, spec.shape)):
+        if (tables.n_states, tables.n_actions) != sizes or (spec.shape is not None and meta.shape not in (None, spec.shape)):
             raise DataError(
                 f"the artifact has {tables.n_states} states and {tables.n_actions} actions, this world {sizes[0]} and {sizes[1]}",
                 _RECOMPILE,
@@ -244,34 +583,69 @@ def check_matches(tables: CompiledTables, spec: Any, where: str = "artifact") ->
     if not isinstance(spec, Spec):
         raise DataError(f"cannot check an artifact against {type(spec).__name__}", "pass the Spec it was compiled from")
     if isinstance(spec.world, GridLayout):
-        mine = {"kind": "grid", "rows": spec.world.rows, "cols": spec.world.cols}
-        theirs = {k: world.get(k) for k in mine}
-        if theirs != mine:
+        mine = WorldMeta("grid", spec.world.rows, spec.world.cols)
+        if (world.kind, world.rows, world.cols) != (mine.kind, mine.rows, mine.cols):
             raise DataError(
-                f"the artifact was compiled for a {_world_text(world)} world, not this spec's {_world_text(mine)} world",
+                f"the artifact was compiled for a {world.describe()} world, not this spec's {mine.describe()} world",
                 _RECOMPILE,
                 where,
             )
     else:
-        env_id = getattr(spec.world, "env_id", None)
-        if world.get("kind") != "gym" or world.get("id") != env_id:
+        env_id = spec.world.env_id
+        if world.kind != "gym" or world.id != env_id:
+            raise DataError(f"the artifact was compiled for a {world.describe()} world, not this spec's `{env_id}`", _RECOMPILE, where)
+    if meta.spec_blocks:
+        fresh = spec_blocks(spec)
+        changed = [block for block in BLOCKS if meta.spec_blocks.get(block) != fresh[block]]
+        if changed:
+            raise DataError(_stale_message(meta, spec, changed), _RECOMPILE, where)
+    elif meta.spec_sha256 != spec.sha256:  # an artifact written before spec_blocks
+        raise DataError(_stale_message(meta, spec, []), _RECOMPILE, where)
+
+
+def _stale_message(meta: Meta, spec: Any, changed: list[str]) -> str:
+    if meta.name and meta.name != spec.name:
+        source = f"the spec `{meta.name}`, not from {spec.filename} (`{spec.name}`)"
+    else:
+        source = f"an older version of {spec.filename}"
+    if not changed:
+        return f"the artifact is stale: it was compiled from {source}"
+    blocks = " and ".join(f"`{b}`" for b in changed) if len(changed) <= 2 else ", ".join(f"`{b}`" for b in changed)
+    noun = "block has" if len(changed) == 1 else "blocks have"
+    return f"the artifact is stale: it was compiled from {source}; its {blocks} {noun} changed since"
+
+
+#: Meta entries that may differ between an artifact and a fresh compile of the same shield.
+_INCIDENTAL = frozenset({"name", "spec_sha256", CHECKSUM_KEY, HMAC_KEY})
+
+
+def compare_tables(loaded: CompiledTables, fresh: CompiledTables, where: str = "artifact", source: str = "the spec") -> None:
+    """Refuse `loaded` unless it holds exactly the tables `fresh` (compiled from the spec just
+    now) holds: what `Shield.load(path, spec=spec)` runs, since a checksum anyone can
+    recompute does not show the tables were not edited."""
+    from shieldlang.worlds.model import describe_state
+
+    for name in ARRAYS:
+        mine, theirs = np.asarray(getattr(loaded, name)), np.asarray(getattr(fresh, name))
+        if mine.shape != theirs.shape:
+            raise DataError(f"the artifact's `{name}` has shape {mine.shape}, {source} compiles to {theirs.shape}", _RECOMPILE, where)
+        differ = np.argwhere(mine != theirs)
+        if differ.size:
+            first = tuple(int(i) for i in differ[0])
+            place = describe_state(first[0], fresh.shape)
+            if len(first) == 2:
+                place += f", action {fresh.action_names[first[1]]}"
             raise DataError(
-                f"the artifact was compiled for a {_world_text(world)} world, not this spec's `{env_id}`",
-                _RECOMPILE,
+                f"the artifact's tables differ from what {source} compiles to: `{name}` differs in {len(differ)} "
+                f"entr{'y' if len(differ) == 1 else 'ies'} (first at {place}); the file was edited after compiling",
+                "compile it again; to ship artifacts others cannot edit unnoticed, sign them (compile --key-file)",
                 where,
             )
-    if meta.get("spec_sha256") != spec.sha256:
-        compiled_from = meta.get("name")
-        if compiled_from and compiled_from != spec.name:
-            message = f"the artifact was compiled from the spec `{compiled_from}`, not from {spec.filename} (`{spec.name}`)"
-        else:
-            message = f"the artifact was compiled from a different version of {spec.filename}"
-        raise DataError(message, _RECOMPILE, where)
-
-
-def _world_text(world: Mapping[str, Any]) -> str:
-    if world.get("kind") == "grid":
-        return f"{world.get('rows')} x {world.get('cols')} grid"
-    if world.get("kind") == "gym":
-        return f"gym `{world.get('id')}`"
-    return "unknown"
+    mine_meta, fresh_meta = loaded.meta.to_json(), fresh.meta.to_json()
+    for key in sorted(set(mine_meta) | set(fresh_meta)):
+        if key not in _INCIDENTAL and mine_meta.get(key) != fresh_meta.get(key):
+            raise DataError(
+                f"the artifact's meta `{key}` differs from what {source} compiles to; the file was edited after compiling",
+                "compile it again; to ship artifacts others cannot edit unnoticed, sign them (compile --key-file)",
+                where,
+            )

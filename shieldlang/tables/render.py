@@ -1,13 +1,15 @@
 """Drawing compiled tables: a text grid for the terminal, a PNG with matplotlib.
 
-Both read only `CompiledTables` (and the `cells` rows the compiler stores in `meta`), so an
-artifact draws the same as the spec it came from. The picture shows what a user needs to
-judge a spec: obstacles, start, goal, the preferred move of each cell, the cells outside the
-winning region, and which moves are unsafe and why.
+Both read only `CompiledTables` and their typed `Meta` (the `cells`, `labels` and `regions`
+the compiler stores), so an artifact draws the same as the spec it came from. The picture
+shows what a user needs to judge a spec: obstacles, start, goal, labelled cells by their
+label's name (a FrozenLake hole is a `hole`), regions as outlines, the preferred move of each
+cell, the cells outside the winning region, and which moves are unsafe.
 """
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -25,6 +27,9 @@ OFFSETS.update({"north": (-1, 0), "east": (0, 1), "south": (1, 0), "west": (0, -
 #: Largest grid drawn in a terminal; larger ones ask for --png.
 TERMINAL_LIMIT = 80
 
+#: Largest grid whose arrows, unsafe sides and label names the picture draws.
+DETAIL_LIMIT = 60
+
 LEGEND = (
     "legend: S start  G goal  # obstacle  ↑ → ↓ ← preferred move  · no preference\n"
     "        ! the preferred move is unsafe (the shield overrides it)  x outside the winning region"
@@ -32,51 +37,60 @@ LEGEND = (
 
 
 def cell_kinds(tables: CompiledTables) -> list[str] | None:
-    """Rows of `.#GS` for a grid: from `meta["cells"]`, else guessed from the tables
+    """Rows of `.#GS` for a grid: from meta `cells`, else guessed from the tables
     (terminal cells in the winning region as goals, other terminal cells as obstacles)."""
-    shape = tables.shape or _meta_shape(tables)
+    shape = tables.shape
     if shape is None:
         return None
     rows, cols = shape
-    cells = tables.meta.get("cells")
-    if isinstance(cells, list) and len(cells) == rows and all(isinstance(r, str) and len(r) == cols for r in cells):
-        return list(cells)
+    if tables.meta.cells is not None:
+        return list(tables.meta.cells)
     kinds = np.full(rows * cols, ord("."), dtype=np.uint8)
     kinds[tables.terminal & tables.winning] = ord("G")
     kinds[tables.terminal & ~tables.winning] = ord("#")
-    for start in tables.meta.get("start") or ():
-        if isinstance(start, int) and 0 <= start < rows * cols:
-            kinds[start] = ord("S")
+    kinds[[s for s in tables.meta.start if 0 <= s < rows * cols]] = ord("S")
     return [row.tobytes().decode("ascii") for row in kinds.reshape(rows, cols)]
 
 
 def _meta_shape(tables: CompiledTables) -> tuple[int, int] | None:
-    world = tables.meta.get("world") or {}
-    rows, cols = world.get("rows"), world.get("cols")
-    if isinstance(rows, int) and isinstance(cols, int) and rows * cols == tables.n_states:
-        return rows, cols
-    return None
+    """(rows, cols) of the tables' world, when they fit the tables."""
+    return tables.shape
+
+
+#: Phrases used when the tables carry none (hand-built tables, an older artifact).
+FALLBACK_CONSEQUENCE = "break a safety rule"
+FALLBACK_WINNING_CONSEQUENCE = "lead to a place where safety can no longer be guaranteed"
+
+
+def consequence_phrase(rule: int, place: str, consequences: Sequence[str], winning_consequence: str | None) -> str:
+    """The one consequence renderer (`show` and the runtime's explanations): the phrase after
+    "would" for violation code `rule`, its `{cell}` naming `place`."""
+    if rule == LEAVES_WINNING:
+        phrase = winning_consequence or FALLBACK_WINNING_CONSEQUENCE
+    elif 0 <= rule < len(consequences):
+        phrase = consequences[rule]
+    else:
+        phrase = FALLBACK_CONSEQUENCE
+    return phrase.replace("{cell}", place) if "{cell}" in phrase else phrase
 
 
 def consequence_text(tables: CompiledTables, state: int, action: int) -> str:
     """What taking `action` in `state` would do, from the violation table and meta phrases."""
     rule = int(tables.violation[state, action])
     where = int(tables.violation_state[state, action])
-    shape = tables.shape or _meta_shape(tables)
-    if rule == LEAVES_WINNING:
-        phrase = str(tables.meta.get("winning_consequence") or "leave the winning region")
-    else:
-        phrases = tables.meta.get("consequences") or ()
-        phrase = str(phrases[rule]) if 0 <= rule < len(phrases) else "break a safety rule"
-    return phrase.replace("{cell}", describe_state(where if where >= 0 else state, shape))
+    place = describe_state(where if where >= 0 else state, tables.shape or _meta_shape(tables))
+    meta = tables.meta
+    phrases = tuple(str(p) for p in meta.get("consequences") or ())
+    winning = meta.get("winning_consequence")
+    return consequence_phrase(rule, place, phrases, str(winning) if winning else None)
 
 
 def render_text(tables: CompiledTables, *, limit: int = 40, title: str | None = None) -> str:
     """The tables as text: a grid (for grid worlds), the legend, and the unsafe moves."""
     names = tables.action_names
-    shape = tables.shape or _meta_shape(tables)
+    shape = tables.shape
     lines: list[str] = []
-    header = title or str(tables.meta.get("name") or "shield")
+    header = title or tables.meta.name or "shield"
     size = f"{shape[0]} x {shape[1]} grid" if shape else f"{tables.n_states} states"
     lines.append(f"{header}: {size}, {tables.n_actions} actions ({', '.join(names)})")
     cells = cell_kinds(tables)
@@ -95,25 +109,41 @@ def render_text(tables: CompiledTables, *, limit: int = 40, title: str | None = 
 
 
 def labels_of(tables: CompiledTables) -> dict[str, list[int]]:
-    """The user labels stored by the compiler (`meta["labels"]`): name -> states."""
-    labels = tables.meta.get("labels")
-    if not isinstance(labels, dict):
-        return {}
-    return {str(k): [int(s) for s in v] for k, v in labels.items() if isinstance(v, list)}
+    """The user labels stored by the compiler (meta `labels`): name -> states."""
+    return {name: list(states) for name, states in tables.meta.labels.items()}
+
+
+def _places(states: Sequence[int], shape: tuple[int, int] | None, limit: int) -> str:
+    cells = ", ".join(describe_state(s, shape) for s in states[:limit])
+    more = f" and {len(states) - limit} more" if len(states) > limit else ""
+    return cells + more
 
 
 def _label_lines(tables: CompiledTables, per_label: int = 6) -> list[str]:
-    lines = []
-    for name, states in labels_of(tables).items():
-        cells = ", ".join(describe_state(s, tables.shape) for s in states[:per_label])
-        more = f" and {len(states) - per_label} more" if len(states) > per_label else ""
-        lines.append(f"        {name}: {cells}{more}")
-    return ["labels:" + lines[0][7:], *lines[1:]] if lines else []
+    """`regions: ...` then `labels: ...`, one name a line, a few places each."""
+    out = []
+    for title, entries in (("regions", tables.meta.regions), ("labels", tables.meta.labels)):
+        lines = [f"        {name}: {_places(states, tables.shape, per_label)}" for name, states in entries.items()]
+        if lines:
+            out.extend([f"{title}: " + lines[0].strip(), *lines[1:]])
+    return out
+
+
+def _terminal_letters(tables: CompiledTables, cells: Sequence[str]) -> dict[int, str]:
+    """A terminal free cell that carries a label (a FrozenLake hole) shows the label's first
+    letter, so it does not read as an ordinary cell."""
+    letters: dict[int, str] = {}
+    for name, states in tables.meta.labels.items():
+        for s in states:
+            if tables.terminal[s] and s not in letters:
+                letters[s] = name[:1].upper() or "?"
+    return letters
 
 
 def _grid_lines(tables: CompiledTables, cells: Sequence[str], rows: int, cols: int) -> list[str]:
     names = tables.action_names
     safe = tables.safe
+    letters = _terminal_letters(tables, cells)
     width = len(str(rows - 1))
     head = " " * (width + 2) + "".join(f"{c % 100:<3}" for c in range(cols))
     out = [head.rstrip()]
@@ -123,16 +153,16 @@ def _grid_lines(tables: CompiledTables, cells: Sequence[str], rows: int, cols: i
             s = r * cols + c
             kind = cells[r][c]
             p = int(tables.preferred[s])
-            if kind in "#G":
+            if kind in "#GS":
                 symbol = kind
-            elif kind == "S":
-                symbol = "S"
+            elif s in letters:
+                symbol = letters[s]
             elif p >= 0:
                 symbol = ARROWS.get(names[p], "*")
             else:
                 symbol = "·"
             marker = " "
-            if kind not in "#G":
+            if kind not in "#G" and not tables.terminal[s]:
                 if not tables.winning[s]:
                     marker = "x"
                 elif p >= 0 and not safe[s, p]:
@@ -164,7 +194,7 @@ def _state_lines(tables: CompiledTables, limit: int) -> list[str]:
 def _unsafe_lines(tables: CompiledTables, limit: int) -> list[str]:
     if limit == 0:
         return []
-    shape = tables.shape or _meta_shape(tables)
+    shape = tables.shape
     names = tables.action_names
     moving = ~tables.terminal
     states = np.flatnonzero(moving & ~tables.safe.all(axis=1))
@@ -182,104 +212,170 @@ def _unsafe_lines(tables: CompiledTables, limit: int) -> list[str]:
 
 # ---------------------------------------------------------------- PNG
 
+_KIND_COLOURS = {
+    ".": (1.0, 1.0, 1.0),
+    "#": (0.25, 0.25, 0.28),
+    "G": (0.55, 0.85, 0.55),
+    "S": (0.60, 0.75, 0.95),
+}
+_KIND_NAMES = {"#": "obstacle", "G": "goal", "S": "start"}
+_OUTSIDE = (0.97, 0.72, 0.72)
+#: Label and region colours, in turn (colour-blind safe: Okabe-Ito).
+_PALETTE = ("#e69f00", "#56b4e9", "#cc79a7", "#009e73", "#d55e00", "#0072b2", "#f0e442")
 
-def render_png(tables: CompiledTables, path: str | os.PathLike[str], *, title: str | None = None) -> None:
-    """Draw the grid to a PNG: cell kinds, outside-winning cells, preferred arrows (grids up
-    to 60 x 60) and a red tick on each side of a cell whose move is unsafe."""
+
+def png_bytes(tables: CompiledTables, *, title: str | None = None) -> bytes:
+    """The picture of a grid world's tables, as PNG bytes: cell kinds, labelled cells tinted
+    and named, regions outlined, outside-winning cells, preferred arrows and a red tick on each
+    side of a cell whose move is unsafe (arrows, ticks and names up to 60 x 60)."""
     plt = _pyplot()
     from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    shape = tables.shape or _meta_shape(tables)
+    shape = tables.shape
     if shape is None:
         raise DataError("only worlds with rows and columns can be drawn", "use `shieldlang show FILE` without --png")
     rows, cols = shape
-    cells = cell_kinds(tables) or ["." * cols] * rows
-    kinds = np.array([list(r) for r in cells])
-    colours = {
-        ".": (1.0, 1.0, 1.0),
-        "#": (0.25, 0.25, 0.28),
-        "G": (0.55, 0.85, 0.55),
-        "S": (0.60, 0.75, 0.95),
-    }
+    kinds = np.array([list(r) for r in (cell_kinds(tables) or ["." * cols] * rows)])
     image = np.ones((rows, cols, 3))
-    for kind, colour in colours.items():
+    for kind, colour in _KIND_COLOURS.items():
         image[kinds == kind] = colour
-    outside = (~tables.winning.reshape(rows, cols)) & np.isin(kinds, [".", "S"])
-    image[outside] = (0.97, 0.72, 0.72)
+    winning = tables.winning.reshape(rows, cols)
+    outside = ~winning & np.isin(kinds, [".", "S"]) & ~tables.terminal.reshape(rows, cols)
+    image[outside] = _OUTSIDE
+    labels = labels_of(tables)
+    label_colours = {name: _PALETTE[i % len(_PALETTE)] for i, name in enumerate(labels)}
+    for name, states in labels.items():
+        if states:
+            ys, xs = np.divmod(np.asarray(states), cols)
+            image[ys, xs] = 0.45 * image[ys, xs] + 0.55 * np.array(_rgb(label_colours[name]))
 
-    scale = max(4.0, min(12.0, 0.45 * max(rows, cols)))
-    fig, ax = plt.subplots(figsize=(scale * cols / max(rows, cols) + 1.5, scale * rows / max(rows, cols) + 1.0))
+    detail = rows <= DETAIL_LIMIT and cols <= DETAIL_LIMIT
+    cell = min(0.55, 11.0 / max(rows, cols))  # inches per cell
+    fig, ax = plt.subplots(figsize=(max(3.0, cell * cols) + 0.6, max(2.5, cell * rows) + 0.8))
+    font = max(5.0, min(10.0, cell * 72 * 0.30))
     try:
         ax.imshow(image, interpolation="nearest")
         names = tables.action_names
-        if rows <= 60 and cols <= 60:
-            preferred = tables.preferred
-            states = np.flatnonzero(preferred >= 0)
-            offsets = np.array([OFFSETS.get(names[a], (0, 0)) for a in range(tables.n_actions)], dtype=float)
-            if states.size:
-                dr = offsets[preferred[states], 0]
-                dc = offsets[preferred[states], 1]
-                ok = tables.safe[states, preferred[states]]
-                y, x = np.divmod(states, cols)
-                for mask, arrow_colour in ((ok, "#1f4e9c"), (~ok, "#d08000")):
-                    if mask.any():
-                        ax.quiver(
-                            x[mask],
-                            y[mask],
-                            dc[mask],
-                            dr[mask],  # y grows downwards here
-                            color=arrow_colour,
-                            angles="xy",
-                            scale_units="xy",
-                            scale=2.2,
-                            width=0.006,
-                            pivot="middle",
-                        )
-            segments: list[Any] = []
-            moving = np.flatnonzero(~tables.terminal)
-            for a in range(tables.n_actions):
-                off = OFFSETS.get(names[a])
-                if off is None:
-                    continue
-                bad = moving[~tables.safe[moving, a]]
-                y, x = np.divmod(bad, cols)
-                cy, cx = y + 0.42 * off[0], x + 0.42 * off[1]
-                hy, hx = 0.3 * abs(off[1]), 0.3 * abs(off[0])
-                segments.extend(zip(zip(cx - hx, cy - hy), zip(cx + hx, cy + hy)))
-            if segments:
-                ax.add_collection(LineCollection(segments, colors="#c01010", linewidths=2.0))
-            for name, labelled in labels_of(tables).items():
-                for state in labelled:
-                    y0, x0 = divmod(state, cols)
-                    ax.text(x0 - 0.44, y0 - 0.44, name[:3], fontsize=6.5, color="#6a2c91", ha="left", va="top")
-        ax.set_xticks(range(cols) if cols <= 30 else [])
-        ax.set_yticks(range(rows) if rows <= 30 else [])
-        ax.set_xticks(np.arange(-0.5, cols, 1), minor=True)
-        ax.set_yticks(np.arange(-0.5, rows, 1), minor=True)
-        if rows <= 60 and cols <= 60:
-            ax.grid(which="minor", color="#cccccc", linewidth=0.5)
-        ax.tick_params(which="minor", length=0)
-        ax.set_title(title or str(tables.meta.get("name") or "shield"))
-        handles = [
-            Patch(color=colours["#"], label="obstacle"),
-            Patch(color=colours["G"], label="goal"),
-            Patch(color=colours["S"], label="start"),
-            Patch(color=(0.97, 0.72, 0.72), label="outside the winning region"),
-            Patch(color="#1f4e9c", label="preferred move"),
-            Patch(color="#d08000", label="preferred move, unsafe"),
-            Patch(color="#c01010", label="unsafe move (red side)"),
+        handles: list[Any] = [
+            Patch(facecolor=_KIND_COLOURS[k], edgecolor="#999999", label=_KIND_NAMES[k]) for k in "#GS" if (kinds == k).any()
         ]
-        if labels_of(tables):
-            handles.append(Patch(color="#6a2c91", label="labelled cell (first letters of the label)"))
-        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-        fig.tight_layout()
-        try:
-            fig.savefig(os.fspath(path), dpi=120)
-        except OSError as error:
-            raise DataError(f"cannot write the picture: {error.strerror or error}", where=os.fspath(path)) from None
+        if outside.any():
+            handles.append(Patch(facecolor=_OUTSIDE, label="outside the winning region"))
+        for name in labels:
+            handles.append(Patch(facecolor=label_colours[name], label=f"{name} (label)"))
+        if detail:
+            _draw_arrows(ax, tables, cols, names)
+            ticks = _unsafe_ticks(tables, cols, names)
+            if ticks:
+                ax.add_collection(LineCollection(ticks, colors="#c01010", linewidths=max(1.0, cell * 4)))
+            fits = max(1, int(0.85 * cell * 72 / (font * 0.8 * 0.62)))  # characters of that size in one cell
+            for name, states in labels.items():
+                shown = name if len(name) <= fits else name[: max(1, fits - 1)] + "…"
+                for state in states:
+                    y, x = divmod(state, cols)
+                    ax.text(x, y + 0.32, shown, fontsize=font * 0.8, color="#222222", ha="center", va="center", clip_on=True)
+        for index, (region, region_states) in enumerate(tables.meta.regions.items()):
+            outline_colour = _PALETTE[(len(labels) + index) % len(_PALETTE)]
+            mask = np.zeros(rows * cols, dtype=bool)
+            mask[list(region_states)] = True
+            ax.add_collection(LineCollection(_outline(mask.reshape(rows, cols)), colors=outline_colour, linewidths=2.2, linestyles="--"))
+            handles.append(Line2D([], [], color=outline_colour, linewidth=2.2, linestyle="--", label=f"{region} (region)"))
+        if detail:
+            handles.append(Line2D([], [], color="#1f4e9c", marker=r"$\rightarrow$", linestyle="", markersize=10, label="preferred move"))
+            handles.append(
+                Line2D([], [], color="#d08000", marker=r"$\rightarrow$", linestyle="", markersize=10, label="preferred move, unsafe")
+            )
+            handles.append(Line2D([], [], color="#c01010", linewidth=2.0, label="unsafe move (red side)"))
+        step = 1 if max(rows, cols) <= 30 else (5 if max(rows, cols) <= 150 else 10)
+        ax.set_xticks(range(0, cols, step))
+        ax.set_yticks(range(0, rows, step))
+        ax.tick_params(labelsize=max(6.0, min(9.0, font)), length=2)
+        ax.set_xlabel("column")
+        ax.set_ylabel("row")
+        if detail:
+            ax.set_xticks(np.arange(-0.5, cols, 1), minor=True)
+            ax.set_yticks(np.arange(-0.5, rows, 1), minor=True)
+            ax.grid(which="minor", color="#bbbbbb", linewidth=0.5)
+            ax.tick_params(which="minor", length=0)
+        ax.set_title(title or tables.meta.name or "shield")
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")  # tight: no tick label or legend is cut
     finally:
         plt.close(fig)
+    return buffer.getvalue()
+
+
+def render_png(tables: CompiledTables, path: str | os.PathLike[str], *, title: str | None = None) -> None:
+    """Draw the tables (`png_bytes`) and write the picture to `path`, reporting a failed write
+    (a full disk, `/dev/full`, a missing folder) as a DataError."""
+    data = png_bytes(tables, title=title)
+    where = os.fspath(path)
+    try:
+        with open(where, "wb") as handle:
+            handle.write(data)
+    except OSError as error:
+        raise DataError(f"cannot write the picture: {error.strerror or error}", where=where) from None
+
+
+def _rgb(colour: str) -> tuple[float, float, float]:
+    value = colour.lstrip("#")
+    return (int(value[0:2], 16) / 255, int(value[2:4], 16) / 255, int(value[4:6], 16) / 255)
+
+
+def _draw_arrows(ax: Any, tables: CompiledTables, cols: int, names: Sequence[str]) -> None:
+    preferred = tables.preferred
+    states = np.flatnonzero((preferred >= 0) & ~tables.terminal)
+    if not states.size:
+        return
+    offsets = np.array([OFFSETS.get(names[a], (0, 0)) for a in range(tables.n_actions)], dtype=float)
+    dr = offsets[preferred[states], 0]
+    dc = offsets[preferred[states], 1]
+    ok = tables.safe[states, preferred[states]]
+    y, x = np.divmod(states, cols)
+    for mask, colour in ((ok, "#1f4e9c"), (~ok, "#d08000")):
+        if mask.any():
+            ax.quiver(
+                x[mask],
+                y[mask],
+                dc[mask],
+                dr[mask],  # y grows downwards here
+                color=colour,
+                angles="xy",
+                scale_units="xy",
+                scale=2.2,
+                width=0.006,
+                pivot="middle",
+            )
+
+
+def _unsafe_ticks(tables: CompiledTables, cols: int, names: Sequence[str]) -> list[Any]:
+    segments: list[Any] = []
+    moving = np.flatnonzero(~tables.terminal)
+    for a in range(tables.n_actions):
+        off = OFFSETS.get(names[a])
+        if off is None:
+            continue
+        bad = moving[~tables.safe[moving, a]]
+        y, x = np.divmod(bad, cols)
+        cy, cx = y + 0.42 * off[0], x + 0.42 * off[1]
+        hy, hx = 0.3 * abs(off[1]), 0.3 * abs(off[0])
+        segments.extend(zip(zip(cx - hx, cy - hy), zip(cx + hx, cy + hy)))
+    return segments
+
+
+def _outline(mask: np.ndarray) -> list[Any]:
+    """The cell edges between `mask` and the rest (the outline of a region), as segments."""
+    padded = np.pad(mask, 1)
+    segments: list[Any] = []
+    # horizontal edges: between row r-1 and row r (r = 0..rows), under each column
+    ys, xs = np.nonzero(padded[1:, 1:-1] != padded[:-1, 1:-1])
+    segments.extend(((x - 0.5, y - 0.5), (x + 0.5, y - 0.5)) for y, x in zip(ys.tolist(), xs.tolist()))
+    ys, xs = np.nonzero(padded[1:-1, 1:] != padded[1:-1, :-1])
+    segments.extend(((x - 0.5, y - 0.5), (x - 0.5, y + 0.5)) for y, x in zip(ys.tolist(), xs.tolist()))
+    return segments
 
 
 def _pyplot() -> Any:
