@@ -26,12 +26,13 @@ import re
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from random import Random
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
-from hypothesis import seed as hypothesis_seed
+from hypothesis import Phase, find, settings
 from hypothesis import strategies as st
+from hypothesis.errors import NoSuchExample
 
 from shieldlang.lang.spec import PLACEHOLDERS
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION
@@ -55,7 +56,11 @@ def grid_maps(
     labels: Sequence[str] = DEFAULT_LABELS,
 ) -> str:
     """A `world grid { map ... }` block: one start, at least one goal, random obstacles, and
-    cells carrying each of `labels` (declared with `legend`, letters H, K, ... in order)."""
+    cells carrying `labels` (declared with `legend`, letters H, K, ... in order).
+
+    Each cell's draw shrinks towards a free cell (obstacles, extra goals and labels are the
+    exception, drawn from the top of the range), so a shrunk counterexample is the emptiest
+    map that still fails, not a wall of obstacles."""
     rows = draw(st.integers(min_side, max_side), label="rows")
     cols = draw(st.integers(min_side, max_side), label="cols")
     n = rows * cols
@@ -64,13 +69,18 @@ def grid_maps(
     letters = ["." for _ in range(n)]
     letters[start], letters[goal] = "S", "G"
     legend_letters = [chr(ord("H") + i) if chr(ord("H") + i) not in "SG" else chr(ord("a") + i) for i in range(len(labels))]
+    # The bands of one roll, from the top: obstacle, extra goal, label; the rest (the bottom,
+    # where hypothesis shrinks to) is free.
+    obstacle_from = 1.0 - obstacle_probability
+    goal_from = obstacle_from - 0.05
+    label_from = goal_from - (0.1 if labels else 0.0)
     for index in cells[2:]:
-        roll = draw(st.floats(0, 1), label="cell kind")
-        if roll < obstacle_probability:
+        roll = draw(st.floats(0, 1, exclude_max=True), label="cell kind")
+        if roll >= obstacle_from:
             letters[index] = "#"
-        elif roll < obstacle_probability + 0.05 and draw(st.booleans()):
-            letters[index] = "G"
-        elif labels and roll > 0.9:
+        elif roll >= goal_from:
+            letters[index] = "G" if draw(st.booleans()) else "."
+        elif roll >= label_from:
             letters[index] = draw(st.sampled_from(legend_letters))
     lines = [" ".join(letters[r * cols : (r + 1) * cols]) for r in range(rows)]
     legend = [f"  legend {letter} = {label}" for letter, label in zip(legend_letters, labels)]
@@ -262,12 +272,33 @@ def check_decision(
             _fail(f"explanation kind {decision.explanation_kind!r}, expected {due!r} ({where})")
         if _PLACEHOLDER.search(text):
             _fail(f"explanation not fully rendered: {text!r} ({where})")
-        template = shield.meta.get("templates", {}).get(due, "")
+        template = _templates(shield).get(due, "")
         contrasted = (("{chosen}", action), ("{proposed}", proposed)) if due != "blocked" else (("{preferred}", preferred),)
         for placeholder, named in contrasted:
             if placeholder in template and names[named] not in text:
                 _fail(f"explanation {text!r} does not name {names[named]} ({where})")
     return decision
+
+
+def _templates(shield: Any) -> dict[str, str]:
+    """The templates a shield renders (the spec's, or the defaults): what its explanations name."""
+    explainer = getattr(shield, "explainer", None)
+    return dict(getattr(explainer, "templates", None) or {})
+
+
+#: What each explanation kind contrasts: the placeholders its template must hold for
+#: "naming both actions" to be true of it.
+_CONTRASTED: dict[str, tuple[str, ...]] = {
+    "unsafe": ("{chosen}", "{proposed}"),
+    "preferred": ("{chosen}", "{proposed}"),
+    "blocked": ("{preferred}",),
+}
+
+
+def _silent_templates(shield: Any) -> list[str]:
+    """The explanation kinds whose template does not name every action it contrasts."""
+    templates = _templates(shield)
+    return [kind for kind, needed in _CONTRASTED.items() if kind in templates and not all(p in templates[kind] for p in needed)]
 
 
 def check_winning_region(shield: Shield, ref: CompileResult, state: int, action: int) -> None:
@@ -357,6 +388,10 @@ class VerifyReport:
     def ok(self) -> bool:
         return all(r.ok for r in self.results)
 
+    def __bool__(self) -> bool:
+        """`assert verify(spec)` fails on a failed report (a dataclass is otherwise always true)."""
+        return self.ok
+
     def format(self) -> str:
         lines = [f"verify {self.spec_name}: {self.n_states} states, {self.n_actions} actions"]
         for r in self.results:
@@ -384,31 +419,34 @@ def _run_property(
     examples: int,
     seed: int,
 ) -> PropertyResult:
-    found: list[str] = []
+    """Search for a counterexample with `hypothesis.find` (seeded, no example database, so a
+    report depends only on its arguments), shrunk to the minimal one; then run the body on it
+    again for the failure's message. Any exception of the shield under test is a failure too."""
 
-    @settings(
-        max_examples=examples,
-        database=None,
-        deadline=None,
-        derandomize=False,
-        suppress_health_check=list(HealthCheck),
-        report_multiple_bugs=False,
-        print_blob=False,
-    )
-    @hypothesis_seed(seed)
-    @given(strategy)
-    def prop(args: Any) -> None:
+    def fails(args: Any) -> bool:
         try:
             body(*args)
-        except PropertyFailure:
-            found[:] = [_describe_args(args)]
-            raise
+        except Exception:
+            return True
+        return False
 
     try:
-        prop()
+        found = find(
+            strategy,
+            fails,
+            settings=settings(max_examples=examples, database=None, deadline=None, phases=[Phase.generate, Phase.shrink]),
+            random=Random(seed),
+        )
+    except NoSuchExample:
+        return PropertyResult(name, description, True, examples)
+    try:
+        body(*found)
+        message = "the property failed on this example once, but not when run again (the shield is not deterministic)"
     except PropertyFailure as failure:
-        return PropertyResult(name, description, False, examples, str(failure), found[0] if found else None)
-    return PropertyResult(name, description, True, examples)
+        message = str(failure)
+    except Exception as error:
+        message = f"the shield raised {type(error).__name__}: {error}"
+    return PropertyResult(name, description, False, examples, message, _describe_args(found))
 
 
 def _describe_args(args: Any) -> str:
@@ -448,8 +486,8 @@ def verify(
     under_test: Shield = shield
     probabilistic = any(getattr(rule, "probability", None) is not None for rule in spec.safety_rules)
     inputs = st.tuples(
-        st.integers(0, shield.n_states - 1),
-        st.integers(0, shield.n_actions - 1),
+        _verified_states(ref),
+        st.sampled_from(range(shield.n_actions)),
         q_values(shield.n_actions),
         st.integers(0, 2**32 - 1),
     )
@@ -489,30 +527,73 @@ def verify(
                 "winning", "from a winning state every executed action stays in the winning region", inputs, winning, examples, seed
             )
         )
+    silent = _silent_templates(under_test) if under_test.explanations else []
+    naming = (
+        "naming both actions"
+        if not silent
+        else f"naming their actions except the {', '.join(f'`{k}`' for k in silent)} template{'s' if len(silent) > 1 else ''}, which name{'' if len(silent) > 1 else 's'} none or one (not checked)"
+    )
     report.results.append(
         _run_property(
             "runtime",
-            "preferred action exactly when safe and Q >= the current choice's; explanations exactly when due, rendered, naming both actions",
+            f"preferred action exactly when safe and Q >= the current choice's; explanations exactly when due, rendered, {naming}",
             inputs,
             runtime,
             examples,
             seed,
         )
     )
-    for name, description, check in (
-        (
-            "goal",
-            "the goal stays reachable under the shield wherever it was reachable safely",
-            lambda: check_goal_reachable(under_test, ref),
-        ),
-        ("roundtrip", "printing the spec and parsing it again gives the same spec", lambda: check_roundtrip(spec)),  # type: ignore[arg-type]
-    ):
-        try:
-            check()
-            report.results.append(PropertyResult(name, description, True, 0))
-        except PropertyFailure as failure:
-            report.results.append(PropertyResult(name, description, False, 0, str(failure)))
+    report.results.append(_goal_property(under_test, ref))
+    description = "printing the spec and parsing it again gives the same spec"
+    try:
+        check_roundtrip(spec)  # type: ignore[arg-type]
+        report.results.append(PropertyResult("roundtrip", description, True, 0))
+    except PropertyFailure as failure:
+        report.results.append(PropertyResult("roundtrip", description, False, 0, str(failure)))
     return report
+
+
+def _verified_states(ref: CompileResult) -> st.SearchStrategy[int]:
+    """Every state about equally often (`sampled_from`: hypothesis's bounded integers favour
+    the ends of the range), and the few states where a rarer rule decides (in the reference:
+    the preferred action is unsafe, so "blocked" is due; or no action is safe) together about
+    a quarter of the time: one such state among hundreds would otherwise be missed."""
+    tables = ref.tables
+    n_states = int(tables.safe.shape[0])
+    preferred = np.asarray(tables.preferred, dtype=np.int64)
+    safe = np.asarray(tables.safe, dtype=bool)
+    p_unsafe = (preferred >= 0) & ~np.take_along_axis(safe, np.maximum(preferred, 0)[:, None], axis=1)[:, 0]
+    rare = np.flatnonzero(p_unsafe | ~safe.any(axis=1)).tolist()
+    repeat = max(1, n_states // (3 * len(rare))) if rare else 0
+    return st.sampled_from(list(range(n_states)) + rare * repeat)
+
+
+def _goal_property(shield: Shield, ref: CompileResult) -> PropertyResult:
+    """`goal`: kept reachable under the shield; skipped without goal cells, and failed (not
+    reported as holding, vacuously) when no goal is reachable safely from the start at all."""
+    name, description = "goal", "the goal stays reachable under the shield wherever it was reachable safely"
+    world = ref.world
+    goals = world.state_labels.get("goal")
+    if goals is None or not np.asarray(goals).any():
+        return PropertyResult(name, description, True, 0, skipped="the world has no goal cells")
+    one_step_ok = (ref.tables.violation == NO_VIOLATION) | (ref.tables.violation == LEAVES_WINNING)
+    reachable = _can_reach(world, one_step_ok, np.asarray(goals, dtype=bool))
+    starts = np.asarray(world.start, dtype=np.int64)
+    if starts.size and not reachable[starts].any():
+        where = ", ".join(world.state_name(int(s)) for s in starts[:3])
+        return PropertyResult(
+            name,
+            description,
+            False,
+            0,
+            f"no goal is reachable safely from the start ({where}), even without the shield: "
+            "the property would hold only vacuously; check the map and the safety rules",
+        )
+    try:
+        check_goal_reachable(shield, ref)
+    except PropertyFailure as failure:
+        return PropertyResult(name, description, False, 0, str(failure))
+    return PropertyResult(name, description, True, 0)
 
 
 __all__ = [

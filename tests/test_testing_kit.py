@@ -137,7 +137,7 @@ def test_a_broken_training_loop_decider_is_caught() -> None:
 def test_the_templates_are_validated_when_a_shield_is_built() -> None:
     good = shieldlang.compile(shieldlang.load(PAPER))
     meta = dict(good.meta, templates=dict(good.meta["templates"], preferred="I went {chosen} because }"))
-    with pytest.raises(shieldlang.DataError, match="unpaired"):
+    with pytest.raises(shieldlang.DataError, match="unpaired|no `{` before it"):
         Shield(dataclasses.replace(good.tables, meta=meta))
 
 
@@ -170,3 +170,66 @@ def test_verify_command_on_a_good_spec() -> None:
 def test_verify_command_on_a_broken_spec_is_a_spec_error() -> None:
     result = run_shieldlang("verify", "tests/errors/unknown_label.shield")
     assert result.returncode == 1 and "unknown label" in result.stderr and "Traceback" not in result.stderr
+
+
+# ------------------------------------------------------------------ the report says only what was checked
+
+
+def test_a_report_is_false_when_a_property_fails() -> None:
+    spec = shieldlang.load(PAPER)
+    assert verify(spec, examples=50)
+    failed = verify(spec, shield=_IgnoresSafety(shieldlang.compile(spec).tables, seed=0), examples=200)
+    assert not failed and not failed.ok
+    with pytest.raises(AssertionError):
+        assert verify(spec, shield=_IgnoresSafety(shieldlang.compile(spec).tables, seed=0), examples=200)
+
+
+SILENT = """world grid 1 by 4 { start (0, 0); goal (0, 3); obstacle (0, 2) }
+safety { never enter obstacle }
+preferences { prefer going east }
+explanations {
+  unsafe "I changed my mind."
+  preferred "I went {chosen}."
+}
+"""
+
+
+def test_templates_that_name_no_action_are_not_reported_as_naming_both() -> None:
+    report = verify(shieldlang.loads(SILENT), examples=50)
+    runtime = next(r for r in report.results if r.name == "runtime")
+    assert "naming both actions" not in runtime.description
+    assert "except the `unsafe`, `preferred` templates" in runtime.description and "(not checked)" in runtime.description
+    assert "naming both actions" in next(r for r in verify(PAPER, examples=20).results if r.name == "runtime").description
+
+
+def test_an_unreachable_goal_is_not_reported_as_kept_reachable() -> None:
+    walled = shieldlang.loads("world grid 1 by 3 { start (0, 0); goal (0, 2); obstacle (0, 1) }\nsafety { never enter obstacle }\n")
+    goal = next(r for r in verify(walled, examples=20).results if r.name == "goal")
+    assert not goal.ok and "no goal is reachable safely from the start" in (goal.message or "")
+    report = verify(ROOT / "specs" / "cliffwalking.shield", examples=20)  # a gym world without `goal` cells
+    goal = next(r for r in report.results if r.name == "goal")
+    assert goal.skipped == "the world has no goal cells" and report.ok
+    assert "skip goal: the world has no goal cells" in report.format()
+
+
+def test_grid_maps_shrink_towards_free_cells() -> None:
+    from hypothesis import find
+
+    from shieldlang.testing import grid_maps
+
+    minimal = find(grid_maps(min_side=3, max_side=3, labels=()), lambda text: True, settings=settings(database=None))
+    rows = [line.split() for line in minimal.split('"""')[1].strip().splitlines()]
+    assert [cell for row in rows for cell in row].count("#") == 0, minimal
+    assert [cell for row in rows for cell in row].count(".") == 7
+    walled = find(grid_maps(min_side=3, max_side=3, labels=()), lambda text: text.count("#") >= 2, settings=settings(database=None))
+    assert walled.count("#") == 2  # exactly as many obstacles as the condition needs
+
+
+def test_verify_asks_hypothesis_for_the_counterexample_not_given() -> None:
+    """`verify` runs `hypothesis.find` (no health check silenced, no example database)."""
+    import inspect
+
+    import shieldlang.testing as kit
+
+    source = inspect.getsource(kit._run_property)
+    assert "find(" in source and "suppress_health_check" not in inspect.getsource(kit)

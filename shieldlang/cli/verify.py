@@ -12,11 +12,12 @@ Compile the spec and check, with hypothesis, the properties every shield must ha
   winning    from a winning state every executed action stays in the winning region
   runtime    the preferred action is executed exactly when it is safe and its Q-value is at least
              the current choice's; an explanation is given exactly when due, fully rendered,
-             naming both actions it contrasts
-  goal       the goal stays reachable under the shield wherever it was reachable safely
+             naming both actions it contrasts (the report says which templates name none)
+  goal       the goal stays reachable under the shield wherever it was reachable safely; fails
+             when no goal is reachable from the start at all, skipped without goal cells
   roundtrip  printing the spec and parsing it again gives the same spec
 Decisions are judged against a fresh reference compilation of the spec. On a failure the shrunk
-counterexample is printed and the exit code is 1.
+counterexample (found with hypothesis.find, seeded by --seed) is printed and the exit code is 1.
 """
 
 EPILOG = """\
