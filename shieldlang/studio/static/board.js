@@ -222,7 +222,7 @@ export class Player {
       if (ep.type === "final") this.finalPlayed = true;
       this.current = null;
     }
-    this.timer = setTimeout(() => this.tick(), this.current ? this.delay() : Math.max(this.delay() * 3, 250));
+    this.timer = setTimeout(() => this.tick(), this.current ? this.delay() : this.delay() * 3);
   }
   say(label, step, said) {
     const li = document.createElement("li");
