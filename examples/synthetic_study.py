@@ -78,7 +78,7 @@ def simulate(participants: int, seed: int) -> list[dict[str, object]]:
                     factor = item.factor or item.id
                     if factor not in latent:
                         latent[factor] = MEANS[factor][column] + tendency + rng.normal(0, 0.7)
-                    level = rng.normal(3.5, 1.4) if item.id in UNRELATED else latent[factor] + rng.normal(0, 0.6)
+                    level = rng.normal(3.5, 1.7) if item.id in UNRELATED else latent[factor] + rng.normal(0, 0.6)
                     answer(code, position, condition, questionnaire.id, factor, item.id, int(np.clip(np.rint(level), 1, 7)))
     return rows
 
