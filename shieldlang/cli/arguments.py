@@ -111,3 +111,35 @@ def add_allow_import(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="allow gym worlds given as `module:Class` (this imports and runs that module)",
     )
+
+
+def check_output(path: str, what: str) -> None:
+    """Refuse an output path that cannot be written, before any work starts: an experiment of
+    an hour must not end in "cannot write". Checks the folder (exists, is a folder, writable),
+    the name (not a folder, not too long) and an existing file (writable); nothing is created."""
+    import os
+
+    from shieldlang.errors import DataError
+
+    absolute = os.path.abspath(path)
+    folder, name = os.path.split(absolute)
+    if os.path.isdir(absolute):
+        raise DataError(f"the {what} path is a directory", hint=f"give a file name, e.g. {os.path.join(path, 'out.' + what)}", where=path)
+    if not os.path.lexists(folder):
+        raise DataError(f"cannot write the {what}: no such folder", hint=f"create {folder} first", where=path)
+    if not os.path.isdir(folder):
+        raise DataError(f"cannot write the {what}: {folder} is not a folder", where=path)
+    try:
+        longest = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        longest = 255
+    if len(os.fsencode(name)) > longest:
+        raise DataError(
+            f"cannot write the {what}: the file name is too long ({len(os.fsencode(name))} bytes, at most {longest})",
+            where=path[:80] + "...",
+        )
+    if os.path.lexists(absolute):
+        if not os.access(absolute, os.W_OK):
+            raise DataError(f"cannot write the {what}: the file is not writable", where=path)
+    elif not os.access(folder, os.W_OK | os.X_OK):
+        raise DataError(f"cannot write the {what}: the folder is not writable", where=path)

@@ -82,17 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     arguments.add_max_states(parser)
 
 
-def check_output(path: str, what: str) -> None:
-    """Refuse an output path that cannot be written before any run starts."""
-    from shieldlang.errors import DataError
-
-    folder = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise DataError(f"the {what} path is a directory", hint=f"give a file name, e.g. {os.path.join(path, 'out.' + what)}", where=path)
-    if not os.path.isdir(folder):
-        raise DataError(f"cannot write the {what}: no such folder", hint=f"create {folder} first", where=path)
-    if not os.access(folder, os.W_OK):
-        raise DataError(f"cannot write the {what}: the folder is not writable", where=path)
+check_output = arguments.check_output
 
 
 def run(args: argparse.Namespace) -> int:
@@ -121,7 +111,13 @@ def run(args: argparse.Namespace) -> int:
         leave=False,
     )
 
+    from shieldlang.experiment.compare import CsvStream
+
+    stream = CsvStream(args.csv) if args.csv else None  # each run's rows on disk as it finishes
+
     def on_run(result: Any) -> None:
+        if stream is not None:
+            stream(result)
         bar.set_postfix_str(f"{result.condition} seed {result.seed}", refresh=False)
         bar.update(1)
 
@@ -140,8 +136,16 @@ def run(args: argparse.Namespace) -> int:
             allow_import=args.allow_import,
             on_run=on_run,
         )
+    except BaseException:
+        if stream is not None:
+            stream.close()
+            if stream.runs:
+                sys.stderr.write(f"kept the {stream.runs} finished runs in {args.csv} ({stream.rows} rows)\n")
+        raise
     finally:
         bar.close()
+    if stream is not None:
+        stream.close()
     print(result.format_summary())
     if args.csv:
         result.write_csv(args.csv)

@@ -97,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
     from shieldlang.runtime.build import compile as compile_spec
     from shieldlang.runtime.conditions import parse_condition
 
+    if args.summary_json:
+        arguments.check_output(args.summary_json, "summary")
     spec = arguments.load_spec(args.file, args.allow_import, args.max_states)
     condition = parse_condition(args.condition)
     shield = None

@@ -47,7 +47,6 @@ import functools
 import math
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
@@ -491,21 +490,17 @@ class ExperimentResult:
         """CSV rows: condition, seed, episode (1-based), reward, cumulative_reward, violations."""
         for cond in self.conditions:
             for run in self.runs[cond.name]:
-                total = np.cumsum(run.rewards)
-                for i in range(run.rewards.shape[0]):
-                    yield cond.name, run.seed, i + 1, float(run.rewards[i]), float(total[i]), int(run.violations[i])
+                yield from _run_rows(run)
 
     def write_csv(self, path: str | os.PathLike[str]) -> None:
-        import csv
-
+        """Every row, in the order of the conditions and seeds asked for."""
+        stream = CsvStream(path)
         try:
-            with open(path, "w", newline="", encoding="utf-8") as handle:
-                writer = csv.writer(handle)
-                writer.writerow(CSV_COLUMNS)
-                for name, seed, episode, reward, total, violations in self.rows():
-                    writer.writerow((name, seed, episode, _number(reward), _number(total), violations))
-        except OSError as error:
-            raise DataError(f"cannot write the CSV: {error.strerror or error}", where=str(path)) from None
+            for cond in self.conditions:
+                for run in self.runs[cond.name]:
+                    stream(run)
+        finally:
+            stream.close()
 
     def summary(self) -> list[dict[str, Any]]:
         """Per condition: final accumulated reward (mean, sample std over seeds), violations and
@@ -675,31 +670,73 @@ def run_experiment(
 
 
 def _execute(tasks: list[Task], workers: int) -> Iterator[RunResult]:
-    """Results in completion order; in this process when `workers` is 1."""
+    """Results in completion order; in this process when `workers` is 1, else one watched
+    process per run (`shieldlang.experiment.workers`: a dead or stuck worker is reported and
+    its run run again or named, and the workers die with this process)."""
     if workers <= 1:
         for task in tasks:
             yield run_one(task)
         return
-    import multiprocessing
-    import sys
+    from shieldlang.experiment.workers import run_tasks
 
-    # fork on Linux: the workers start with everything already imported. Elsewhere the
-    # platform's default (spawn on macOS and Windows, where fork is unsafe or absent).
-    context = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
-    try:
-        pending: set[Future[RunResult]] = {pool.submit(run_one, task) for task in tasks}
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield future.result()
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    yield from run_tasks(tasks, run_one, workers, name=lambda task: f"{task.condition.name} seed {task.seed}")
+
+
+def _run_rows(run: RunResult) -> Iterator[tuple[str, int, int, float, float, int]]:
+    total = np.cumsum(run.rewards)
+    for i in range(run.rewards.shape[0]):
+        yield run.condition, run.seed, i + 1, float(run.rewards[i]), float(total[i]), int(run.violations[i])
+
+
+class CsvStream:
+    """The experiment's CSV written run by run: `stream(run)` appends a finished run's rows
+    and flushes them, so a run that finished is on disk even if a later one (or the whole
+    process) dies. Use it as `run_experiment(..., on_run=stream)`: the rows are then in the
+    order the runs finished; `ExperimentResult.write_csv` writes them in the order asked for."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        import csv
+
+        self.path = str(path)
+        self.runs = 0
+        self.rows = 0
+        try:
+            self._handle = open(path, "w", newline="", encoding="utf-8")
+        except OSError as error:
+            raise DataError(f"cannot write the CSV: {error.strerror or error}", where=self.path) from None
+        self._writer = csv.writer(self._handle)
+        self._write([CSV_COLUMNS])
+
+    def __call__(self, run: RunResult) -> None:
+        self._write(
+            (name, seed, episode, _number(reward), _number(total), violations)
+            for name, seed, episode, reward, total, violations in _run_rows(run)
+        )
+        self.runs += 1
+        self.rows += int(run.rewards.shape[0])
+
+    def _write(self, rows: Iterable[Sequence[Any]]) -> None:
+        try:
+            self._writer.writerows(rows)
+            self._handle.flush()
+        except OSError as error:
+            try:
+                self._handle.close()
+            except OSError:
+                pass
+            raise DataError(f"cannot write the CSV: {error.strerror or error}", where=self.path) from None
+
+    def close(self) -> None:
+        try:
+            self._handle.close()
+        except OSError as error:  # the last flush (a full disk)
+            raise DataError(f"cannot write the CSV: {error.strerror or error}", where=self.path) from None
 
 
 __all__ = [
     "CONDITION_NAMES",
     "CSV_COLUMNS",
+    "CsvStream",
     "ExperimentCondition",
     "ExperimentResult",
     "PAPER_CONDITIONS",
