@@ -418,6 +418,7 @@ def serve(app: Starlette, host: str = "127.0.0.1", port: int = 0, on_ready: Call
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((host, port))
+        sock.listen(128)  # before the address is printed: a browser may connect at once, and waits in the backlog
     except OSError as error:
         sock.close()
         raise DataError(

@@ -10,8 +10,12 @@ let checkTimer = null;
 let running = null;
 
 async function post(url, body) {
-  const response = await fetch(url, { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) });
-  return { ok: response.ok, status: response.status, data: await response.json() };
+  try {
+    const response = await fetch(url, { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) });
+    return { ok: response.ok, status: response.status, data: await response.json() };
+  } catch (error) {
+    return { ok: false, status: 0, data: { error: "cannot reach the studio server", hint: "is `shieldlang studio` still running?" } };
+  }
 }
 
 const board = new Board($("board"), { tool: () => document.querySelector("input[name=tool]:checked").value });

@@ -11,7 +11,12 @@ let board = null;
 let player = null;
 
 async function call(method, url, body) {
-  const response = await fetch(url, { method, headers: { "Content-Type": "application/json" }, body: body ? JSON.stringify(body) : undefined });
+  let response;
+  try {
+    response = await fetch(url, { method, headers: { "Content-Type": "application/json" }, body: body ? JSON.stringify(body) : undefined });
+  } catch (error) {
+    return { ok: false, status: 0, data: { error: "cannot reach the study server", hint: "your answers so far are saved; try again in a moment" } };
+  }
   let data = {};
   try { data = await response.json(); } catch (_) { /* empty */ }
   return { ok: response.ok, status: response.status, data };
