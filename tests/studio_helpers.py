@@ -21,6 +21,14 @@ from typing import Any
 from tests.conftest import ROOT, shieldlang_command
 
 PAPER_STUDY = ROOT / "shieldlang" / "studio" / "studies" / "paper.toml"
+PAPER_DRAWING = {
+    "rows": 5,
+    "cols": 6,
+    "start": [4, 0],
+    "goal": [0, 5],
+    "obstacles": [[1, 2], [1, 3], [2, 2], [3, 2], [3, 4]],
+    "preference": "clockwise",
+}
 
 
 def quick_study(folder: Path, episodes: int = 6) -> Path:
@@ -82,6 +90,35 @@ class Client:
 
     def post(self, path: str, body: Any = None, **kwargs: Any) -> tuple[int, Any]:
         return self.request("POST", path, body, **kwargs)
+
+
+def answer_all(client: Client, state: dict[str, Any], value: int = 5) -> dict[str, Any]:
+    """Answer the current questionnaire (every item) and move on."""
+    questionnaire = state["questionnaire"]
+    for item in questionnaire["items"]:
+        answer = {"likert": value, "number": 30, "choice": (item["options"] or ["x"])[0], "text": "fine"}[item["type"]]
+        status, body = client.post("/api/study/answer", {"step": state["step"], "item": item["id"], "value": answer})
+        assert status == 200, body
+    status, state = client.post("/api/study/next", {"step": state["step"]})
+    assert status == 200, state
+    return state
+
+
+def complete_session(client: Client, code: str, value: int = 5) -> dict[str, Any]:
+    """Enrol as `code` and go through every screen, every Likert answer `value`."""
+    status, state = client.post("/api/study/enter", {"code": code})
+    assert status == 200, state
+    while state["current"]["kind"] != "done":
+        kind = state["current"]["kind"]
+        if kind == "questionnaire":
+            state = answer_all(client, state, value)
+            continue
+        if kind == "task":
+            status, events = client.post("/api/study/train", {"drawing": PAPER_DRAWING})
+            assert status == 200 and events[-1]["type"] == "done", events[-1]
+        status, state = client.post("/api/study/next", {"step": state["step"]})
+        assert status == 200, state
+    return state
 
 
 def _decode(data: bytes, kind: str) -> Any:

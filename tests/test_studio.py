@@ -23,7 +23,7 @@ from shieldlang.studio.server import MAX_BODY, create_app
 from shieldlang.studio.store import CSV_COLUMNS, Store
 from shieldlang.studio.study import load_study, parse_study
 from tests.conftest import ROOT, assert_no_traceback, run_shieldlang
-from tests.studio_helpers import Client, quick_study, served
+from tests.studio_helpers import PAPER_DRAWING, Client, complete_session, quick_study, served
 
 PAPER_DRAWING = {
     "rows": 5,
@@ -358,34 +358,6 @@ def study_server(tmp_path: Path) -> object:
     store = Store(tmp_path / "study.db", study.source)
     with served(create_app(study, store, "admin-secret")) as base:
         yield base, store, study
-
-
-def _answer_all(client: Client, state: dict[str, object], value: int = 5) -> dict[str, object]:
-    """Answer the current questionnaire (every item) and move on."""
-    questionnaire = state["questionnaire"]
-    for item in questionnaire["items"]:  # type: ignore[index]
-        answer = {"likert": value, "number": 30, "choice": (item["options"] or ["x"])[0], "text": "fine"}[item["type"]]
-        status, body = client.post("/api/study/answer", {"step": state["step"], "item": item["id"], "value": answer})
-        assert status == 200, body
-    status, state = client.post("/api/study/next", {"step": state["step"]})
-    assert status == 200, state
-    return state
-
-
-def complete_session(client: Client, code: str) -> dict[str, object]:
-    status, state = client.post("/api/study/enter", {"code": code})
-    assert status == 200, state
-    while state["current"]["kind"] != "done":
-        kind = state["current"]["kind"]
-        if kind == "questionnaire":
-            state = _answer_all(client, state)
-            continue
-        if kind == "task":
-            status, events = client.post("/api/study/train", {"drawing": PAPER_DRAWING})
-            assert status == 200 and events[-1]["type"] == "done", events[-1]
-        status, state = client.post("/api/study/next", {"step": state["step"]})
-        assert status == 200, state
-    return state
 
 
 def test_a_whole_session_is_stored_and_exported(study_server: tuple[str, Store, object]) -> None:
