@@ -25,16 +25,6 @@ from shieldlang.studio.study import load_study, parse_study
 from tests.conftest import ROOT, assert_no_traceback, run_shieldlang
 from tests.studio_helpers import PAPER_DRAWING, Client, complete_session, quick_study, served
 
-PAPER_DRAWING = {
-    "rows": 5,
-    "cols": 6,
-    "start": [4, 0],
-    "goal": [0, 5],
-    "obstacles": [[1, 2], [1, 3], [2, 2], [3, 2], [3, 4]],
-    "preference": "clockwise",
-}
-
-
 # -- the drawing as a spec ------------------------------------------------------------------------
 
 
