@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from shieldlang.cli import arguments
 
@@ -18,6 +19,9 @@ Compile the spec and check, with hypothesis, the properties every shield must ha
   roundtrip  printing the spec and parsing it again gives the same spec
 Decisions are judged against a fresh reference compilation of the spec. On a failure the shrunk
 counterexample (found with hypothesis.find, seeded by --seed) is printed and the exit code is 1.
+With --storm the world is also exported and checked by Storm (docs/storm.md): its winning
+region, the safe actions derived from it and, for probabilistic rules, Pmin with a sound method
+are compared with the tables state by state; each difference is printed with its cell.
 """
 
 EPILOG = """\
@@ -25,8 +29,10 @@ examples:
   shieldlang verify specs/paper_clockwise.shield
   shieldlang verify specs/household.shield --examples 2000 --seed 7
   shieldlang verify my_robot.shield --artifact my_robot.npz    check a compiled artifact
+  shieldlang verify specs/frozenlake_8x8_slippery.shield --storm   and compare with Storm
 
-exit codes: 0 every property holds, 1 a property fails or the spec has an error, 2 usage.
+exit codes: 0 every property holds, 1 a property fails (or Storm disagrees) or the spec has an
+error, 2 usage (or --storm without stormpy installed).
 """
 
 
@@ -35,6 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--examples", type=arguments.positive, default=500, metavar="N", help="examples per property (default 500)")
     parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="hypothesis and shield seed (default 0)")
     parser.add_argument("--artifact", metavar="NPZ", help="check this compiled artifact instead of compiling FILE afresh")
+    parser.add_argument(
+        "--storm",
+        action="store_true",
+        help="also compare the winning region, safe actions and Pmin with Storm's, state by state (needs shieldlang[storm])",
+    )
     arguments.add_allow_import(parser)
     arguments.add_max_states(parser)
 
@@ -43,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from shieldlang.lang.loading import load
     from shieldlang.testing import verify
 
+    if args.storm and not _storm_ready():
+        return 2
     spec = load(args.file, allow_import=args.allow_import, max_states=args.max_states)
     shield = None
     if args.artifact:
@@ -51,4 +64,20 @@ def run(args: argparse.Namespace) -> int:
         shield = Shield.load(args.artifact, spec=spec, seed=args.seed)
     report = verify(spec, shield=shield, examples=args.examples, seed=args.seed)
     print(report.format())
+    if args.storm:
+        from shieldlang.interop.storm import cross_check_spec
+
+        storm_report = cross_check_spec(spec)
+        print(storm_report.format())
+        return 0 if report.ok and storm_report.ok else 1
     return 0 if report.ok else 1
+
+
+def _storm_ready() -> bool:
+    """Whether stormpy can be imported; if not, say how to install it."""
+    from shieldlang.interop.storm import missing_stormpy, stormpy_available
+
+    if stormpy_available():
+        return True
+    print(missing_stormpy(), file=sys.stderr)
+    return False

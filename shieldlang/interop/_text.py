@@ -1,0 +1,80 @@
+"""Vectorised text: many lines of a model file built as byte matrices, joined once.
+
+A model file of a 1000 x 1000 grid has millions of lines, too many to format one at a time in
+Python. Each field of a line is a `uint8` matrix, one row per line, padded with NUL bytes
+(which never occur in the text): integers by digit arithmetic, repeated words (action names,
+probabilities, label sets) by looking up a small table of distinct strings. Fields are placed
+side by side, the NULs dropped, and the bytes written in one go.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+Field = np.ndarray  # uint8 [n, width], NUL-padded
+
+
+def const(text: str, n: int) -> Field:
+    """The same text on each of `n` lines."""
+    row = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    return np.broadcast_to(row, (n, row.size))
+
+
+def ints(values: np.ndarray) -> Field:
+    """Non-negative integers in decimal (no padding left once the NULs are dropped)."""
+    values = np.asarray(values, dtype=np.int64).reshape(-1)
+    if values.size and values.min() < 0:
+        raise ValueError("ints() formats non-negative integers only")
+    top = int(values.max()) if values.size else 0
+    width = len(str(top))
+    powers = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
+    digits = (values[:, None] // powers) % 10
+    out = (digits + ord("0")).astype(np.uint8)
+    # Leading zeros (all but the last digit) become padding.
+    out[:, :-1][values[:, None] < powers[:-1]] = 0
+    return out
+
+
+def words(table: Sequence[str], index: np.ndarray) -> Field:
+    """`table[index]` for each line: few distinct strings, many lines."""
+    encoded = [text.encode("utf-8") for text in table]
+    width = max((len(b) for b in encoded), default=0)
+    matrix = np.zeros((len(encoded), max(width, 1)), dtype=np.uint8)
+    for row, text in enumerate(encoded):
+        matrix[row, : len(text)] = np.frombuffer(text, dtype=np.uint8)
+    return matrix[np.asarray(index, dtype=np.intp).reshape(-1)]
+
+
+def numbers(values: np.ndarray) -> Field:
+    """Floats in Python's shortest round-trip form (`0.3333333333333333`, `1`, `-10`), one
+    table entry per distinct value."""
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    distinct, inverse = np.unique(values, return_inverse=True)
+    return words([number_text(float(v)) for v in distinct], inverse)
+
+
+def number_text(value: float) -> str:
+    """`1` rather than `1.0`, else the shortest repr that reads back as the same float."""
+    if value == int(value) and abs(value) < 1e15:
+        return str(int(value))
+    return repr(value)
+
+
+def line(*fields: Field) -> Field:
+    """Fields side by side (all with the same number of lines)."""
+    return np.concatenate([np.asarray(f, dtype=np.uint8) for f in fields], axis=1)
+
+
+def blank(field: Field, keep: np.ndarray) -> Field:
+    """The lines where `keep` is False emptied (all NUL): slots that do not exist."""
+    out = np.array(field, dtype=np.uint8, copy=True)
+    out[~np.asarray(keep, dtype=bool).reshape(-1)] = 0
+    return out
+
+
+def text(field: Field) -> bytes:
+    """The bytes of all lines, in order, NULs dropped."""
+    flat = np.ascontiguousarray(field).reshape(-1)
+    return flat[flat != 0].tobytes()

@@ -1,0 +1,251 @@
+"""The Storm cross-check: Storm reads the export and agrees with shieldlang's tables.
+
+On every spec in specs/, on random grid specs drawn through the language, and on random MDPs
+with qualitative and probabilistic rules (Storm's sound interval iteration against shieldlang's
+Pmin). A tampered table or Pmin is reported with its cell. Skipped, loudly, only where stormpy
+cannot be imported (`make test` installs it: the `test` extra has `stormpy`).
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shieldlang.cli.app import main
+from shieldlang.interop import storm as storm_module
+from shieldlang.interop.export import export_model, prism_bytes, properties_text, spec_model
+from shieldlang.interop.storm import cross_check, cross_check_spec, stormpy_available
+from shieldlang.lang.loading import load
+from shieldlang.lang.syntax import NeverEnter, NeverTake
+from shieldlang.synthesis.safety import compile_safety
+from shieldlang.testing import specs
+from shieldlang.worlds.model import WorldModel
+
+SPECS = sorted(Path(__file__).resolve().parent.parent.joinpath("specs").glob("*.shield"))
+
+needs_storm = pytest.mark.skipif(
+    not stormpy_available(),
+    reason="STORMPY IS NOT INSTALLED: the Storm cross-check is NOT tested here (pip install 'shieldlang[storm]')",
+)
+
+
+@needs_storm
+@pytest.mark.parametrize("path", SPECS, ids=[p.stem for p in SPECS])
+def test_storm_agrees_on_every_spec(path: Path) -> None:
+    report = cross_check_spec(load(str(path)))
+    assert report.ok, report.format()
+    assert report.checks
+
+
+@needs_storm
+@settings(max_examples=200, deadline=None)
+@given(specs())
+def test_storm_agrees_on_random_grid_specs(spec: object) -> None:
+    report = cross_check_spec(spec)
+    assert report.ok, report.format()
+
+
+@st.composite
+def rule_worlds(draw: st.DrawFn) -> tuple[WorldModel, tuple[object, ...], int | None]:
+    """A random MDP (S <= 8, A <= 3, K <= 3) with labels `hole`, `lava` and a transition label
+    `slip`, and a safety block over them: qualitative, probabilistic, or both."""
+    n = draw(st.integers(1, 8))
+    a = draw(st.integers(1, 3))
+    k = draw(st.integers(1, 3))
+    size = n * a * k
+    nxt = np.array(draw(st.lists(st.integers(0, n - 1), min_size=size, max_size=size)), dtype=np.int32).reshape(n, a, k)
+    # Weights are mostly positive and labels rare, so that many states have a Pmin strictly
+    # between 0 and 1 (hypothesis would otherwise favour worlds where every value is 0 or 1).
+    weights = np.array(draw(st.lists(st.sampled_from([1, 2, 3, 0, 4]), min_size=size, max_size=size)), dtype=np.float64).reshape(n, a, k)
+    weights[..., 0] = np.where(weights.sum(-1) == 0, 1.0, weights[..., 0])
+    prob = weights / weights.sum(-1, keepdims=True)
+    here = np.broadcast_to(np.arange(n, dtype=np.int32)[:, None, None], nxt.shape)
+    nxt = np.where(prob > 0, nxt, here).astype(np.int32)
+
+    def flags() -> np.ndarray:
+        return np.array(draw(st.lists(st.sampled_from([False, False, True]), min_size=n, max_size=n)))
+
+    terminal, hole, lava = flags(), flags(), flags()
+    slip = np.array(draw(st.lists(st.sampled_from([False, False, False, True]), min_size=size, max_size=size))).reshape(n, a, k)
+    world = WorldModel(
+        next_state=nxt,
+        probability=prob,
+        reward=np.zeros_like(prob),
+        terminal=terminal,
+        start=np.array([0]),
+        action_names=tuple(f"a{i}" for i in range(a)),
+        state_labels={"hole": hole, "lava": lava},
+        transition_labels={"slip": slip},
+    )
+    pool = [
+        NeverEnter("lava"),
+        NeverTake("slip"),
+        NeverEnter("hole", probability=draw(st.sampled_from([0.0, 0.1, 0.25, 0.5, 0.9]))),
+        NeverEnter("lava", probability=draw(st.sampled_from([0.05, 0.3]))),
+    ]
+    rules = tuple(draw(st.lists(st.sampled_from(pool), min_size=1, max_size=3, unique=True)))
+    lookahead = draw(st.sampled_from([None, None, 1]))
+    return world, rules, lookahead
+
+
+def _check_world(world: WorldModel, rules: tuple[object, ...], lookahead: int | None) -> storm_module.StormReport:
+    result = compile_safety(world, rules, lookahead)  # type: ignore[arg-type]
+    return cross_check(world, rules, lookahead, safe=result.safe, winning=result.winning, pmin=result.pmin)  # type: ignore[arg-type]
+
+
+@needs_storm
+@settings(max_examples=200, deadline=None)
+@given(rule_worlds())
+def test_storm_agrees_on_random_mdps_with_probabilistic_rules(case: tuple[WorldModel, tuple[object, ...], int | None]) -> None:
+    world, rules, lookahead = case
+    report = _check_world(world, rules, lookahead)
+    assert report.ok, report.format()
+
+
+def _dense_world(rng: np.random.Generator) -> tuple[WorldModel, tuple[object, ...]]:
+    """A random MDP with every action spread over three successors: Pmin is fractional in most
+    states, where hypothesis's small worlds mostly give 0 or 1."""
+    n, a, k = int(rng.integers(4, 13)), int(rng.integers(2, 4)), 3
+    nxt = rng.integers(0, n, size=(n, a, k)).astype(np.int32)
+    weights = rng.integers(1, 5, size=(n, a, k)).astype(np.float64)
+    world = WorldModel(
+        next_state=nxt,
+        probability=weights / weights.sum(-1, keepdims=True),
+        reward=np.zeros((n, a, k)),
+        terminal=rng.random(n) < 0.15,
+        start=np.array([0]),
+        action_names=tuple(f"a{i}" for i in range(a)),
+        state_labels={"hole": rng.random(n) < 0.2, "lava": rng.random(n) < 0.1},
+    )
+    rules: tuple[object, ...] = (NeverEnter("hole", probability=float(rng.choice([0.05, 0.2, 0.5]))),)
+    if rng.random() < 0.5:
+        rules = (NeverEnter("lava"), *rules)
+    return world, rules
+
+
+@needs_storm
+def test_storm_agrees_on_dense_random_mdps() -> None:
+    rng = np.random.default_rng(20)
+    fractional = 0
+    for _ in range(100):
+        world, rules = _dense_world(rng)
+        result = compile_safety(world, rules)  # type: ignore[arg-type]
+        fractional += sum(int(((v > 1e-9) & (v < 1 - 1e-9)).sum()) for v in result.pmin.values())
+        report = _check_world(world, rules, None)
+        assert report.ok, report.format()
+    assert fractional > 100  # the comparison saw many values strictly between 0 and 1
+
+
+@needs_storm
+def test_a_tampered_safe_table_is_reported_with_its_cell() -> None:
+    spec = load(str(SPECS[0].parent / "paper_clockwise.shield"))
+    from shieldlang.synthesis.compiler import compile_tables
+
+    result = compile_tables(spec)
+    safe = result.tables.safe.copy()
+    state = 24  # (4, 0), the start: up is safe there
+    assert safe[state, 0]
+    safe[state, 0] = False
+    report = cross_check(result.world, spec.safety_rules, None, safe=safe, winning=result.tables.winning, pmin={})
+    assert not report.ok
+    assert "safe action at (4, 0), action up: shieldlang says unsafe, Storm says safe" in report.format()
+
+
+@needs_storm
+def test_a_tampered_winning_region_and_pmin_are_reported() -> None:
+    spec = load(str(SPECS[0].parent / "frozenlake_8x8_slippery.shield"))
+    from shieldlang.synthesis.compiler import compile_tables
+
+    result = compile_tables(spec)
+    assert result.safety is not None
+    pmin = {index: values.copy() for index, values in result.safety.pmin.items()}
+    pmin[0][0] += 1e-3
+    report = cross_check(result.world, spec.safety_rules, None, safe=result.tables.safe, winning=result.tables.winning, pmin=pmin)
+    assert "Pmin of rule 1 at (0, 0): shieldlang says" in report.format()
+    qualitative_spec = load(str(SPECS[0].parent / "household.shield"))
+    qualitative = compile_tables(qualitative_spec)
+    winning = qualitative.tables.winning.copy()
+    winning[0] = not winning[0]
+    report = cross_check(qualitative.world, qualitative_spec.safety_rules, None, safe=qualitative.tables.safe, winning=winning, pmin={})
+    assert "winning region at (0, 0)" in report.format()
+
+
+@needs_storm
+def test_the_prism_export_gives_storm_the_same_values() -> None:
+    """PRISM's states come in Storm's own order: matched by their (row, col) valuation."""
+    import stormpy
+
+    spec = load(str(SPECS[0].parent / "frozenlake_8x8_slippery.shield"))
+    model = spec_model(spec)
+    program_path = Path(tempfile.mkdtemp()) / "lake.prism"
+    program_path.write_bytes(prism_bytes(model))
+    program = stormpy.parse_prism_program(str(program_path))
+    properties = stormpy.parse_properties(properties_text(model), program)
+    built = stormpy.build_model(program, options=stormpy.BuilderOptions(build_full=True))
+    values = np.asarray(stormpy.model_checking(built, properties[1].get_raw_formula(), only_initial_states=False).get_value_vector())
+    by_cell = {}
+    for state in range(built.nr_states):
+        valuation = json.loads(str(built.state_valuations.to_json(state)))
+        by_cell[valuation["row"] * 8 + valuation["col"]] = values[state]
+    from shieldlang.synthesis.compiler import compile_tables
+
+    result = compile_tables(spec)
+    assert result.safety is not None
+    ours = result.safety.pmin[0]
+    assert by_cell, "Storm built no state"
+    for cell, value in by_cell.items():
+        assert abs(value - ours[cell]) < 1e-6, (cell, value, ours[cell])
+
+
+@needs_storm
+def test_the_prism_export_of_a_grid_with_sinks_builds_in_storm() -> None:
+    import stormpy
+
+    model = spec_model(load(str(SPECS[0].parent / "household.shield")))
+    path = Path(tempfile.mkdtemp()) / "household.prism"
+    path.write_bytes(prism_bytes(model))
+    program = stormpy.parse_prism_program(str(path))
+    built = stormpy.build_model(program, options=stormpy.BuilderOptions(build_full=True))
+    assert list(built.labeling.get_states("deadlock")) == []  # every state has a command
+    assert "forbidden" in built.labeling.get_labels() and "human" in built.labeling.get_labels()
+
+
+@needs_storm
+def test_verify_storm_command(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["verify", str(SPECS[0].parent / "frozenlake_4x4.shield"), "--storm", "--examples", "20"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "storm: `frozenlake-4x4`: Storm agrees" in out and "winning region: agrees on all 16 states" in out
+
+
+def test_verify_storm_without_stormpy_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(storm_module, "stormpy_available", lambda: False)
+    code = main(["verify", str(SPECS[0].parent / "paper_clockwise.shield"), "--storm"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "--storm: error: the Storm cross-check needs stormpy" in err
+    assert "hint: install it with `pip install 'shieldlang[storm]'`" in err
+
+
+def test_export_model_of_a_random_world_is_consistent() -> None:
+    """Without Storm: the product sends exactly the pairs outside the qualitative shield to sinks."""
+    world = WorldModel(
+        next_state=np.array([[[1], [0]], [[1], [1]]], dtype=np.int32),
+        probability=np.ones((2, 2, 1)),
+        reward=np.zeros((2, 2, 1)),
+        terminal=np.array([False, False]),
+        start=np.array([0]),
+        action_names=("go", "stay"),
+        state_labels={"hole": np.array([False, True])},
+    )
+    model = export_model(world, (NeverEnter("hole", probability=0.5),))
+    assert model.sinks == ()  # no qualitative rule: the qualitative shield allows everything
+    model = export_model(world, (NeverEnter("hole"), NeverEnter("hole", probability=0.5)))
+    assert model.sinks == ("unsafe",)
+    assert model.next_state[0, 0, 0] == model.sink("unsafe") and model.next_state[0, 1, 0] == 0
