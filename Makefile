@@ -14,6 +14,14 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# The studio's browser tests drive Debian's chromium (Playwright never downloads its own browser
+# here). Installed with apt only when /usr/bin/chromium is missing (as root, or through sudo).
+CHROMIUM := /usr/bin/chromium
+$(CHROMIUM):
+	@echo "installing Debian's chromium for the studio's browser tests"
+	$(if $(filter 0,$(shell id -u)),,sudo) apt-get update -qq
+	$(if $(filter 0,$(shell id -u)),,sudo) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium
+
 demo: $(STAMP)
 	$(BIN)/shieldlang check specs/*.shield
 	$(BIN)/shieldlang run --condition L3 --episodes 150 --seed 0 --explain first
@@ -24,11 +32,11 @@ lint: $(STAMP)
 	$(BIN)/lint-imports
 	$(BIN)/python -m mypy
 
-test: lint
-	$(BIN)/python -m pytest -n 2 -q -m "not slow"
+test: lint $(CHROMIUM)
+	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 $(BIN)/python -m pytest -n 2 -q -m "not slow"
 
-test-all: lint
-	$(BIN)/python -m pytest -n 2 -q
+test-all: lint $(CHROMIUM)
+	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 $(BIN)/python -m pytest -n 2 -q
 
 fuzz: $(STAMP)
 	HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest -n 2 -q -m fuzz
