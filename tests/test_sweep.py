@@ -449,3 +449,13 @@ def test_unknown_output_format(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_nan_free_rows(small_sweep: tuple[Path, Path]) -> None:
     results = read_results(small_sweep[1])
     assert not any(math.isnan(v) for v in results.data["final_reward"])
+
+
+def test_a_finished_parquet_journal_is_folded_on_the_next_run(small_sweep: tuple[Path, Path], tmp_path: Path) -> None:
+    """Killed after the last row but before the Parquet was written: the rerun writes it."""
+    path, serial = small_sweep
+    out = tmp_path / "done.parquet"
+    journal_path(out).write_text(serial.read_text())
+    assert main(["sweep", str(path), "--out", str(out), "-q"]) == 0
+    assert out.exists() and not journal_path(out).exists()
+    assert len(read_results(out)) == 48

@@ -84,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  estimate: {per_run:.3g} s per run, {_duration(cpu)} of CPU; about {_duration(cpu / workers)} {where}")
         return 0
     if not plan.pending:
+        run_sweep(sweep, out, jobs=1, plan=plan)  # no runs; folds a Parquet journal a kill left
         print(f"  nothing to run: every run is in {out}")
         return 0
     return _run(args, sweep, out, plan, run_sweep)
@@ -119,7 +120,10 @@ def _run(args: argparse.Namespace, sweep: Any, out: str, plan: Any, run_sweep: A
         raise
     finally:
         bar.close()
-    print(f"  ran {outcome.ran} runs in {_duration(outcome.seconds)} on {outcome.where}; wrote {out}")
+    print(
+        f"  ran {outcome.ran} runs in {_duration(outcome.seconds)} on {outcome.where} "
+        f"(workers in runs {100 * outcome.utilisation:.0f}% of the time); wrote {out}"
+    )
     return 0
 
 

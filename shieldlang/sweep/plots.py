@@ -82,7 +82,7 @@ def plot_comparison(
     ax.set_yticks(ys, [f"{s.condition}\ngoal {s.reached_goal}/{s.runs}" for s in summaries], fontsize=8.5)
     ax.set_ylim(-0.6, len(summaries) - 0.4)
     ax.grid(True, axis="x", alpha=0.3)
-    ax.set_xlabel(f"{metric}: IQM (filled) and mean (open), 95% bootstrap CI")
+    ax.set_xlabel(f"{metric}\nIQM (filled), mean (open), 95% bootstrap CI")
     ax.set_title("per condition")
     fig.suptitle(comparison.title, fontsize=11)
     _save(fig, path, dpi)

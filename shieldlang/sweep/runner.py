@@ -114,6 +114,13 @@ class SweepOutcome:
     workers: int
     where: str
     """`N processes`, `this process` or `Ray (N CPUs)`"""
+    busy_seconds: float = 0.0
+    """the runs' wall time in their workers, together"""
+
+    @property
+    def utilisation(self) -> float:
+        """The share of the workers' time spent in runs (1.0: no worker ever waited for work)."""
+        return self.busy_seconds / (self.workers * self.seconds) if self.seconds > 0 else 0.0
 
 
 def run_sweep(
@@ -134,6 +141,7 @@ def run_sweep(
     writer = ResultsWriter(out, plan.columns, sweep.curves)
     start = time.perf_counter()
     ran = 0
+    busy = [0.0]
     writer.open()
     try:
         if ray:
@@ -143,24 +151,27 @@ def run_sweep(
                 workers = session.cpus()
                 size = batch_size(len(plan.pending), workers, RAY_BATCH_CAP, RAY_BATCHES_PER_WORKER)
                 where = f"Ray ({workers} CPU{'s' * (workers != 1)})"
-                ran = _drain(session.run(batches(plan.pending, size), sweep.curves), writer, on_records)
+                ran = _drain(session.run(batches(plan.pending, size), sweep.curves), writer, on_records, busy)
         else:
             from shieldlang.sweep.local import run_local
 
             workers = min(jobs if jobs is not None else (os.cpu_count() or 1), max(1, len(plan.pending)))
             size = batch_size(len(plan.pending), workers, LOCAL_BATCH_CAP, LOCAL_BATCHES_PER_WORKER)
             where = "this process" if workers <= 1 else f"{workers} processes"
-            ran = _drain(run_local(batches(plan.pending, size), workers, sweep.curves), writer, on_records)
+            ran = _drain(run_local(batches(plan.pending, size), workers, sweep.curves), writer, on_records, busy)
     finally:
         writer.close()
-    return SweepOutcome(len(plan.jobs), ran, plan.recorded, time.perf_counter() - start, workers, where)
+    return SweepOutcome(len(plan.jobs), ran, plan.recorded, time.perf_counter() - start, workers, where, busy[0])
 
 
-def _drain(results: Iterator[list[RunRecord]], writer: ResultsWriter, on_records: Callable[[list[RunRecord]], None] | None) -> int:
+def _drain(
+    results: Iterator[list[RunRecord]], writer: ResultsWriter, on_records: Callable[[list[RunRecord]], None] | None, busy: list[float]
+) -> int:
     ran = 0
     for records in results:
         writer.write(records)
         ran += len(records)
+        busy[0] += sum(r.seconds for r in records)
         if on_records is not None:
             on_records(records)
     return ran

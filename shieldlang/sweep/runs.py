@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -88,15 +89,22 @@ class RunRecord:
 
     row: dict[str, Any]
     curve: dict[str, np.ndarray] | None = None
+    seconds: float = 0.0
+    """the run's wall time in its worker (not in the row: rows depend on the run alone)"""
 
 
 def run_batch(jobs: list[RunJob], curves: bool = False) -> list[RunRecord]:
     """Run `jobs` one after the other in this process (a worker's or a Ray task's unit of work:
     one task per run would cost more in scheduling than a short tabular run takes)."""
-    return [record(job, run_one(job.task), curves) for job in jobs]
+    records = []
+    for job in jobs:
+        start = time.perf_counter()
+        result = run_one(job.task)
+        records.append(record(job, result, curves, time.perf_counter() - start))
+    return records
 
 
-def record(job: RunJob, result: RunResult, curves: bool = False) -> RunRecord:
+def record(job: RunJob, result: RunResult, curves: bool = False, seconds: float = 0.0) -> RunRecord:
     """A run's row: its keys, its parameters, then the measures (docs/sweeps.md lists them)."""
     rewards = result.rewards
     episodes = int(rewards.shape[0])
@@ -124,4 +132,4 @@ def record(job: RunJob, result: RunResult, curves: bool = False) -> RunRecord:
             "violations": result.violations.astype(np.int64),
             "overrides": result.overrides.astype(np.int64),
         }
-    return RunRecord(row, curve)
+    return RunRecord(row, curve, seconds)
