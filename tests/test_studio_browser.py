@@ -61,6 +61,7 @@ def page(browser: Any) -> Iterator[Any]:
 def screenshot(page: Any, name: str, tmp_path: Path, **options: Any) -> None:
     folder = Path(os.environ.get("SHIELDLANG_SCREENSHOTS") or tmp_path)
     folder.mkdir(parents=True, exist_ok=True)
+    page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(folder / name), **options)
 
 
@@ -106,7 +107,7 @@ def test_draw_pick_train_and_see_explanations(page: Any, tmp_path: Path) -> None
         page.wait_for_selector("#log li.explanation")
         assert "because" in page.inner_text("#log li.explanation >> nth=0")
         page.wait_for_selector("#curve polyline")
-        screenshot(page, "studio.png", tmp_path)
+        screenshot(page, "studio.png", tmp_path, full_page=True)
         page.click("#skip")  # straight to the learned route
         page.wait_for_selector("#status[data-state=done]", timeout=60_000)
         assert "done: 40 episodes" in page.inner_text("#status")

@@ -99,7 +99,8 @@ export class Board {
         const [dr, dc] = DELTA[a];
         el("circle", { cx: cx + dc * CELL * 0.38, cy: cy + dr * CELL * 0.38, r: 3.2, class: ok ? "safe" : "unsafe" }, this.svg);
       });
-      if (preferred[s] >= 0) el("text", { x: cx - 7, y: cy + 7, class: "pref" }, this.svg).textContent = ARROWS[preferred[s]];
+      // A preferred move the safety rules forbid is drawn faint: the shield will say it could not.
+      if (preferred[s] >= 0) el("text", { x: cx - 7, y: cy + 7, class: safe[s][preferred[s]] ? "pref" : "pref blocked" }, this.svg).textContent = ARROWS[preferred[s]];
     }
   }
   renderRobot() {
