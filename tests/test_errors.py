@@ -242,3 +242,9 @@ def test_bidi_marks_are_warned_about() -> None:
     spec = loads('shield "a\u202eb"\nworld grid {\n  map """\n  S . G\n  """\n}\n')
     assert [w.code for w in spec.warnings] == ["bidi-mark"] and "\u202e" not in spec.warnings[0].format()
     assert loads('world grid {\n  map """\n  S . G\n  """\n}\n').warnings == ()
+
+
+def test_docs_list_every_code() -> None:
+    table = (ROOT / "docs" / "language.md").read_text()
+    missing = [code for code in CODES if f"| `{code}` |" not in table]
+    assert not missing, f"docs/language.md, section Codes, lacks: {missing}"

@@ -1,33 +1,106 @@
-"""Whatever the text, the front end either returns a Spec or raises SpecError: nothing else."""
+"""The spec language under fuzzing: whatever the text or the bytes, the front end returns a Spec or
+raises the project's own error (SpecError, DataError), nothing else, in bounded memory.
+
+Four categories, each its own test: text generated from the grammar itself
+(`hypothesis.extra.lark.from_lark`), text mutations of the shipped specs, byte mutations of the
+shipped specs read back from a file, and arbitrary text. Every input that parses must also
+survive `fmt`: the canonical text parses back to the same tree and keeps every comment.
+
+Short in `make test` (the dev profile); long with `make fuzz` (`HYPOTHESIS_PROFILE=fuzz`,
+`FUZZ_EXAMPLES` inputs per category). With `-s` each category prints what happened to its
+inputs (loaded, SpecError, DataError): docs/robustness.md records the figures.
+"""
 
 from __future__ import annotations
 
+import sys
+import tempfile
+import tracemalloc
+from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.lark import from_lark
 from lark import Lark
 
-from shieldlang.errors import SpecError
-from shieldlang.lang.loading import loads
-from shieldlang.lang.parser import grammar_text
+from shieldlang.errors import DataError, SpecError
+from shieldlang.lang.loading import load, loads
+from shieldlang.lang.parser import comments, grammar_text, parse
+from shieldlang.lang.printer import format_spec
+
+pytestmark = pytest.mark.fuzz
 
 ROOT = Path(__file__).resolve().parent.parent
-SEEDS = [p.read_text() for p in sorted((ROOT / "specs").glob("*.shield"))]
+SEED_FILES = sorted((ROOT / "specs").glob("*.shield"))
+SEEDS = [p.read_text() for p in SEED_FILES]
+#: Keep the fuzzed worlds small: a mutation that makes a 10,000 x 10,000 grid must be refused.
+MAX_STATES = 40_000
+#: What loading one input may allocate at its peak, besides a few bytes per input byte (traced
+#: around the load only: hypothesis's own memory grows with the number of inputs).
+MEMORY_BUDGET = 64 * 1024 * 1024
+
+OUTCOMES: dict[str, Counter[str]] = {}
 
 
-def _parses_or_spec_error(text: str) -> None:
+@pytest.fixture(scope="module", autouse=True)
+def _report() -> Iterator[None]:
+    yield
+    for category, counts in sorted(OUTCOMES.items()):
+        shown = ", ".join(f"{outcome} {n:,}" for outcome, n in sorted(counts.items()))
+        print(f"\nfuzz {category}: {sum(counts.values()):,} inputs: {shown}", file=sys.stderr)
+
+
+def _outcome(category: str, text: str | None = None, path: Path | None = None) -> None:
+    """Load the input; only the project's own errors may come out, and fmt must round-trip."""
+    counts = OUTCOMES.setdefault(category, Counter())
+    size = len(text) if text is not None else path.stat().st_size if path is not None else 0
+    tracemalloc.start()
     try:
-        loads(text, "<fuzz>")
+        if path is not None:
+            load(path, max_states=MAX_STATES)
+        else:
+            assert text is not None
+            loads(text, "<fuzz>", max_states=MAX_STATES)
+        counts["loaded"] += 1
     except SpecError as error:
+        counts["SpecError"] += 1
         assert error.line >= 1 and error.column >= 1
-        assert str(error).startswith("<fuzz>:")
+        assert all(d.code != "unclassified" for d in error.diagnostics), error
+        report = str(error)
+        assert "\x1b" not in report and len(report) < 200_000
+    except DataError as error:
+        counts["DataError"] += 1
+        assert error.code != "unclassified", error
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    assert peak < MEMORY_BUDGET + 50 * size, f"loading took {peak:,} bytes at its peak"
+    if text is not None:
+        _fmt_round_trips(text)
 
 
-@st.composite
-def mutated_specs(draw: st.DrawFn) -> str:
-    text = draw(st.sampled_from(SEEDS))
+def _fmt_round_trips(text: str) -> None:
+    try:
+        tree = parse(text.removeprefix("\ufeff"), "<fuzz>")
+        kept = comments(text.removeprefix("\ufeff"))
+    except SpecError:
+        return
+    canonical = format_spec(tree, kept)
+    assert parse(canonical) == tree, canonical
+    assert [c.text for c in comments(canonical)] == [c.text for c in kept]
+
+
+_PIECES = [
+    '"', '"""', "{", "}", "(", ")", "\n", ";", "#", "..", "-", "1.5", "never", "prefer", "\x00", "é", "\t", "\r",
+    "world grid {", "=", ",", "1e309", "9" * 400, "100000 by 100000", "\x1b[2J", "\u202e", "\ufeff", "{chosen}",
+    "\\{", "{ chosen }", "legend", "map", "label x (0, 0)", "region r rows 0..9 cols 0..9", "with probability above",
+]  # fmt: skip
+
+
+def _mutate(draw: st.DrawFn, text: str) -> str:
     for _ in range(draw(st.integers(1, 4))):
         position = draw(st.integers(0, len(text)))
         action = draw(st.sampled_from(["delete", "insert", "duplicate", "swap"]))
@@ -35,33 +108,7 @@ def mutated_specs(draw: st.DrawFn) -> str:
             end = min(len(text), position + draw(st.integers(1, 12)))
             text = text[:position] + text[end:]
         elif action == "insert":
-            piece = draw(
-                st.sampled_from(
-                    [
-                        '"',
-                        '"""',
-                        "{",
-                        "}",
-                        "(",
-                        ")",
-                        "\n",
-                        ";",
-                        "#",
-                        "..",
-                        "-",
-                        "1.5",
-                        "never",
-                        "prefer",
-                        "\x00",
-                        "é",
-                        "\t",
-                        "world grid {",
-                        "=",
-                        ",",
-                    ]
-                )
-            )
-            text = text[:position] + piece + text[position:]
+            text = text[:position] + draw(st.sampled_from(_PIECES)) + text[position:]
         elif action == "duplicate":
             end = min(len(text), position + draw(st.integers(1, 40)))
             text = text[:end] + text[position:end] + text[end:]
@@ -73,21 +120,62 @@ def mutated_specs(draw: st.DrawFn) -> str:
     return text
 
 
+@st.composite
+def mutated_specs(draw: st.DrawFn) -> str:
+    return _mutate(draw, draw(st.sampled_from(SEEDS)))
+
+
+@st.composite
+def mutated_bytes(draw: st.DrawFn) -> bytes:
+    data = bytearray(draw(st.sampled_from(SEEDS)).encode("utf-8"))
+    for _ in range(draw(st.integers(1, 6))):
+        position = draw(st.integers(0, len(data)))
+        action = draw(st.sampled_from(["flip", "insert", "truncate", "prefix", "encode"]))
+        if action == "flip" and position < len(data):
+            data[position] ^= 1 << draw(st.integers(0, 7))
+        elif action == "insert":
+            data[position:position] = draw(st.binary(min_size=1, max_size=8))
+        elif action == "truncate":
+            del data[position:]
+        elif action == "prefix":
+            data[0:0] = draw(st.sampled_from([b"\xef\xbb\xbf", b"\xff\xfe", b"PK\x03\x04", b"\x00", b"\xfe\xff"]))
+        else:
+            data = bytearray(
+                bytes(data).decode("utf-8", "replace").encode(draw(st.sampled_from(["utf-16", "latin-1", "utf-8"])), "replace")
+            )
+    return bytes(data)
+
+
+_SETTINGS = settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large])
+
+
 @given(mutated_specs())
-@settings(suppress_health_check=[HealthCheck.too_slow])
-def test_mutated_specs_parse_or_raise_spec_error(text: str) -> None:
-    _parses_or_spec_error(text)
+@_SETTINGS
+def test_mutated_specs_load_or_raise_our_errors(text: str) -> None:
+    _outcome("text mutations", text)
 
 
 _FUZZ_GRAMMAR = Lark(grammar_text(), parser="lalr", lexer="basic", start="start")
 
 
 @given(from_lark(_FUZZ_GRAMMAR, start="start"))
-@settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large])
-def test_grammar_generated_text_parses_or_raises_spec_error(text: str) -> None:
-    _parses_or_spec_error(text)
+@_SETTINGS
+def test_grammar_generated_text_loads_or_raises_our_errors(text: str) -> None:
+    _outcome("grammar-generated", text)
+
+
+_SCRATCH = Path(tempfile.mkdtemp(prefix="shieldlang-fuzz-"))
+
+
+@given(mutated_bytes())
+@_SETTINGS
+def test_mutated_files_load_or_raise_our_errors(data: bytes) -> None:
+    path = _SCRATCH / "input.shield"
+    path.write_bytes(data)
+    _outcome("byte mutations (files)", path=path)
 
 
 @given(st.text(max_size=200))
+@_SETTINGS
 def test_arbitrary_text(text: str) -> None:
-    _parses_or_spec_error(text)
+    _outcome("arbitrary text", text)

@@ -121,3 +121,12 @@ def test_fmt_write_never_deletes_a_comment(tmp_path: Path, shieldlang_cli) -> No
 def test_fmt_check_passes_on_the_shipped_specs(shieldlang_cli) -> None:  # type: ignore[no-untyped-def]
     result = shieldlang_cli("fmt", "--check", *(str(p) for p in SPECS))
     assert result.returncode == 0, result.stderr
+
+
+def test_the_fmt_example_of_the_language_reference_is_what_fmt_prints() -> None:
+    import re
+
+    blocks = re.findall(r"```shield\n(.*?)```", (ROOT / "docs" / "language.md").read_text(), re.S)
+    source = next(b for b in blocks if b.startswith("world grid 3 by 4 { start"))
+    shown = next(b for b in blocks if b.startswith("world grid 3 by 4 {\n"))
+    assert _fmt(source) == shown
