@@ -59,7 +59,10 @@ function showView(view) {
 
 async function rebuild() {
   const drawing = { ...board.drawing(), preference: preference() };
-  const { ok, data } = await post("/api/build", { drawing });
+  showBuilt(await post("/api/build", { drawing }));
+}
+
+function showBuilt({ ok, data }) {
   if (!ok) { $("preference-error").textContent = `${data.error}${data.hint ? " (" + data.hint + ")" : ""}`; return; }
   $("source").value = data.source;
   const p = data.preference_error;
@@ -93,6 +96,9 @@ async function train() {
 }
 
 async function start() {
+  // The first drawing's spec is asked for at once, alongside the configuration: neither waits.
+  board.setDrawing({ rows: 5, cols: 6, start: [4, 0], goal: [0, 5], obstacles: [[1, 2], [1, 3], [2, 2], [3, 2], [3, 4]] });
+  const first = post("/api/build", { drawing: { ...board.drawing(), preference: "clockwise" } });
   config = await (await fetch("/api/config")).json();
   for (const p of config.preferences) {
     const label = document.createElement("label");
@@ -110,7 +116,6 @@ async function start() {
   const speedLabel = () => { $("speed-label").textContent = `${$("speed").value} moves/s`; };
   speedLabel();
   $("speed").addEventListener("input", speedLabel);
-  board.setDrawing({ rows: 5, cols: 6, start: [4, 0], goal: [0, 5], obstacles: [[1, 2], [1, 3], [2, 2], [3, 2], [3, 4]] });
   board.onChange(rebuild);
   for (const input of document.querySelectorAll("input[name=preference]")) input.addEventListener("change", rebuild);
   $("sentence").addEventListener("input", () => { $("custom-choice").checked = true; clearTimeout(checkTimer); checkTimer = setTimeout(rebuild, 300); });
@@ -131,7 +136,7 @@ async function start() {
   });
   $("train").addEventListener("click", train);
   $("skip").addEventListener("click", () => player.skip());
-  await rebuild();
+  showBuilt(await first);
   document.body.dataset.ready = "true";
 }
 
