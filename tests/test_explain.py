@@ -108,16 +108,20 @@ def test_literal_braces() -> None:
 
 
 @pytest.mark.parametrize(
-    ("template", "words"),
+    ("template", "code"),
     [
-        ("I went {where}", "unknown placeholder `{where}`"),
-        ("I went {chosen", "unpaired `{`"),
-        ("I went chosen}", "unpaired `}`"),
+        ("I went {where}", "template-unknown-placeholder"),
+        ("I went {chosen", "template-unclosed-brace"),
+        ("I went chosen}", "template-stray-brace"),
+        ("I went \\{chosen\\}", "template-backslash-brace"),
+        ("I went { chosen }", "template-unknown-placeholder"),
     ],
 )
-def test_bad_templates(template: str, words: str) -> None:
-    with pytest.raises(DataError, match=words):
+def test_bad_templates(template: str, code: str) -> None:
+    # The codes are the checker's own: one template parser (shieldlang.lang.templates), one verdict.
+    with pytest.raises(DataError) as info:
         compile_template(template)
+    assert info.value.code == code
 
 
 def test_bad_template_meta() -> None:

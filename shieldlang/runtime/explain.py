@@ -18,11 +18,11 @@ In a world without rows and columns (a gym world whose meta has none) `{state}` 
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 
 from shieldlang.errors import DataError
-from shieldlang.lang.spec import PLACEHOLDERS
+from shieldlang.lang.templates import PLACEHOLDERS as PLACEHOLDERS  # re-exported: the renderer's placeholders
+from shieldlang.lang.templates import TemplateProblem, parse_template
 from shieldlang.tables.compiled import LEAVES_WINNING, CompiledTables
 from shieldlang.worlds.model import describe_state
 
@@ -41,8 +41,6 @@ DEFAULT_TEMPLATES: Mapping[str, str] = {
     "blocked": "I could not go {preferred} as you prefer, because it would {consequence}.",
 }
 
-_TOKEN = re.compile(r"\{\{|\}\}|\{([^{}]*)\}|[{}]")
-
 #: A compiled template: literal text and placeholder names, alternating (literal first).
 Compiled = tuple[tuple[str, ...], tuple[str, ...]]
 
@@ -50,37 +48,18 @@ Compiled = tuple[tuple[str, ...], tuple[str, ...]]
 def compile_template(text: str, kind: str = "template") -> Compiled:
     """Split `text` into literals and placeholders once, so rendering is a join.
 
-    Raises DataError on an unknown placeholder or an unpaired brace: an artifact whose
-    templates the checker would have refused is not rendered half-way.
+    The split is the language's own (`shieldlang.lang.templates`), so the checker and the
+    renderer give one verdict. Raises DataError on a template the checker refuses: an artifact
+    whose templates the checker would have refused is not rendered half-way.
     """
-    literals: list[str] = []
-    names: list[str] = []
-    current: list[str] = []
-    position = 0
-    for match in _TOKEN.finditer(text):
-        current.append(text[position : match.start()])
-        position = match.end()
-        token = match.group(0)
-        if token in ("{{", "}}"):
-            current.append(token[0])
-        elif token in ("{", "}"):
-            raise DataError(
-                f"the {kind} explanation template has an unpaired `{token}` at character {match.start() + 1}",
-                hint="write `{{` or `}}` for a literal brace",
-            )
-        else:
-            name = match.group(1).strip()
-            if name not in PLACEHOLDERS:
-                raise DataError(
-                    f"the {kind} explanation template has an unknown placeholder `{{{name}}}`",
-                    hint="placeholders: " + ", ".join("{" + p + "}" for p in PLACEHOLDERS),
-                )
-            literals.append("".join(current))
-            current = []
-            names.append(name)
-    current.append(text[position:])
-    literals.append("".join(current))
-    return tuple(literals), tuple(names)
+    parsed = parse_template(text)
+    if isinstance(parsed, TemplateProblem):
+        raise DataError(
+            f"the {kind} explanation template: {parsed.message} (at character {parsed.start + 1})",
+            hint=parsed.hint,
+            code=parsed.code,
+        )
+    return parsed.literals, parsed.names
 
 
 def render_compiled(template: Compiled, values: Mapping[str, str]) -> str:
