@@ -19,12 +19,10 @@ from shieldlang.errors import BIDI_MARKS, Diagnostic, SpecError, diagnostic_at, 
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.codes import register
 from shieldlang.lang.limits import DEFAULT_MAX_STATES
+from shieldlang.lang.parser import STRING_ESCAPES
 from shieldlang.lang.spec import BUILTIN_LABELS, BUILTIN_LETTERS, DEFAULT_REWARDS, DEFAULT_TEMPLATES, GridLayout, Spec
 from shieldlang.lang.syntax import Span
 from shieldlang.lang.templates import TemplateProblem, parse_template
-
-#: The string escapes `parser.unquote` decodes (any other backslash is kept as written).
-KNOWN_ESCAPES = frozenset('nt"\\')
 
 
 class _Context:
@@ -474,7 +472,7 @@ def _raw_offsets(raw: str) -> list[int]:
     position = 1
     while position < len(raw) - 1:
         offsets.append(position)
-        if raw[position] == "\\" and raw[position + 1 : position + 2] in KNOWN_ESCAPES:
+        if raw[position] == "\\" and raw[position + 1 : position + 2] in STRING_ESCAPES:
             position += 2
         else:
             position += 1

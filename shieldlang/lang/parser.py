@@ -80,7 +80,7 @@ def keyword_terminals() -> dict[str, str]:
     }
 
 
-def human_name(terminal: str) -> str:
+def _human_name(terminal: str) -> str:
     if terminal in TERMINAL_NAMES:
         return TERMINAL_NAMES[terminal]
     word = keyword_terminals().get(terminal)
@@ -89,7 +89,7 @@ def human_name(terminal: str) -> str:
     return terminal.lower()
 
 
-def describe_token(token: Token) -> str:
+def _describe_token(token: Token) -> str:
     if token.type == "$END":
         return "end of file"
     if token.type == "_NL":
@@ -104,7 +104,7 @@ def describe_token(token: Token) -> str:
         return f"string {token.value}"
     if token.type == "MAP_STRING":
         return "map string"
-    return human_name(token.type)
+    return _human_name(token.type)
 
 
 # ------------------------------------------------------------------ the builder
@@ -128,13 +128,14 @@ def _nodes(children: Iterable[Any], kind: type) -> list[Any]:
     return [c for c in children if isinstance(c, kind)]
 
 
-_ESCAPES = {"n": "\n", "t": "\t", '"': '"', "\\": "\\"}
+#: The escapes a string may hold; any other backslash is kept as written.
+STRING_ESCAPES: dict[str, str] = {"n": "\n", "t": "\t", '"': '"', "\\": "\\"}
 
 
 def unquote(raw: str) -> str:
     """The text of an ESCAPED_STRING token: `\\"`, `\\\\`, `\\n`, `\\t` decoded."""
     body = raw[1:-1]
-    return re.sub(r"\\(.)", lambda m: _ESCAPES.get(m.group(1), m.group(0)), body)
+    return re.sub(r"\\(.)", lambda m: STRING_ESCAPES.get(m.group(1), m.group(0)), body)
 
 
 #: The direction words the grammar accepts (action and compass words; `ast.Direction` owns them).
@@ -282,7 +283,7 @@ class _Builder(Transformer[Token, Any]):
 
     def map_layout(self, meta: Any, children: list[Any]) -> ast.MapLayout:
         token = _tokens(children, "MAP_STRING")[0]
-        return ast.MapLayout(tuple(decode_map(token)), _span(meta))
+        return ast.MapLayout(tuple(_decode_map(token)), _span(meta))
 
     def legend(self, meta: Any, children: list[Any]) -> ast.Legend:
         letter, label = _nodes(children, _Word)
@@ -432,7 +433,7 @@ class _Builder(Transformer[Token, Any]):
         return ast.TemplateKind(_tokens(children)[0].value)
 
 
-def decode_map(token: Token) -> list[ast.MapRow]:
+def _decode_map(token: Token) -> list[ast.MapRow]:
     """The rows of a map string: cell characters with spaces removed, each with its position."""
     inner = token.value[3:-3]
     rows: list[ast.MapRow] = []
@@ -479,7 +480,7 @@ def _parse_tree(text: str, filename: str, start: str) -> Tree[Token]:
     try:
         return lark_parser().parse(text, start=start)
     except UnexpectedInput as error:
-        raise syntax_error(error, text, filename) from None
+        raise _syntax_error(error, text, filename) from None
 
 
 _BLOCK_NAMES = {
@@ -552,7 +553,7 @@ def comments(text: str) -> list[Comment]:
     try:
         tokens = list(lark_parser().lex(text, dont_ignore=True))
     except UnexpectedInput as error:
-        raise syntax_error(error, text, "<string>") from None
+        raise _syntax_error(error, text, "<string>") from None
     for token in tokens:
         if token.type == "COMMENT":
             found.append(Comment(token.line or 1, token.column or 1, token.value.rstrip()))
@@ -601,7 +602,7 @@ def _expected_list(expected: Iterable[str]) -> str:
         expected -= _LABEL_KEYWORDS
     if len(expected & _DIRECTIONS) > 1:
         expected = (expected - _DIRECTIONS) | {"<direction>"}
-    names = sorted({"a direction" if t == "<direction>" else human_name(t) for t in expected})
+    names = sorted({"a direction" if t == "<direction>" else _human_name(t) for t in expected})
     if len(names) == 1:
         return names[0]
     return ", ".join(names[:-1]) + " or " + names[-1]
@@ -625,7 +626,7 @@ _MISPLACED_HINTS = {
 }
 
 
-def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
+def _syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
     """The one function that turns Lark's exceptions into shieldlang's."""
     hint: str | None = None
     if isinstance(error, UnexpectedToken) or isinstance(error, UnexpectedEOF):
@@ -641,7 +642,7 @@ def syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
                 hint = "a block is not closed: add `}`"
         else:
             line, column = token.line or 1, token.column or 1
-            got = describe_token(token)
+            got = _describe_token(token)
             if token.type in _MISPLACED_HINTS and token.type not in expected:
                 hint = _MISPLACED_HINTS[token.type]
             if token.type == "MAP_STRING" and "MAP" in expected:

@@ -63,7 +63,7 @@ def format_grid_item(item: ast.GridItem) -> list[str]:
     raise TypeError(f"not a grid item: {item!r}")
 
 
-def format_option_value(value: ast.OptionValue) -> str:
+def _format_option_value(value: ast.OptionValue) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
@@ -75,7 +75,7 @@ def format_option_value(value: ast.OptionValue) -> str:
 
 def format_gym_item(item: ast.GymItem) -> str:
     if isinstance(item, ast.GymOption):
-        return f"option {item.name} {format_option_value(item.value)}"
+        return f"option {item.name} {_format_option_value(item.value)}"
     if isinstance(item, ast.TileLabel):
         return f"label {item.name} = tile {quote(item.tile)}"
     if isinstance(item, ast.RewardBelowLabel):
