@@ -459,3 +459,16 @@ def test_a_finished_parquet_journal_is_folded_on_the_next_run(small_sweep: tuple
     assert main(["sweep", str(path), "--out", str(out), "-q"]) == 0
     assert out.exists() and not journal_path(out).exists()
     assert len(read_results(out)) == 48
+
+
+@pytest.mark.parametrize(
+    "address, message",
+    [("127.0.0.1:1", "no Ray cluster answers at 127.0.0.1:1"), ("ray://nohost", "not a Ray address"), ("a:b", "not a Ray address")],
+)
+def test_an_unreachable_ray_address_fails_fast(address: str, message: str) -> None:
+    from shieldlang.sweep.ray_backend import _check_reachable
+
+    start = time.monotonic()
+    with pytest.raises(DataError, match=message):
+        _check_reachable(address, timeout=2.0)
+    assert time.monotonic() - start < 10

@@ -26,6 +26,33 @@ def require_ray() -> Any:
     return ray
 
 
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail fast on a cluster address nobody answers at (Ray itself retries for minutes);
+    `auto` and `local` are Ray's own to resolve."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if address in ("auto", "local"):
+        return
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host, port = None, None
+    if not host or port is None:
+        raise DataError(
+            f"not a Ray address: {address!r}", hint="HOST:PORT (the head's GCS, port 6379), ray://HOST:10001, or auto", where="--ray"
+        )
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as error:
+        raise DataError(
+            f"no Ray cluster answers at {address}: {error.strerror or error}",
+            hint="start it with `ray start --head` (then --ray auto on that machine), or check the host and port",
+            where="--ray",
+        ) from None
+
+
 class RaySession:
     """Connects to (or starts) Ray on entry; shuts down on exit what it started itself. A Ray
     already initialised in this process (a test, a notebook) is used as it is and left running."""
@@ -42,6 +69,8 @@ class RaySession:
             options: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING, "log_to_driver": False}
             if self.address is None and self.num_cpus is not None:
                 options["num_cpus"] = self.num_cpus
+            if self.address is not None:
+                _check_reachable(self.address)
             try:
                 ray.init(address=self.address, **options)
             except ConnectionError as error:
