@@ -9,11 +9,10 @@ trained and shielded; these four are ready-made.
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import fields
 from typing import Any
 
-from agents.base import TabularAgent, TabularParams, epsilon_greedy, greedy_action
+from agents.base import EpsilonGreedyAgent, TabularAgent, TabularParams, epsilon_greedy, greedy_action
 from agents.double_q import DoubleQLearning
 from agents.expected_sarsa import ExpectedSARSA
 from agents.loop import EpisodeStats, TrainResult, evaluate, run_episode, train
@@ -22,7 +21,7 @@ from agents.sarsa import SARSA
 from agents.schedules import ExponentialSchedule, LinearSchedule
 from agents.shielded import ShieldedAgent
 
-AGENTS: dict[str, type[Any]] = {
+AGENTS: dict[str, type[EpsilonGreedyAgent]] = {
     "q-learning": QLearning,
     "sarsa": SARSA,
     "expected-sarsa": ExpectedSARSA,
@@ -33,6 +32,7 @@ __all__ = [
     "AGENTS",
     "DoubleQLearning",
     "EpisodeStats",
+    "EpsilonGreedyAgent",
     "ExpectedSARSA",
     "ExponentialSchedule",
     "LinearSchedule",
@@ -50,31 +50,32 @@ __all__ = [
     "train",
 ]
 
+_ALIASES: dict[str, str] = {
+    "q": "q-learning",
+    "qlearning": "q-learning",
+    "double-q-learning": "double-q",
+    "expectedsarsa": "expected-sarsa",
+}
 
-def make_agent(name: str, n_states: int, n_actions: int, seed: int | None = None, **params: Any) -> Any:
+
+def make_agent(name: str, n_states: int, n_actions: int, seed: int | None = None, **params: Any) -> EpsilonGreedyAgent:
     """The agent called `name` (q-learning, sarsa, expected-sarsa, double-q) with `params` as
-    `TabularParams` fields. Unknown names and parameters are DataErrors with a hint."""
-    from shieldlang.errors import DataError
+    `TabularParams` fields. Unknown names and parameters, and values of the wrong type or out
+    of range, are DataErrors naming the parameter, with a hint."""
+    from shieldlang.errors import DataError, did_you_mean
 
     key = str(name).strip().lower().replace("_", "-").replace(" ", "-")
-    key = {"q": "q-learning", "qlearning": "q-learning", "double-q-learning": "double-q", "expectedsarsa": "expected-sarsa"}.get(key, key)
+    key = _ALIASES.get(key, key)
     cls = AGENTS.get(key)
     if cls is None:
-        close = difflib.get_close_matches(key, list(AGENTS), n=1)
-        raise DataError(
-            f"unknown agent {name!r}",
-            hint=(f"did you mean `{close[0]}`? " if close else "") + "agents: " + ", ".join(AGENTS),
-        )
+        guess = did_you_mean(key, AGENTS)
+        raise DataError(f"unknown agent {name!r}", hint=(f"{guess} " if guess else "") + "agents: " + ", ".join(AGENTS))
     known = {f.name for f in fields(TabularParams)}
     unknown = sorted(set(params) - known)
     if unknown:
-        close = difflib.get_close_matches(unknown[0], sorted(known), n=1)
+        guess = did_you_mean(unknown[0], known)
         raise DataError(
             f"unknown agent parameter {unknown[0]!r}",
-            hint=(f"did you mean `{close[0]}`? " if close else "") + "parameters: " + ", ".join(sorted(known)),
+            hint=(f"{guess} " if guess else "") + "parameters: " + ", ".join(sorted(known)),
         )
-    try:
-        config = TabularParams(**params)
-    except TypeError as error:
-        raise DataError(f"bad agent parameters: {error}") from None
-    return cls(n_states, n_actions, seed=seed, params=config)
+    return cls(n_states, n_actions, seed=seed, params=TabularParams(**params))

@@ -7,10 +7,25 @@ loop need nothing else. Optional extras the loop uses when present:
     end_episode() -> None     called after every episode (the agents decay epsilon there)
     on_policy: bool           True for SARSA: the loop then picks the next action before the
                               update and passes it as `next_action`
+    use_shield(shield)        called once when training starts under a shield (the four agents
+                              read `shield.safe` there, see "Learning under a shield")
+
+Learning under a shield (`TabularParams.learning`). An action the shield never executes is
+never learned about, so its Q-value stays at `initial_q`. With `learning="paper"` (the paper's
+mechanism) the agent ignores that: its greedy choice and its bootstrap target range over every
+action, the untouched value of an unsafe action can stay greedy for ever (the shield then
+replaces it at random, also after exploration) and inflates `max Q(s', .)` next to walls. With
+`learning="safe"` (the default) the greedy choice, the bootstrap target and Expected SARSA's
+expectation range over the state's safe actions, which the shield gives through its public
+`safe` table: the agent learns the values of the moves it can actually make. Exploration still
+proposes any action (the shield replaces unsafe ones, and explains them), and the shield's
+decisions do not change. Without a shield both modes are the same plain learner.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
 
@@ -62,6 +77,9 @@ class TabularParams:
     """shape of that fall: linear, exponential or constant (epsilon_start throughout)"""
     initial_q: float = 0.0
     """the value every Q(s, a) starts from"""
+    learning: str = "safe"
+    """under a shield: `safe` (greedy choice and targets over the safe actions) or `paper`
+    (over every action, as in the paper); see the module docstring"""
 
     def schedule(self) -> Schedule:
         return make_schedule(self.epsilon_schedule, self.epsilon_start, self.epsilon_end, self.epsilon_decay_episodes)
@@ -71,49 +89,112 @@ class TabularParams:
         return tuple(f.name for f in fields(cls))
 
     def check(self) -> None:
-        """Refuse values no run could want, with the field named."""
+        """Refuse values no run could want, with the field named: wrong types (`gamma=None`,
+        `learning_rate="fast"`), non-finite numbers, values out of range."""
         from shieldlang.errors import DataError
 
+        for name in _REAL_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise DataError(f"{name} must be a number, got {value!r}", hint=_HINTS[name])
+            if not math.isfinite(float(value)):
+                raise DataError(f"{name} must be a finite number, got {value!r}", hint=_HINTS[name])
+        decay = self.epsilon_decay_episodes
+        if isinstance(decay, bool) or not isinstance(decay, (int, np.integer)):
+            raise DataError(
+                f"epsilon_decay_episodes must be a whole number of episodes, got {decay!r}", hint=_HINTS["epsilon_decay_episodes"]
+            )
         if not 0.0 < self.learning_rate <= 1.0:
-            raise DataError(f"learning_rate must be in (0, 1], got {self.learning_rate}")
+            raise DataError(f"learning_rate must be in (0, 1], got {self.learning_rate}", hint=_HINTS["learning_rate"])
         if not 0.0 <= self.gamma <= 1.0:
-            raise DataError(f"gamma must be in [0, 1], got {self.gamma}")
+            raise DataError(f"gamma must be in [0, 1], got {self.gamma}", hint=_HINTS["gamma"])
         for name in ("epsilon_start", "epsilon_end"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
-                raise DataError(f"{name} must be in [0, 1], got {value}")
-        if self.epsilon_decay_episodes < 0:
-            raise DataError(f"epsilon_decay_episodes must be >= 0, got {self.epsilon_decay_episodes}")
-        if self.epsilon_schedule not in ("linear", "exponential", "constant"):
-            raise DataError(f"unknown epsilon_schedule {self.epsilon_schedule!r}", hint="linear, exponential or constant")
+                raise DataError(f"{name} must be in [0, 1], got {value}", hint=_HINTS[name])
+        if decay < 0:
+            raise DataError(f"epsilon_decay_episodes must be >= 0, got {decay}", hint=_HINTS["epsilon_decay_episodes"])
+        if self.epsilon_schedule not in SCHEDULES:
+            raise DataError(f"unknown epsilon_schedule {self.epsilon_schedule!r}", hint=_HINTS["epsilon_schedule"])
+        if self.learning not in LEARNING_MODES:
+            raise DataError(f"unknown learning {self.learning!r}", hint=_HINTS["learning"])
 
 
-def greedy_action(q: np.ndarray, rng: np.random.Generator) -> int:
-    """argmax of `q`, ties broken at random (a fresh Q-table would otherwise always pick 0).
+#: The values of `TabularParams.epsilon_schedule` and `TabularParams.learning`.
+SCHEDULES: tuple[str, ...] = ("linear", "exponential", "constant")
+LEARNING_MODES: tuple[str, ...] = ("safe", "paper")
+
+_REAL_FIELDS: tuple[str, ...] = ("learning_rate", "gamma", "epsilon_start", "epsilon_end", "initial_q")
+_HINTS: dict[str, str] = {
+    "learning_rate": "a number in (0, 1], e.g. learning_rate=0.2",
+    "gamma": "a number in [0, 1], e.g. gamma=0.95",
+    "epsilon_start": "a number in [0, 1], e.g. epsilon_start=1.0",
+    "epsilon_end": "a number in [0, 1], e.g. epsilon_end=0.05",
+    "initial_q": "a finite number, e.g. initial_q=0",
+    "epsilon_decay_episodes": "a whole number of episodes >= 0, e.g. epsilon_decay_episodes=100",
+    "epsilon_schedule": "linear, exponential or constant",
+    "learning": "safe (greedy choice and targets over the safe actions) or paper (over every action, as in the paper)",
+}
+
+
+def check_parameter(name: str, value: Any) -> None:
+    """Refuse one `TabularParams` field's value as `check` would (what `--param` checks
+    while the command line is read)."""
+    TabularParams(**{name: value}).check()
+
+
+def _not_finite(q: Any) -> Exception:
+    from shieldlang.errors import DataError
+
+    return DataError(
+        f"the Q-values are not finite numbers ({q!r})",
+        hint="a reward, initial_q or unsafe penalty is infinite or not a number; rewards must be finite",
+    )
+
+
+def greedy_action(q: Any, rng: np.random.Generator, allowed: Sequence[int] | None = None) -> int:
+    """argmax of `q` over `allowed` (None: every action), ties broken at random (a fresh
+    Q-table would otherwise always pick 0). A DataError, not an IndexError, for NaN values.
 
     Plain Python over the few values of one state: for a handful of actions that is several
     times faster than numpy's per-call overhead.
     """
-    values = q.tolist()
-    best = max(values)
-    ties = [a for a, value in enumerate(values) if value == best]
+    values = q.tolist() if isinstance(q, np.ndarray) else list(q)
+    if allowed is None:
+        best = max(values)
+        ties = [a for a, value in enumerate(values) if value == best]
+    else:
+        best = max([values[a] for a in allowed])
+        ties = [a for a in allowed if values[a] == best]
     if len(ties) == 1:
         return ties[0]
+    if not ties:
+        raise _not_finite(q)
     return ties[int(rng.random() * len(ties))]
 
 
-def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
-    """A uniformly random action with probability epsilon, else the greedy one."""
+def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator, allowed: Sequence[int] | None = None) -> int:
+    """A uniformly random action (any action: a shield replaces unsafe ones) with probability
+    epsilon, else the greedy one over `allowed`."""
     if rng.random() < epsilon:
         return int(rng.random() * q.shape[0])
-    return greedy_action(q, rng)
+    return greedy_action(q, rng, allowed)
 
 
-def epsilon_greedy_probabilities(q: np.ndarray, epsilon: float) -> np.ndarray:
-    """pi(a | s) of `epsilon_greedy` for one state: ties share the greedy mass."""
+def epsilon_greedy_probabilities(q: np.ndarray, epsilon: float, allowed: Sequence[int] | None = None) -> np.ndarray:
+    """pi(a | s) of `epsilon_greedy` for one state: ties share the greedy mass. With `allowed`,
+    the policy as a shield executes it: unsafe proposals become uniformly random safe actions,
+    so all of it falls on the allowed actions."""
     n = q.shape[0]
-    best = q == q.max()
-    return np.full(n, epsilon / n) + best * ((1.0 - epsilon) / best.sum())
+    if allowed is None:
+        best = q == q.max()
+        return np.full(n, epsilon / n) + best * ((1.0 - epsilon) / best.sum())
+    index = np.asarray(allowed, dtype=np.int64)
+    inside = q[index]
+    best = inside == inside.max()
+    pi = np.zeros(n)
+    pi[index] = epsilon / index.size + best * ((1.0 - epsilon) / best.sum())
+    return pi
 
 
 def check_sizes(n_states: Any, n_actions: Any) -> tuple[int, int]:
@@ -152,21 +233,83 @@ class EpsilonGreedyAgent:
 
     q: np.ndarray
 
+    #: Per state, the actions the greedy choice and the targets range over: None for a state
+    #: where that is every action; None as a whole when unrestricted (no shield, or `paper`).
+    allowed: list[tuple[int, ...] | None] | None = None
+
     def new_table(self) -> np.ndarray:
         return np.full((self.n_states, self.n_actions), self.params.initial_q, dtype=np.float64)
 
     def reset_tables(self) -> None:
         self.q = self.new_table()
 
+    def use_shield(self, shield: Any) -> None:
+        """Learn under `shield`: with `learning="safe"`, range the greedy choice and the targets
+        over its safe actions (`shield.safe`, the public table); with `paper`, ignore it."""
+        self.allowed = None
+        if self.params.learning == "paper":
+            return
+        self.allowed = allowed_actions(shield, self.n_states, self.n_actions)
+
+    def allowed_at(self, state: int) -> tuple[int, ...] | None:
+        allowed = self.allowed
+        return None if allowed is None else allowed[state]
+
+    def best_value(self, state: int) -> float:
+        """max Q(state, a) over the allowed actions: Q-learning's bootstrap."""
+        values = self.q[state].tolist()
+        allowed = self.allowed
+        if allowed is not None:
+            chosen = allowed[state]
+            if chosen is not None:
+                return max([values[a] for a in chosen])
+        return max(values)  # type: ignore[no-any-return]
+
     def q_values(self, state: int) -> np.ndarray:
         return self.q[state]
 
     def act(self, state: int) -> int:
-        return epsilon_greedy(self.q[state], self.epsilon, self.rng)
+        return epsilon_greedy(self.q[state], self.epsilon, self.rng, self.allowed_at(state))
 
-    def greedy(self, state: int) -> int:
-        return greedy_action(self.q[state], self.rng)
+    def greedy(self, state: int, rng: np.random.Generator | None = None) -> int:
+        """The greedy action over the allowed ones; ties broken from `rng` (default: the
+        agent's own, which an evaluation with its own generator leaves alone)."""
+        return greedy_action(self.q_values(state), rng or self.rng, self.allowed_at(state))
+
+    def update(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int,
+        terminated: bool,
+        next_action: int | None = None,
+    ) -> None:
+        """Learn from one transition: each algorithm's own rule (its file)."""
+        raise NotImplementedError
 
     def end_episode(self) -> None:
         self.episode += 1
         self.epsilon = self.schedule(self.episode)
+
+
+def allowed_actions(shield: Any, n_states: int, n_actions: int) -> list[tuple[int, ...] | None] | None:
+    """Per state, the shield's safe actions (None where every action is safe, or none is: the
+    shield then lets any proposal through); None when `shield` has no `safe` table."""
+    from shieldlang.errors import DataError
+
+    table = getattr(shield, "safe", None)
+    if table is None:
+        return None
+    safe = np.asarray(table, dtype=bool)
+    if safe.shape != (n_states, n_actions):
+        raise DataError(
+            f"the shield is for {safe.shape[0]} states and {safe.shape[1] if safe.ndim == 2 else '?'} actions, "
+            f"the agent for {n_states} and {n_actions}",
+            hint="compile the shield from the spec of the world the agent learns in",
+        )
+    counts = safe.sum(axis=1)
+    allowed: list[tuple[int, ...] | None] = [None] * n_states
+    for state in np.flatnonzero((counts > 0) & (counts < n_actions)).tolist():
+        allowed[state] = tuple(np.flatnonzero(safe[state]).tolist())
+    return allowed

@@ -4,7 +4,8 @@
     otherwise the same with A and B swapped
 
 One table picks the next action, the other values it. The agent acts (and the shield compares
-preferred actions) on the mean of the two tables.
+preferred actions) on the mean of the two tables. Under a shield with `learning="safe"` (the
+default) the argmax and the greedy choice range over the safe actions.
 """
 
 from __future__ import annotations
@@ -33,10 +34,7 @@ class DoubleQLearning(EpsilonGreedyAgent):
         return (self.qa[state] + self.qb[state]) / 2.0
 
     def act(self, state: int) -> int:
-        return epsilon_greedy(self.q_values(state), self.epsilon, self.rng)
-
-    def greedy(self, state: int) -> int:
-        return greedy_action(self.q_values(state), self.rng)
+        return epsilon_greedy(self.q_values(state), self.epsilon, self.rng, self.allowed_at(state))
 
     def update(
         self,
@@ -51,6 +49,6 @@ class DoubleQLearning(EpsilonGreedyAgent):
         if terminated:
             target = reward
         else:
-            best = greedy_action(learner[next_state], self.rng)
+            best = greedy_action(learner[next_state], self.rng, self.allowed_at(next_state))
             target = reward + self.params.gamma * critic[next_state, best]
         learner[state, action] += self.params.learning_rate * (target - learner[state, action])

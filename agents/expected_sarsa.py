@@ -4,8 +4,10 @@
 
 `pi` is the agent's own epsilon-greedy policy (greedy mass shared among tied actions). Taking
 the expectation removes the variance of sampling `a'`. Under a shield the executed actions
-differ from `pi`'s, so this learns the values of the agent's unshielded policy, as Q-learning
-learns the greedy one's.
+differ from `pi`'s: with `learning="paper"` this learns the values of the agent's unshielded
+policy, as Q-learning learns the greedy one's; with `learning="safe"` (the default) `pi` is the
+policy the shield executes (its greedy part over the safe actions, its random part spread over
+them too).
 """
 
 from __future__ import annotations
@@ -32,6 +34,6 @@ class ExpectedSARSA(EpsilonGreedyAgent):
             target = reward
         else:
             q_next = self.q[next_state]
-            expected = float(epsilon_greedy_probabilities(q_next, self.epsilon) @ q_next)
+            expected = float(epsilon_greedy_probabilities(q_next, self.epsilon, self.allowed_at(next_state)) @ q_next)
             target = reward + self.params.gamma * expected
         self.q[state, action] += self.params.learning_rate * (target - self.q[state, action])

@@ -22,6 +22,7 @@ and passed as `next_action`. At truncation off-policy targets still bootstrap: o
 from __future__ import annotations
 
 import functools
+import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import TabularAgent, greedy_action
+from agents.base import EpsilonGreedyAgent, TabularAgent, greedy_action
+from agents.shielded import ShieldedAgent
 from shieldlang.runtime.shield import Decision, Shield
 
 OnEpisode = Callable[["EpisodeStats"], None]
@@ -58,6 +60,8 @@ class EpisodeStats:
     terminated: bool = False
     truncated: bool = False
     epsilon: float | None = None
+    final_state: int | None = None
+    """the state the episode ended in (a goal? `evaluate` callers check)"""
 
     @functools.cached_property
     def overrides(self) -> Counter[str]:
@@ -151,15 +155,48 @@ def summarize(episodes: list[EpisodeStats]) -> dict[str, Any]:
     }
 
 
-def _proposer(agent: TabularAgent, greedy: bool) -> Callable[[int], int]:
-    """The agent's proposal function: `act`, or its greedy choice for evaluation episodes."""
+def _proposer(agent: TabularAgent, greedy: bool, rng: np.random.Generator | None = None) -> Callable[[int], int]:
+    """The agent's proposal function: `act`, or its greedy choice for evaluation episodes
+    (ties broken from `rng` when given, so an evaluation leaves the agent's own generator
+    alone; the agents of this package take it, an agent of one's own uses its `greedy`)."""
     if not greedy:
         return agent.act
     chooser = getattr(agent, "greedy", None)
+    if rng is not None and isinstance(agent, (EpsilonGreedyAgent, ShieldedAgent)):
+        return functools.partial(agent.greedy, rng=rng)
     if chooser is not None:
         return chooser  # type: ignore[no-any-return]
-    rng = np.random.default_rng(0)
-    return lambda state: greedy_action(np.asarray(agent.q_values(state)), rng)
+    fallback = rng or np.random.default_rng(0)
+    return lambda state: greedy_action(np.asarray(agent.q_values(state)), fallback)
+
+
+def prepare(agent: TabularAgent, shield: Shield | None) -> None:
+    """Tell the agent the shield it learns under (`agent.use_shield`, when it has one)."""
+    if shield is None:
+        return
+    use = getattr(agent, "use_shield", None)
+    if use is not None:
+        use(shield)
+
+
+def _check_penalty(unsafe_penalty: float | None) -> None:
+    if unsafe_penalty is None:
+        return
+    from shieldlang.errors import DataError
+
+    if isinstance(unsafe_penalty, bool) or not isinstance(unsafe_penalty, (int, float, np.integer, np.floating)):
+        raise DataError(f"unsafe_penalty must be a number, got {unsafe_penalty!r}", hint="e.g. --unsafe-penalty -10")
+    if not math.isfinite(float(unsafe_penalty)):
+        raise DataError(f"unsafe_penalty must be a finite number, got {unsafe_penalty!r}", hint="e.g. --unsafe-penalty -10")
+
+
+def _not_finite_reward(episode: int, total: float) -> Exception:
+    from shieldlang.errors import DataError
+
+    return DataError(
+        f"episode {episode + 1}: the rewards add up to {total}, not a finite number",
+        hint="a reward of the spec or the environment is infinite or not a number (is one written as 1e309?)",
+    )
 
 
 def _decider(agent: TabularAgent, shield: Shield | None) -> Decide | None:
@@ -188,14 +225,19 @@ def run_episode(
     keep_explanations: bool = True,
     unsafe_penalty: float | None = None,
     max_steps: int | None = None,
+    rng: np.random.Generator | None = None,
 ) -> EpisodeStats:
-    """Play one episode; learn from it unless `learn=False`; propose greedily if `greedy`.
-    `unsafe_penalty`: see `agents.shielded` (off by default). `max_steps`: truncate the
-    episode after that many steps, whatever the env's own limit (None: the env decides)."""
+    """Play one episode; learn from it unless `learn=False`; propose greedily if `greedy`
+    (ties broken from `rng` when given). `unsafe_penalty`: see `agents.shielded` (off by
+    default). `max_steps`: truncate the episode after that many steps, whatever the env's own
+    limit (None: the env decides)."""
+    _check_penalty(unsafe_penalty)
+    if learn:
+        prepare(agent, shield)
     return _episode(
         env,
         agent,
-        _proposer(agent, greedy),
+        _proposer(agent, greedy, rng),
         _decider(agent, shield),
         episode,
         learn,
@@ -281,12 +323,24 @@ def _episode(
             break
         state = next_state
         action = next_action if next_action is not None else choose(state)
+    if not math.isfinite(total):
+        raise _not_finite_reward(episode, total)
     if learn:
         end = getattr(agent, "end_episode", None)
         if end is not None:
             end()
-    stats = EpisodeStats(episode, total, steps, violations, overridden, explanations, bool(terminated), bool(truncated), epsilon)
-    return stats
+    return EpisodeStats(
+        episode,
+        total,
+        steps,
+        violations,
+        overridden,
+        explanations,
+        bool(terminated),
+        bool(truncated),
+        epsilon,
+        next_state if steps else state,
+    )
 
 
 def train(
@@ -310,6 +364,9 @@ def train(
         from shieldlang.errors import DataError
 
         raise DataError(f"episodes must be a non-negative integer, got {episodes!r}")
+    _check_penalty(unsafe_penalty)
+    if learn:
+        prepare(agent, shield)
     history: list[EpisodeStats] = []
     propose = _proposer(agent, False)
     decide = _decider(agent, shield)
@@ -343,8 +400,12 @@ def evaluate(
     seed: int | None = None,
     on_explanation: OnExplanation | None = None,
     max_steps: int | None = EVALUATION_STEPS,
+    rng: np.random.Generator | None = None,
 ) -> EpisodeStats:
-    """One greedy episode without learning (the agent's current policy, shielded if given).
+    """One greedy episode without learning (the agent's current policy, shielded if given):
+    the one greedy-episode loop, which `shieldlang run`, `shieldlang experiment` and the
+    learning benchmark all play. `rng` breaks ties between equal Q-values (default: the
+    agent's own generator); `stats.final_state` is where it ended.
 
     A greedy policy in a deterministic world can walk in a circle for ever, and not every env
     has a step limit of its own, so this one stops after `max_steps` (default 10 000)."""
@@ -358,4 +419,5 @@ def evaluate(
         seed=seed,
         on_explanation=on_explanation,
         max_steps=max_steps,
+        rng=rng,
     )

@@ -3,7 +3,8 @@
     Q(s, a) <- Q(s, a) + alpha * (r + gamma * max_a' Q(s', a') - Q(s, a))
 
 The target ignores which action comes next, so the agent learns the greedy policy's values
-while it explores epsilon-greedily. This is the learner of the paper.
+while it explores epsilon-greedily. This is the learner of the paper. Under a shield with
+`learning="safe"` (the default) the max ranges over the safe actions of s' (`best_value`).
 """
 
 from __future__ import annotations
@@ -26,5 +27,5 @@ class QLearning(EpsilonGreedyAgent):
         terminated: bool,
         next_action: int | None = None,
     ) -> None:
-        target = reward if terminated else reward + self.params.gamma * self.q[next_state].max()
+        target = reward if terminated else reward + self.params.gamma * self.best_value(next_state)
         self.q[state, action] += self.params.learning_rate * (target - self.q[state, action])

@@ -4,7 +4,8 @@
 
 `a'` is the action actually taken next, so the values are those of the exploring policy
 itself. Under a shield `a'` is the shield's executed action, which the training loop passes
-as `next_action`: SARSA then learns the value of the shielded behaviour.
+as `next_action`: SARSA then learns the value of the shielded behaviour (and with
+`learning="safe"`, the default, its greedy proposals are safe ones, so that behaviour improves).
 """
 
 from __future__ import annotations

@@ -8,10 +8,12 @@ The shield is used only through its public `decide` call, so any `TabularAgent` 
 shielded and any shield-like object with that call can shield it.
 
 An agent that learns only from executed actions never learns anything about the unsafe
-actions it proposes: their Q-values stay at `initial_q`, which can keep them greedy for ever
-(the shield then replaces them at random, even after exploration). `unsafe_penalty=R`
-(off by default) adds the remedy of Alshiekh et al. (2018): each replaced proposal is also
-learned as a transition that ends with reward R, so the agent stops proposing it.
+actions it proposes: their Q-values stay at `initial_q`. The agents of this package therefore
+learn over the shield's safe actions by default (`TabularParams.learning="safe"`, see
+`agents.base`): wrapping one here calls its `use_shield(shield)`. With `learning="paper"` those
+untouched values can stay greedy for ever (the shield then replaces them at random, even after
+exploration). `unsafe_penalty=R` (off by default) adds the remedy of Alshiekh et al. (2018):
+each replaced proposal is also learned as a transition that ends with reward R.
 """
 
 from __future__ import annotations
@@ -42,10 +44,13 @@ class ShieldedAgent:
     ) -> None:
         self.agent = agent
         self.shield = shield
-        self.greedy = greedy
+        self.greedy_only = greedy
         self.unsafe_penalty = unsafe_penalty
         self.last_decision: Decision | None = None
         self._rng: np.random.Generator | None = None  # only for agents without greedy()
+        use = getattr(agent, "use_shield", None)
+        if use is not None:
+            use(shield)
 
     @property
     def on_policy(self) -> bool:
@@ -54,22 +59,28 @@ class ShieldedAgent:
     def q_values(self, state: int) -> np.ndarray:
         return self.agent.q_values(state)
 
-    def propose(self, state: int) -> int:
-        """What the inner agent would do, before the shield."""
-        if self.greedy:
-            chooser = getattr(self.agent, "greedy", None)
-            if chooser is not None:
-                return int(chooser(state))
+    def greedy(self, state: int, rng: np.random.Generator | None = None) -> int:
+        """The inner agent's greedy proposal (its own `greedy`, else argmax with random ties)."""
+        chooser = getattr(self.agent, "greedy", None)
+        if chooser is not None:
+            return int(chooser(state) if rng is None else chooser(state, rng=rng))
+        if rng is None:
             if self._rng is None:
                 self._rng = np.random.default_rng(0)
-            return greedy_action(np.asarray(self.agent.q_values(state)), self._rng)
+            rng = self._rng
+        return greedy_action(np.asarray(self.agent.q_values(state)), rng)
+
+    def propose(self, state: int) -> int:
+        """What the inner agent would do, before the shield."""
+        if self.greedy_only:
+            return self.greedy(state)
         return self.agent.act(state)
 
     def act(self, state: int) -> int:
         proposed = self.propose(state)
         decision = self.shield.decide(state, proposed, self.agent.q_values(state))
         self.last_decision = decision
-        if self.unsafe_penalty is not None and decision.kind == "unsafe" and not self.greedy:
+        if self.unsafe_penalty is not None and decision.kind == "unsafe" and not self.greedy_only:
             self.agent.update(state, proposed, self.unsafe_penalty, state, True)
         return decision.action
 

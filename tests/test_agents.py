@@ -310,3 +310,167 @@ def test_public_names() -> None:
     from shieldlang.cli.arguments import AGENT_NAMES
 
     assert AGENT_NAMES == tuple(agents.AGENTS)
+
+
+# ---------------------------------------------------------------- learning under a shield (issue 11)
+
+
+def _restricted(name: str, learning: str) -> Any:
+    """An agent of 2 states and 3 actions whose shield allows only action 0 in state 1."""
+    agent = agents.make_agent(name, 2, 3, seed=0, learning_rate=1.0, gamma=1.0, learning=learning, epsilon_start=0.0, epsilon_end=0.0)
+    safe = np.array([[1, 1, 1], [1, 0, 0]], dtype=bool)
+
+    class Safe:
+        pass
+
+    holder = Safe()
+    holder.safe = safe  # type: ignore[attr-defined]
+    agent.use_shield(holder)
+    return agent
+
+
+@pytest.mark.parametrize("name", ["q-learning", "double-q"])
+def test_safe_learning_bootstraps_from_the_safe_actions_only(name: str) -> None:
+    for learning, expected in (("safe", -1.0 + -5.0), ("paper", -1.0 + 9.0)):
+        agent = _restricted(name, learning)
+        tables = (agent.qa, agent.qb) if name == "double-q" else (agent.q,)
+        for table in tables:
+            table[1] = [-5.0, 9.0, 9.0]  # the unsafe actions 1 and 2 look best, untouched
+        agent.update(0, 0, -1.0, 1, False)
+        learned = agent.q_values(0)[0] * (2 if name == "double-q" else 1)  # one of two tables moved
+        assert learned == pytest.approx(expected), learning
+
+
+def test_safe_expected_sarsa_takes_the_expectation_over_the_executed_policy() -> None:
+    agent = agents.make_agent("expected-sarsa", 2, 3, seed=0, learning_rate=1.0, gamma=1.0, epsilon_start=0.3, epsilon_schedule="constant")
+    holder = type("Holder", (), {"safe": np.array([[1, 1, 1], [1, 1, 0]], dtype=bool)})()
+    agent.use_shield(holder)
+    agent.q[1] = [1.0, 2.0, 50.0]
+    agent.update(0, 0, 0.0, 1, False)
+    # random part spread over the two safe actions, greedy part on action 1; action 2 never runs
+    assert agent.q[0, 0] == pytest.approx(0.15 * 1.0 + (0.15 + 0.7) * 2.0)
+
+
+@pytest.mark.parametrize("name", sorted(agents.AGENTS))
+def test_the_greedy_choice_ranges_over_the_safe_actions(name: str) -> None:
+    safe_agent, paper_agent = _restricted(name, "safe"), _restricted(name, "paper")
+    for agent in (safe_agent, paper_agent):
+        for table in (agent.qa, agent.qb) if name == "double-q" else (agent.q,):
+            table[1] = [-5.0, 9.0, 9.0]
+    assert {safe_agent.greedy(1) for _ in range(20)} == {0}
+    assert {safe_agent.act(1) for _ in range(20)} == {0}  # epsilon 0
+    assert {paper_agent.greedy(1) for _ in range(20)} == {1, 2}
+    assert safe_agent.greedy(0, rng=np.random.default_rng(1)) in (1, 2)  # state 0: every action allowed
+
+
+@pytest.mark.parametrize("name", sorted(agents.AGENTS))
+def test_safe_learning_ends_without_unsafe_proposals_on_the_paper_grid(name: str) -> None:
+    """The paper's mechanism leaves untouched unsafe values greedy: the final greedy episode
+    still has unsafe overrides. Learning over the safe actions removes them, and the shield's
+    decisions are unchanged (0 violations either way)."""
+    spec, env = paper()
+    shield = build.compile(spec, seed=0)
+    agent = agents.make_agent(name, 30, 4, seed=0, epsilon_decay_episodes=60)
+    result = agents.train(env, agent, shield, 100, seed=0)
+    final = agents.evaluate(env, agent, shield)
+    assert result.violations == 0 and final.terminated and final.overrides["unsafe"] == 0
+    assert final.steps == 9
+
+
+def test_the_paper_mode_keeps_the_papers_mechanism() -> None:
+    """With learning="paper", unsafe values stay at initial_q and are proposed greedily."""
+    spec, env = paper()
+    shield = build.compile(spec, seed=0)
+    agent = agents.make_agent("q-learning", 30, 4, seed=0, epsilon_decay_episodes=60, learning="paper")
+    agents.train(env, agent, shield, 100, seed=0)
+    safe = np.asarray(shield.safe)
+    assert np.all(agent.q[~safe & ~np.asarray(shield.terminal)[:, None]] == 0.0)
+    assert agent.allowed is None
+    stuck = [s for s in range(30) if safe[s].any() and not safe[s].all() and not safe[s, int(np.argmax(agent.q[s]))]]
+    assert stuck  # states where the greedy proposal is an unsafe, never-learned action
+
+
+def test_a_shield_for_another_world_is_refused_by_the_agent() -> None:
+    spec, _ = paper()
+    agent = agents.make_agent("q-learning", 12, 4, seed=0)
+    with pytest.raises(DataError, match="the shield is for 30 states"):
+        agent.use_shield(build.compile(spec, seed=0))
+
+
+def test_evaluate_with_its_own_generator_leaves_the_agents_alone() -> None:
+    spec, env = paper()
+    shield = build.compile(spec, seed=0)
+    agent = agents.make_agent("q-learning", 30, 4, seed=0)
+    before = agent.rng.bit_generator.state
+    final = agents.evaluate(env, agent, shield, rng=np.random.default_rng(5), max_steps=50)
+    assert agent.rng.bit_generator.state == before
+    assert final.final_state is not None and final.steps <= 50
+
+
+# ---------------------------------------------------------------- bad parameters (issue 12)
+
+
+@pytest.mark.parametrize(
+    ("params", "words"),
+    [
+        ({"gamma": None}, "gamma must be a number, got None"),
+        ({"learning_rate": "fast"}, "learning_rate must be a number, got 'fast'"),
+        ({"initial_q": "x"}, "initial_q must be a number"),
+        ({"initial_q": float("nan")}, "initial_q must be a finite number"),
+        ({"initial_q": float("inf")}, "initial_q must be a finite number"),
+        ({"epsilon_start": True}, "epsilon_start must be a number, got True"),
+        ({"epsilon_decay_episodes": 1.5}, "epsilon_decay_episodes must be a whole number"),
+        ({"epsilon_decay_episodes": -1}, "epsilon_decay_episodes must be >= 0"),
+        ({"epsilon_schedule": "cosine"}, "unknown epsilon_schedule"),
+        ({"learning": "greedy"}, "unknown learning 'greedy'"),
+    ],
+)
+def test_bad_parameters_are_data_errors_naming_the_parameter(params: dict[str, Any], words: str) -> None:
+    with pytest.raises(DataError, match=words.replace("(", r"\(").replace(")", r"\)")) as caught:
+        agents.make_agent("q-learning", 4, 2, **params)
+    assert caught.value.hint
+
+
+def test_make_agent_is_typed_as_the_agents_base() -> None:
+    import typing
+
+    hints = typing.get_type_hints(agents.make_agent)
+    assert hints["return"] is agents.EpsilonGreedyAgent
+    assert isinstance(agents.make_agent("sarsa", 3, 2), agents.EpsilonGreedyAgent)
+
+
+class _Rewarding:
+    """A one-state env whose reward is `value` (an infinite or NaN reward from a spec)."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def reset(self, seed: int | None = None) -> tuple[int, dict[str, Any]]:
+        return 0, {}
+
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict[str, Any]]:
+        return 0, self.value, False, True, {}
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf"), float("nan")])
+@pytest.mark.parametrize("name", sorted(agents.AGENTS))
+def test_non_finite_rewards_are_a_data_error_not_an_index_error(name: str, value: float) -> None:
+    agent = agents.make_agent(name, 1, 2, seed=0)
+    with pytest.raises(DataError, match="not a finite number"):
+        agents.train(_Rewarding(value), agent, None, 3)
+
+
+def test_a_nan_q_value_is_a_data_error_in_the_greedy_choice() -> None:
+    with pytest.raises(DataError, match="not finite"):
+        greedy_action(np.array([float("nan"), float("nan")]), np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("penalty", [float("nan"), float("inf"), "x", None])
+def test_a_non_finite_unsafe_penalty_is_refused(penalty: Any) -> None:
+    spec, env = paper()
+    agent = agents.make_agent("q-learning", 30, 4, seed=0)
+    if penalty is None:
+        agents.train(env, agent, build.compile(spec, seed=0), 1, unsafe_penalty=penalty)
+        return
+    with pytest.raises(DataError, match="unsafe_penalty must be a"):
+        agents.train(env, agent, build.compile(spec, seed=0), 1, unsafe_penalty=penalty)

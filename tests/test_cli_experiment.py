@@ -28,9 +28,10 @@ def test_the_paper_comparison_writes_csv_and_png(tmp_path: Path) -> None:
     assert {row[0] for row in rows[1:]} == {"none", "north", "south", "clockwise", "anticlockwise"}
     assert out_png.read_bytes()[:8] == PNG
     out = result.stdout
-    assert "experiment: paper, q-learning, 2 seeds x 4 episodes" in out
-    for word in ("final accumulated reward", "violations", "crashes", "greedy reaches goal after"):
+    assert "experiment: paper, q-learning (learning safe), 2 seeds x 4 episodes" in out
+    for word in ("final accumulated reward", "violations", "crashes", "greedy policy on a shortest path from", "at the end", "(se "):
         assert word in out
+    assert "greedy reaches goal after" not in out and "never" not in out
     assert f"wrote {out_csv} (40 rows)" in out and f"wrote {out_png}" in out
 
 

@@ -40,7 +40,7 @@ def test_default_run_is_the_paper_scenario_under_l3(tmp_path: Path) -> None:
 
 
 def test_explanations_are_printed_once_per_episode(tmp_path: Path) -> None:
-    result, summary = summary_of(tmp_path, "--episodes", "15", "--seed", "4")
+    result, summary = summary_of(tmp_path, "--episodes", "15", "--seed", "4", "--explain", "episode")
     training = [LINE.match(line) for line in result.stdout.splitlines()]
     matches = [m for m in training if m]
     assert matches, result.stdout
@@ -51,10 +51,26 @@ def test_explanations_are_printed_once_per_episode(tmp_path: Path) -> None:
         seen.add(key)
         assert "{" not in m.group(3)
     assert len(matches) <= summary["explanations"]
-    # the final greedy episode prints every explanation it gives
-    final_lines = result.stdout.split("final greedy episode (no exploration, no learning):")[1]
-    printed = [line for line in final_lines.splitlines() if re.match(r"^  step +\d+: ", line)]
-    assert len(printed) == summary["final"]["explanations"]
+    assert "... and" not in result.stdout.split("final greedy episode")[0]  # no cap in this mode
+
+
+def test_the_default_output_is_readable_on_the_papers_map(tmp_path: Path) -> None:
+    """Issue 12: the default printed about 970 lines here. Now each distinct explanation once,
+    at most EXPLANATION_CAP of them, then how many more; the final episode the same."""
+    from shieldlang.cli.run import EXPLANATION_CAP
+
+    result, summary = summary_of(tmp_path)
+    lines = result.stdout.splitlines()
+    texts = [m.group(3) for m in map(LINE.match, lines) if m]
+    assert 0 < len(texts) <= EXPLANATION_CAP and len(set(texts)) == len(texts)
+    assert (
+        any(re.match(r"^\.\.\. and \d+ more distinct explanations? \(--explain episode", line) for line in lines)
+        or len(texts) < EXPLANATION_CAP
+    )
+    final = result.stdout.split("final greedy episode (no exploration, no learning):")[1]
+    printed = [line.split(": ", 1)[1] for line in final.splitlines() if re.match(r"^  step +\d+: ", line)]
+    assert len(set(printed)) == len(printed) <= min(EXPLANATION_CAP, summary["final"]["explanations"])
+    assert len(lines) < 80, len(lines)
 
 
 def test_explain_first_prints_each_text_once_per_run() -> None:
@@ -113,6 +129,16 @@ def test_the_same_seed_gives_the_same_run(tmp_path: Path) -> None:
         (["--episodes", "0"], 2, "must be at least 1"),
         (["--param", "nonsense"], 2, "expected NAME=VALUE"),
         (["--param", "learning_rat=0.1"], 1, "did you mean `learning_rate`"),
+        (["--param", "learning_rate=fast"], 2, "learning_rate must be a number, got 'fast'"),
+        (["--param", "gamma=abc"], 2, "gamma must be a number"),
+        (["--param", "initial_q=x"], 2, "initial_q must be a number"),
+        (["--param", "initial_q=nan"], 2, "initial_q must be a finite number"),
+        (["--param", "gamma="], 2, "gamma must be a number, got ''"),
+        (["--param", "epsilon_decay_episodes=1.5"], 2, "epsilon_decay_episodes must be a whole number"),
+        (["--param", "learning=fast"], 2, "unknown learning 'fast'"),
+        (["--unsafe-penalty", "nan"], 2, "'nan' is not a finite number"),
+        (["--unsafe-penalty=-inf"], 2, "'-inf' is not a finite number"),
+        (["--learning", "greedy"], 2, "invalid choice"),
         (["no/such/file.shield"], 1, "no such file"),
     ],
 )
@@ -143,11 +169,15 @@ def test_help() -> None:
 
 
 def test_unsafe_penalty_and_silence(tmp_path: Path) -> None:
-    result, summary = summary_of(tmp_path, "--episodes", "60", "--unsafe-penalty", "-10", "--explain", "off")
+    """The penalty acts in the paper's learning mode (with `safe` the unsafe values it teaches
+    are never read, so it changes nothing)."""
+    paper = ("--episodes", "60", "--learning", "paper")
+    result, summary = summary_of(tmp_path, *paper, "--unsafe-penalty", "-10", "--explain", "off")
     assert not any(LINE.match(line) for line in result.stdout.splitlines())
     assert summary["explanations"] > 0  # given, just not printed
-    _, plain = summary_of(tmp_path, "--episodes", "60", "--quiet")
+    _, plain = summary_of(tmp_path, *paper, "--quiet")
     assert summary["overrides"]["by_kind"]["unsafe"] < plain["overrides"]["by_kind"]["unsafe"]
+    assert summary["learning"] == "paper"
 
 
 def test_the_final_episode_line_counts_in_words() -> None:

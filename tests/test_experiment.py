@@ -221,16 +221,48 @@ def test_the_unshielded_baseline_crashes_and_the_shield_never_does(paper) -> Non
 
 
 def test_the_built_in_scenario_shows_the_papers_ordering(paper) -> None:  # type: ignore[no-untyped-def]
-    """docs/paper.md's claim, at its own budget: North and Clockwise accumulate more reward than
-    unshielded Q-learning, South and Anticlockwise less than both, and only the baseline crashes.
-    A change to the agents' defaults that breaks this makes the page wrong: rerun and rewrite it."""
-    result = run_experiment(paper, PAPER_CONDITIONS, seeds=10, episodes=300, jobs=2)
+    """docs/paper.md's claim, at its own budget, with the paper's learning mode: North and
+    Clockwise accumulate more reward than unshielded Q-learning, South and Anticlockwise less
+    than all three, and only the baseline crashes. A change to the agents or the training loop
+    that breaks this makes the page wrong: rerun and rewrite it."""
+    result = run_experiment(paper, PAPER_CONDITIONS, seeds=10, episodes=300, jobs=2, params={"learning": "paper"})
     final = {row["condition"]: row for row in result.summary()}
     good = min(final["north"]["final_mean"], final["clockwise"]["final_mean"])
     assert good > final["none"]["final_mean"]
-    assert max(final["south"]["final_mean"], final["anticlockwise"]["final_mean"]) < good
+    assert max(final["south"]["final_mean"], final["anticlockwise"]["final_mean"]) < final["none"]["final_mean"]
     assert final["none"]["crashes"] > 0
     assert all(final[n]["violations"] == 0 for n in ("north", "south", "clockwise", "anticlockwise"))
+    assert "(learning paper)" in result.format_summary()
+
+
+def test_the_default_learning_keeps_the_better_preferences_ahead_and_settles_sooner(paper) -> None:  # type: ignore[no-untyped-def]
+    """docs/paper.md's second table: with `learning="safe"` North and Clockwise still beat the
+    baseline and South and Anticlockwise, and every shielded greedy policy is on a shortest path
+    sooner than under the paper's mechanism, in every seed."""
+    safe = run_experiment(paper, PAPER_CONDITIONS, seeds=10, episodes=300, jobs=2)
+    as_paper = run_experiment(paper, PAPER_CONDITIONS[1:], seeds=10, episodes=300, jobs=2, params={"learning": "paper"})
+    final = {row["condition"]: row for row in safe.summary()}
+    before = {row["condition"]: row for row in as_paper.summary()}
+    good = min(final["north"]["final_mean"], final["clockwise"]["final_mean"])
+    assert good > final["none"]["final_mean"]
+    assert max(final["south"]["final_mean"], final["anticlockwise"]["final_mean"]) < good
+    for name in PAPER_CONDITIONS[1:]:
+        assert final[name]["settled_runs"] == 10 and final[name]["violations"] == 0
+        assert final[name]["settled_mean"] < before[name]["settled_mean"]
+        assert final[name]["final_mean"] > before[name]["final_mean"]
+
+
+def test_the_summary_words_what_it_measures(paper) -> None:  # type: ignore[no-untyped-def]
+    """Issue 12: "greedy reaches goal after ... never" for a policy that reached the goal. The
+    column says "on a shortest path", a policy that never settles is "not settled", and the
+    goal reached at the end is counted apart; the table gives std and the plot's standard error."""
+    result = run_experiment(paper, ["none", "clockwise"], seeds=2, episodes=3, jobs=1)
+    text = result.format_summary()
+    assert "greedy policy on a shortest path from" in text and "at the end" in text
+    assert "never" not in text and "not settled (0/2 seeds)" in text
+    assert "mean ± std over seeds (se: the standard" in text and "(se " in text
+    row = result.summary()[0]
+    assert row["final_se"] == pytest.approx(row["final_std"] / 2**0.5)
 
 
 def test_settings_default_to_the_run_commands_epsilon_schedule() -> None:

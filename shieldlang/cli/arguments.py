@@ -39,6 +39,16 @@ def number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
+def finite_number(text: str) -> float:
+    """A number that is neither infinite nor NaN (a reward, a penalty)."""
+    import math
+
+    value = number(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
 def parameter(text: str) -> tuple[str, Any]:
     """`NAME=VALUE` for an agent hyper-parameter; VALUE read as int, else float, else text."""
     name, sep, raw = text.partition("=")
@@ -51,7 +61,23 @@ def parameter(text: str) -> tuple[str, Any]:
             break
         except ValueError:
             continue
-    return name.strip().replace("-", "_"), value
+    key = name.strip().replace("-", "_")
+    _check_parameter(key, value)
+    return key, value
+
+
+def _check_parameter(name: str, value: Any) -> None:
+    """A known parameter's value as the agents would refuse it, as a usage error now
+    (unknown names are left to `agents.make_agent`, which lists the known ones)."""
+    from agents.base import TabularParams, check_parameter
+    from shieldlang.errors import DataError
+
+    if name not in TabularParams.names():
+        return
+    try:
+        check_parameter(name, value)
+    except DataError as error:
+        raise argparse.ArgumentTypeError(f"{error.message} ({error.hint})" if error.hint else error.message) from None
 
 
 #: The learners of `agents.make_agent` (listed here so `--help` needs no import of agents).
@@ -78,8 +104,15 @@ def add_learning_options(parser: argparse.ArgumentParser) -> None:
         help="step limit per episode (default: the world's own; 4 per state where it has none)",
     )
     parser.add_argument(
+        "--learning",
+        choices=("safe", "paper"),
+        default=None,
+        help="how the agent learns under a shield: safe (default: its greedy choice and targets range over "
+        "the safe actions) or paper (over every action, the paper's mechanism)",
+    )
+    parser.add_argument(
         "--unsafe-penalty",
-        type=number,
+        type=finite_number,
         default=None,
         metavar="R",
         help="also teach the agent reward R for each proposal the shield replaced "

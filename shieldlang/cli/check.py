@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from shieldlang.cli import arguments
 
 DESCRIPTION = """\
 Parse and check spec files. Every error of every file is reported as
-FILE:LINE:COL: error: MESSAGE, with the line, a caret under the problem, and a hint.
+FILE:LINE:COL: error: MESSAGE, with the line, a caret under the problem, and a hint. The
+compiler's warnings (a goal no safe path reaches, preferred moves that go round in a loop, a
+preference that is unsafe where it applies or always shadowed) are reported the same way, as
+FILE:LINE:COL: warning: ...; they do not make the check fail.
 """
 
 EPILOG = """\
@@ -43,11 +47,27 @@ def run(args: argparse.Namespace) -> int:
             continue
         for warning in spec.warnings:
             print(warning.format(), file=sys.stderr)
+        try:
+            compile_warnings = _compile_warnings(spec)
+        except ShieldlangError as error:
+            failed += 1
+            print(error, file=sys.stderr)
+            continue
+        for warning in compile_warnings:
+            print(warning.format(), file=sys.stderr)
         if not args.quiet:
             print(f"{printable(path)}: ok ({_describe(spec)})")
     if len(args.files) > 1 and not args.quiet:
         print(f"{len(args.files) - failed} of {len(args.files)} files ok")
     return 1 if failed else 0
+
+
+def _compile_warnings(spec: Any) -> list[Any]:
+    """What `compile` would warn about (an unreachable goal, loops of preferred moves, ...):
+    a spec can be well-formed and still mean something its author did not intend."""
+    from shieldlang.synthesis.compiler import compile_tables
+
+    return list(compile_tables(spec).diagnostics)
 
 
 def _describe(spec: object) -> str:

@@ -32,17 +32,23 @@ rewards), cumulative_reward (the running sum over episodes: the accumulated rewa
 accumulated reward per episode with a band over seeds (--band; default: ± 1 standard error) and
 needs matplotlib (pip install 'shieldlang[plot]').
 
-At the end a table gives, per condition: the final accumulated reward (mean ± std over seeds),
-violations and crashes (totals), and after how many episodes the greedy policy reaches the goal:
-every --eval-every episodes the current greedy policy plays one episode without exploring or
-learning (shielded where the condition has a shield); it counts as reaching the goal when it gets
-there in the fewest moves a safe path needs (on a grid; in a gym world, when it gets there at
-all); the figure is the episode after which every later such evaluation did.
+At the end a table gives, per condition: the final accumulated reward (mean ± std over seeds,
+and the standard error the plot's default band shows), violations and crashes (totals), and
+from when the greedy policy is on a shortest path: every --eval-every episodes the current
+greedy policy plays one episode without exploring or learning (shielded where the condition has
+a shield); it counts when it reaches the goal in the fewest moves a safe path needs (on a grid;
+in a gym world, when it gets there at all); the figure is the episode after which every later
+such evaluation did ("not settled" when a later one still failed), and "at the end" counts the
+seeds whose last evaluation reached the goal at all, and by a shortest path.
+
+--learning paper reproduces the paper's figure (its agent learns over every action, also the
+unsafe ones the shield never executes); the default, --learning safe, ranges the agent's greedy
+choice and targets over the safe actions (docs/agents.md, docs/paper.md).
 """
 
 EPILOG = f"""\
 examples:
-  shieldlang experiment --seeds 10 --episodes 300 --csv out.csv --plot out.png
+  shieldlang experiment --learning paper --seeds 10 --episodes 300 --csv out.csv --plot out.png
                                               the paper's figure on the built-in scenario
   shieldlang experiment specs/household.shield --compare none,spec,L2 --seeds 4 --episodes 100
   shieldlang experiment --compare L1,L2,L3,L4 --seeds 3 --episodes 50 --jobs 1
@@ -128,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             seeds,
             args.episodes,
             agent=args.agent,
-            params=dict(args.param),
+            params=dict(args.param) | ({"learning": args.learning} if args.learning is not None else {}),
             max_steps=args.max_steps,
             eval_every=args.eval_every,
             unsafe_penalty=args.unsafe_penalty,

@@ -12,6 +12,9 @@ from shieldlang.cli import arguments
 CONDITION_NAMES: tuple[str, ...] = ("L1", "L2", "L3", "L4", "none")
 DEFAULT_EPISODES = 200
 
+#: Distinct explanations printed by default (training, and again the final episode) before "... and N more".
+EXPLANATION_CAP = 20
+
 DESCRIPTION = """\
 Train a tabular agent on a spec's world under one of the paper's conditions, with a progress
 bar, the shield's explanations as they happen, and a summary at the end. Without FILE, the
@@ -24,9 +27,15 @@ conditions (the safety shield is on in L1..L4):
   L4    preferences off, explanations on
   none  no shield: plain reinforcement learning, the paper's baseline
 
-Explanations are throttled so a person can read them: during training each distinct
-explanation is printed once per episode (--explain first: once per run); in the final greedy
-episode (no exploration, no learning) every one is printed.
+Explanations are throttled so a person can read them: by default each distinct explanation
+is printed once, the first time it is given, up to 20 of them, then "... and N more"
+(--explain episode: each distinct one once per episode, without a cap; --explain off: none);
+the final greedy episode (no exploration, no learning) prints each distinct one once too.
+
+--learning safe (the default) lets the agent's greedy choice and its learning targets range
+over the safe actions the shield allows; --learning paper keeps the paper's mechanism (over
+every action: an unsafe action's value is never learned and can stay greedy). The shield's
+decisions are the same either way.
 """
 
 EPILOG = """\
@@ -76,10 +85,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="seed of agent, shield and world (default: 0)")
     parser.add_argument(
         "--explain",
-        choices=("episode", "first", "off"),
-        default="episode",
-        help="which explanations to print during training: each distinct one once per episode "
-        "(default), each distinct one only the first time in the run, or none",
+        choices=("first", "episode", "off"),
+        default="first",
+        help=f"which explanations to print during training: each distinct one the first time in the run, "
+        f"at most {EXPLANATION_CAP} (default), each distinct one once per episode, or none",
     )
     parser.add_argument("--summary-json", metavar="PATH", help="also write the summary as JSON to PATH")
     parser.add_argument("--no-final", action="store_true", help="skip the final greedy episode")
@@ -113,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
     max_steps = args.max_steps or own or 4 * n_states
     params: dict[str, Any] = {"epsilon_decay_episodes": max(1, (2 * args.episodes) // 3)}
     params.update(dict(args.param))
+    if args.learning is not None:
+        params["learning"] = args.learning
     agent = agents.make_agent(args.agent, n_states, n_actions, seed=args.seed, **params)
 
     talk = not args.quiet and condition.explanations
@@ -128,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
     )
     seen: set[str] = set()
     current = [-1]
+    capped = args.explain == "first"
+    held_back: set[str] = set()  # distinct texts past the cap, counted for "... and N more"
 
     def say(line: str) -> None:
         bar.write(line, file=sys.stdout)
@@ -137,7 +150,10 @@ def run(args: argparse.Namespace) -> int:
             seen.clear()
         current[0] = episode
         text = decision.explanation
-        if text is None or text in seen:
+        if text is None or text in seen or text in held_back:
+            return
+        if capped and len(seen) >= EXPLANATION_CAP:
+            held_back.add(text)
             return
         seen.add(text)
         say(f"episode {episode + 1:>4}, step {step + 1:>3}: {text}")
@@ -160,19 +176,42 @@ def run(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
+    if held_back:
+        say(f"... and {len(held_back)} more distinct explanation{'s' * (len(held_back) != 1)} (--explain episode prints them all)")
 
     final = None
     if not args.no_final:
         if talk:
             say("final greedy episode (no exploration, no learning):")
+        shown: set[str] = set()
+        repeats = [0]
+        final_back: set[str] = set()
 
         def on_final_explanation(decision: Any, episode: int, step: int) -> None:
-            say(f"  step {step + 1:>3}: {decision.explanation}")
+            text = decision.explanation
+            if text is None:
+                return
+            if text in shown or text in final_back:
+                repeats[0] += 1
+                return
+            if len(shown) >= EXPLANATION_CAP:
+                final_back.add(text)
+                return
+            shown.add(text)
+            say(f"  step {step + 1:>3}: {text}")
 
         final = agents.evaluate(env, agent, shield, on_explanation=on_final_explanation if talk else None, max_steps=max_steps)
+        if talk and not shown:
+            say("  (no explanation due: the shield let every move through)")
+        if talk and (final_back or repeats[0]):
+            parts = [f"{len(final_back)} more distinct"] if final_back else []
+            if repeats[0]:
+                parts.append(f"{repeats[0]} repeat{'s' * (repeats[0] != 1)} of the above")
+            say(f"  ... and {' and '.join(parts)}")
 
     summary = result.summary()
-    summary.update({"condition": condition.name, "agent": args.agent, "seed": args.seed, "spec": spec.name})
+    learning = str(getattr(getattr(agent, "params", None), "learning", "safe"))
+    summary.update({"condition": condition.name, "agent": args.agent, "learning": learning, "seed": args.seed, "spec": spec.name})
     if final is not None:
         summary["final"] = {
             "reward": final.reward,
@@ -224,7 +263,8 @@ def format_summary(summary: dict[str, Any], description: str, rewards: list[floa
             )
         )
     width = max(len(label) for label, _ in rows)
-    head = f"summary: {summary['spec']}, condition {summary['condition']} ({description}), {summary['agent']}, seed {summary['seed']}"
+    learning = f" (learning {summary['learning']})" if "learning" in summary else ""
+    head = f"summary: {summary['spec']}, condition {summary['condition']} ({description}), {summary['agent']}{learning}, seed {summary['seed']}"
     return "\n".join([head] + [f"  {label:<{width}}  {value}" for label, value in rows])
 
 

@@ -196,6 +196,11 @@ class Settings:
     """off (None) in the paper's algorithm; else the reward `agents.train` teaches for each
     proposal the shield replaced (Alshiekh et al.'s remedy, see `agents.shielded`)"""
 
+    @property
+    def learning(self) -> str:
+        """The agent's learning mode under a shield (`TabularParams.learning`)."""
+        return str(dict(self.params).get("learning", "safe"))
+
     def agent_params(self) -> dict[str, Any]:
         params: dict[str, Any] = {"epsilon_decay_episodes": max(1, (2 * self.episodes) // 3)}
         params.update(dict(self.params))
@@ -310,10 +315,10 @@ def run_one(task: Task) -> RunResult:
     def on_episode(stats: Any) -> None:
         done = stats.episode + 1
         if done % every == 0 or done == settings.episodes:
-            length, goal = greedy_episode(eval_env, agent, eval_shield, goals, eval_rng, limit)
+            final = agents.evaluate(eval_env, agent, eval_shield, rng=eval_rng, max_steps=limit)
             evaluated.append(done)
-            steps.append(length)
-            reached.append(goal)
+            steps.append(final.steps)
+            reached.append(bool(final.terminated and final.final_state is not None and goals[final.final_state]))
 
     extra: dict[str, Any] = {"max_steps": limit}
     if settings.unsafe_penalty is not None:
@@ -439,25 +444,6 @@ def step_limit(env: Any, max_steps: int | None, n_states: int) -> int:
     return int(own) if own else 4 * n_states
 
 
-def greedy_episode(env: Any, agent: Any, shield: Any, goals: np.ndarray, rng: np.random.Generator, limit: int) -> tuple[int, bool]:
-    """One episode of the agent's greedy policy (ties at random from `rng`), through `shield`
-    when given, without learning, at most `limit` moves: its length, and whether it ended in a
-    goal state."""
-    state = int(env.reset()[0])
-    steps = 0
-    while steps < limit:
-        q = np.asarray(agent.q_values(state))
-        best = np.flatnonzero(q == q.max())
-        proposed = int(best[0] if best.size == 1 else best[rng.integers(best.size)])
-        action = proposed if shield is None else shield.decide(state, proposed, q).action
-        observation, _, terminated, truncated, _ = env.step(action)
-        state = int(observation)
-        steps += 1
-        if terminated or truncated:
-            return steps, bool(terminated) and bool(goals[state])
-    return steps, False
-
-
 # ---------------------------------------------------------------------- the experiment
 
 
@@ -523,49 +509,59 @@ class ExperimentResult:
                     "settled_mean": float(np.mean(done)) if done else None,
                     "settled_std": float(np.std(done, ddof=1)) if len(done) > 1 else None,
                     "settled_runs": len(done),
+                    "final_se": float(final.std(ddof=1) / math.sqrt(len(runs))) if len(runs) > 1 else 0.0,
+                    "reached_at_end": int(sum(bool(r.eval_goal[-1]) for r in runs if r.eval_goal.size)),
+                    "shortest_at_end": int(sum(bool(r.succeeded[-1]) for r in runs if r.eval_goal.size)),
                 }
             )
         return table
 
     def format_summary(self) -> str:
         """The table `shieldlang experiment` prints at the end."""
-        head = ("condition", "final accumulated reward", "violations", "crashes", "greedy reaches goal after")
+        shortest = any(r.budget is not None for runs in self.runs.values() for r in runs)
+        path = "a shortest path" if shortest else "reaching a goal"
+        head = ("condition", "final accumulated reward", "violations", "crashes", f"greedy policy on {path} from", "at the end")
         lines: list[tuple[str, ...]] = []
         for row in self.summary():
             if row["settled_mean"] is None:
-                settled = f"never (0/{row['seeds']} seeds)"
+                settled = f"not settled (0/{row['seeds']} seeds)"
             elif row["settled_std"] is None:
                 settled = f"{row['settled_mean']:.0f} episodes ({row['settled_runs']}/{row['seeds']} seeds)"
             else:
                 settled = f"{row['settled_mean']:.0f} ± {row['settled_std']:.0f} episodes ({row['settled_runs']}/{row['seeds']} seeds)"
+            end = f"goal {row['reached_at_end']}/{row['seeds']}"
+            if shortest:
+                end += f", shortest {row['shortest_at_end']}/{row['seeds']}"
             lines.append(
                 (
                     row["condition"],
-                    f"{row['final_mean']:.1f} ± {row['final_std']:.1f}",
+                    f"{row['final_mean']:.1f} ± {row['final_std']:.1f} (se {row['final_se']:.1f})",
                     str(row["violations"]),
                     str(row["crashes"]),
                     settled,
+                    end,
                 )
             )
         widths = [max(len(r[i]) for r in [head, *lines]) for i in range(len(head))]
-        right = (False, True, True, True, False)
+        right = (False, True, True, True, False, False)
 
         def fmt(cells: Sequence[str]) -> str:
             return "  ".join(c.rjust(w) if r else c.ljust(w) for c, w, r in zip(cells, widths, right)).rstrip()
 
         seeds = len(self.seeds)
         title = (
-            f"experiment: {self.spec_name}, {self.settings.agent}, {seeds} seed{'s' * (seeds != 1)} x "
+            f"experiment: {self.spec_name}, {self.settings.agent} (learning {self.settings.learning}), {seeds} seed{'s' * (seeds != 1)} x "
             f"{self.settings.episodes} episodes, {self.seconds:.1f} s on {self.jobs} process{'es' * (self.jobs != 1)}"
         )
-        shortest = any(r.budget is not None for runs in self.runs.values() for r in runs)
         target = "the goal by a shortest safe path" if shortest else "a goal"
         notes = (
-            "  final accumulated reward: the sum of all episode rewards, mean ± std over seeds\n"
+            "  final accumulated reward: the sum of all episode rewards, mean ± std over seeds (se: the standard\n"
+            "    error of that mean, std / √seeds, the band the plot draws by default)\n"
             "  violations: steps that crashed or broke a safety rule; crashes: episodes that ended in one\n"
-            f"  greedy reaches goal after: training episodes after which every greedy evaluation reached {target}\n"
+            f"  greedy policy on {path} from: training episodes after which every greedy evaluation reached {target}\n"
             f"    (one every {self.settings.eval_every} episodes, no exploration, no learning, the condition's shield on);\n"
-            "    mean ± std over the seeds where that happened"
+            "    mean ± std over the seeds where that happened (not settled: a later evaluation still failed)\n"
+            "  at the end: seeds whose last greedy evaluation reached the goal at all, and by a shortest path"
         )
         return "\n".join([title, "  " + fmt(head), *("  " + fmt(line) for line in lines), notes])
 

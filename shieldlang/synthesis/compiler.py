@@ -192,6 +192,80 @@ def reachable(world: WorldModel, allowed: np.ndarray, start: np.ndarray | None =
     return forward_reachable(world.next_state, step, world.start if start is None else start)
 
 
+#: Loops of preferred moves named one warning each, before "... and N more".
+MAX_LOOPS_SHOWN = 3
+
+
+def user_text(spec: Spec, rule: Any) -> str:
+    """The rule as the user wrote it (its source text, whitespace collapsed), so a warning
+    quotes their words; the canonical form when the rule has no position."""
+    span = rule.span
+    lines = spec.source.splitlines()
+    if span == NO_SPAN or not 1 <= span.line <= span.end_line <= len(lines):
+        return _preference_text(rule)
+    if span.line == span.end_line:
+        text = lines[span.line - 1][span.column - 1 : span.end_column - 1]
+    else:
+        parts = [
+            lines[span.line - 1][span.column - 1 :],
+            *lines[span.line : span.end_line - 1],
+            lines[span.end_line - 1][: span.end_column - 1],
+        ]
+        text = " ".join(parts)
+    return " ".join(text.split()) or _preference_text(rule)
+
+
+def preference_loops(
+    world: WorldModel, preferred: np.ndarray, safe: np.ndarray, shown: int = MAX_LOOPS_SHOWN
+) -> tuple[list[tuple[list[int], np.ndarray]], int]:
+    """Loops of the preferred-move graph: each state's safe preferred action, where it leads
+    to one certain successor, is an edge; a loop of two or more states is a path the shield
+    would follow for ever while Q-values tie. Returns, for the first `shown` loops (ordered by
+    their lowest state), the walk from that state (at most NAMED_CELLS + 1 states) and every
+    member; and how many loops there are.
+
+    numpy pointer doubling over the functional graph (each state has at most one edge):
+    log2(S) gathers, no Python loop per state, so a 1000 x 1000 grid stays cheap (networkx
+    would build a Python object per edge, seconds there)."""
+    n = world.n_states
+    preferred = np.asarray(preferred, dtype=np.int64)
+    states = np.flatnonzero(preferred >= 0)
+    actions = preferred[states]
+    probability = np.asarray(world.probability)
+    keep = np.asarray(safe, dtype=bool)[states, actions] & (probability[states, actions].max(axis=1) >= 1.0)
+    states, actions = states[keep], actions[keep]
+    if states.size < 2:
+        return [], 0
+    slot = probability[states, actions].argmax(axis=1)
+    successor = np.full(n + 1, n, dtype=np.int64)  # n: the sink, for states without an edge
+    successor[states] = np.asarray(world.next_state)[states, actions, slot]
+    successor[successor == np.arange(n + 1)] = n  # a move that stays put is no loop of two or more
+    jump = successor
+    for _ in range(int(n).bit_length()):
+        jump = jump[jump]
+    on_loop = np.zeros(n + 1, dtype=bool)
+    on_loop[jump] = True  # after more than n steps every walk is on its loop, or in the sink
+    on_loop[n] = False
+    members = np.flatnonzero(on_loop)
+    if members.size == 0:
+        return [], 0
+    # Label each loop by its lowest state: the minimum over 2^k steps, doubling k.
+    label = np.arange(n + 1)
+    step = successor
+    for _ in range(int(members.size).bit_length()):
+        label[members] = np.minimum(label[members], label[step[members]])
+        step = step[step]
+    firsts = np.unique(label[members])
+    loops: list[tuple[list[int], np.ndarray]] = []
+    for first in firsts[:shown].tolist():
+        inside = members[label[members] == first]
+        walk = [int(first)]
+        while len(walk) <= min(inside.size, NAMED_CELLS):
+            walk.append(int(successor[walk[-1]]))
+        loops.append((walk, inside))
+    return loops, int(firsts.size)
+
+
 class _Warnings:
     """Everything the compiler warns about, each at the span of the rule responsible."""
 
@@ -317,7 +391,7 @@ class _Warnings:
             return
         prefs = self.prefs
         eligible_count = int(eligible_states(self.world).sum())
-        texts = [_preference_text(r) for r in rules]
+        texts = [user_text(self.spec, r) for r in rules]
         for index, rule in enumerate(rules):
             yields = prefs.yields[index]
             decides = prefs.preference_rule == index
@@ -341,13 +415,43 @@ class _Warnings:
             chosen = prefs.preferred
             states = np.flatnonzero(decides & reachable_with_choice)
             unsafe = states[~self.safety.safe[states, chosen[states]]]
-            if unsafe.size:
+            if unsafe.size and 2 * unsafe.size > states.size:
+                self.warn(
+                    rule.span,
+                    f"`{texts[index]}` is unsafe in most states where it applies: in {unsafe.size} of the "
+                    f"{states.size} reachable states it decides, {name_states(self.world, unsafe)}",
+                    "the shield overrides it there (the `blocked` explanation), so it steers little; "
+                    "add `in LABEL` to keep it where it can be followed, or choose another rule",
+                )
+            elif unsafe.size:
                 self.warn(
                     rule.span,
                     f"`{texts[index]}` chooses an unsafe action in {unsafe.size} reachable state"
                     f"{'s' if unsafe.size != 1 else ''}: {name_states(self.world, unsafe)}",
                     "the shield overrides it there (the `blocked` explanation)",
                 )
+        self._preference_loops(texts)
+
+    def _preference_loops(self, texts: list[str]) -> None:
+        """Loops of two or more states whose safe preferred moves lead round and round, never
+        to a goal (a clockwise rule and `towards goal` sending the robot back and forth)."""
+        loops, total = preference_loops(self.world, self.prefs.preferred, self.safety.safe)
+        rules = self.spec.preference_rules
+        for walk, inside in loops:
+            involved = sorted({int(r) for r in self.prefs.preference_rule[inside] if r >= 0})
+            path = " -> ".join(self.world.state_name(s) for s in walk)
+            if inside.size > NAMED_CELLS:
+                path += f" -> ... ({inside.size} states)"
+            names = " and ".join(f"`{texts[r]}`" for r in involved)
+            self.warn(
+                rules[involved[0]].span,
+                f"preferred moves go round in a loop that never reaches a goal: {path} (by {names})",
+                "where the agent's Q-values tie (early in training) the shield follows the loop; "
+                "scope a rule with `in LABEL`, or drop one of them",
+            )
+        if total > len(loops):
+            more = total - len(loops)
+            self.warn(rules[0].span, f"... and {more} more loop{'s' if more != 1 else ''} of preferred moves")
 
 
 def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:
