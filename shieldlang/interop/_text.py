@@ -22,6 +22,10 @@ def const(text: str, n: int) -> Field:
     return np.broadcast_to(row, (n, row.size))
 
 
+#: "0000".."9999" as bytes: integers are formatted four digits per table look-up.
+_FOUR_DIGITS = np.array([list(f"{i:04d}".encode()) for i in range(10_000)], dtype=np.uint8)
+
+
 def ints(values: np.ndarray) -> Field:
     """Non-negative integers in decimal (no padding left once the NULs are dropped)."""
     values = np.asarray(values, dtype=np.int64).reshape(-1)
@@ -29,12 +33,16 @@ def ints(values: np.ndarray) -> Field:
         raise ValueError("ints() formats non-negative integers only")
     top = int(values.max()) if values.size else 0
     width = len(str(top))
-    powers = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
-    digits = (values[:, None] // powers) % 10
-    out = (digits + ord("0")).astype(np.uint8)
+    groups = -(-width // 4)
+    out = np.empty((values.size, groups * 4), dtype=np.uint8)
+    rest = values
+    for group in range(groups - 1, -1, -1):
+        rest, low = np.divmod(rest, 10_000)
+        out[:, group * 4 : group * 4 + 4] = _FOUR_DIGITS[low]
     # Leading zeros (all but the last digit) become padding.
-    out[:, :-1][values[:, None] < powers[:-1]] = 0
-    return out
+    powers = 10 ** np.arange(groups * 4 - 1, 0, -1, dtype=np.int64)
+    out[:, :-1][values[:, None] < powers] = 0
+    return out[:, groups * 4 - width :]
 
 
 def words(table: Sequence[str], index: np.ndarray) -> Field:
@@ -51,8 +59,26 @@ def numbers(values: np.ndarray) -> Field:
     """Floats in Python's shortest round-trip form (`0.3333333333333333`, `1`, `-10`), one
     table entry per distinct value."""
     values = np.asarray(values, dtype=np.float64).reshape(-1)
-    distinct, inverse = np.unique(values, return_inverse=True)
+    distinct, inverse = _distinct(values)
     return words([number_text(float(v)) for v in distinct], inverse)
+
+
+def _distinct(values: np.ndarray, few: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """`np.unique(values, return_inverse=True)`, without its sort when there are only a few
+    distinct values (probabilities and rewards usually): one pass per value."""
+    inverse = np.full(values.size, -1, dtype=np.intp)
+    found: list[float] = []
+    remaining = values
+    where = np.arange(values.size)
+    while remaining.size and len(found) < few:
+        value = remaining[0]
+        hit = remaining == value
+        inverse[where[hit]] = len(found)
+        found.append(float(value))
+        remaining, where = remaining[~hit], where[~hit]
+    if remaining.size:
+        return np.unique(values, return_inverse=True)
+    return np.asarray(found), inverse
 
 
 def number_text(value: float) -> str:

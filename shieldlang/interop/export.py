@@ -329,17 +329,20 @@ def drn_bytes(model: ExportedModel) -> bytes:
     parts = [header.encode("utf-8")]
     label_text = _label_sets(model, prefix=" ", separator=" ")
     actions = [f"\taction {name} [" for name in (*model.action_names, _sink_action(model.action_names))]
+    ids = T.ints(np.arange(model.n_states))  # each state's number, formatted once
     for lo in range(0, model.n_states, BLOCK):
         hi = min(lo + BLOCK, model.n_states)
-        parts.append(_drn_block(model, lo, hi, label_text, actions))
+        parts.append(_drn_block(model, lo, hi, label_text, actions, ids))
     return b"".join(parts)
 
 
-def _drn_block(model: ExportedModel, lo: int, hi: int, label_text: tuple[list[str], np.ndarray], actions: list[str]) -> bytes:
+def _drn_block(
+    model: ExportedModel, lo: int, hi: int, label_text: tuple[list[str], np.ndarray], actions: list[str], ids: np.ndarray
+) -> bytes:
     n = hi - lo
     states = np.arange(lo, hi)
     table, index = label_text
-    state_line = T.line(T.const("state ", n), T.ints(states), T.const(" [0]", n), T.words(table, index[lo:hi]), T.const("\n", n))
+    state_line = T.line(T.const("state ", n), ids[lo:hi], T.const(" [0]", n), T.words(table, index[lo:hi]), T.const("\n", n))
     state_line = T.line(state_line, _drn_valuation(model, states))
     n_actions, n_slots = model.n_actions, model.next_state.shape[2]
     pairs = n * n_actions
@@ -353,7 +356,7 @@ def _drn_block(model: ExportedModel, lo: int, hi: int, label_text: tuple[list[st
     probability = model.probability[lo:hi]
     slot_line = T.line(
         T.const("\t\t", pairs * n_slots),
-        T.ints(model.next_state[lo:hi]),
+        ids[model.next_state[lo:hi].reshape(-1)],
         T.const(" : ", pairs * n_slots),
         T.numbers(probability),
         T.const("\n", pairs * n_slots),
