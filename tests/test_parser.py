@@ -378,3 +378,12 @@ def test_the_syntax_tree_carries_the_spans_errors_point_at() -> None:
     assert isinstance(rule, ast.NeverEnter) and (rule.label_span.line, rule.label_span.column) == (9, 19)
     row = tree.world.items[1].rows[0]  # type: ignore[union-attr]
     assert row.cell_span(1).column == 5
+
+
+@pytest.mark.parametrize("command", ["check", "compile", "run", "show", "verify", "experiment"])
+def test_every_command_that_loads_a_spec_takes_max_states(command: str, tmp_path: Path, shieldlang_cli) -> None:  # type: ignore[no-untyped-def]
+    spec = tmp_path / "small.shield"
+    spec.write_text("world grid 3 by 3 { start (0, 0); goal (2, 2) }\n")
+    result = shieldlang_cli(command, "--max-states", "8", str(spec))
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "more than the limit of 8" in result.stderr and "--max-states 9" in result.stderr
