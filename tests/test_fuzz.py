@@ -90,7 +90,8 @@ def _fmt_round_trips(text: str) -> None:
         return
     canonical = format_spec(tree, kept)
     assert parse(canonical) == tree, canonical
-    assert [c.text for c in comments(canonical)] == [c.text for c in kept]
+    # Every comment kept (in another order when fmt moves a block, its comments move with it).
+    assert sorted(c.text for c in comments(canonical)) == sorted(c.text for c in kept)
 
 
 _PIECES = [

@@ -66,8 +66,8 @@ def _same_meaning(tree: object, text: str, canonical: str, path: str) -> None:
     from shieldlang.errors import DataError
     from shieldlang.lang.parser import comments, parse
 
-    before = [c.text for c in comments(text)]
-    after = [c.text for c in comments(canonical)]
+    before = sorted(c.text for c in comments(text))  # a moved block takes its comments along
+    after = sorted(c.text for c in comments(canonical))
     if parse(canonical, path) != tree or before != after:
         raise DataError(
             "the canonical layout would change this spec or lose a comment; the file is left as it is",
