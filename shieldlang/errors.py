@@ -121,8 +121,12 @@ def _shown_name(name: str) -> str:
 
 @functools.lru_cache(maxsize=8)
 def _source_lines(source: str) -> list[str]:
-    """The lines of a source, split once (a str caches its hash, so a hit costs no rescan)."""
-    return source.splitlines()
+    """The lines of a source, split once (a str caches its hash, so a hit costs no rescan).
+
+    Split at "\\n" only, as the lexer counts lines: `splitlines` would also split at a form feed
+    or U+2028 and quote the wrong line."""
+    lines = source.split("\n")
+    return lines[:-1] if lines and lines[-1] == "" else lines
 
 
 def diagnostic_at(

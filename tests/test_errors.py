@@ -248,3 +248,9 @@ def test_docs_list_every_code() -> None:
     table = (ROOT / "docs" / "language.md").read_text()
     missing = [code for code in CODES if f"| `{code}` |" not in table]
     assert not missing, f"docs/language.md, section Codes, lacks: {missing}"
+
+
+def test_a_form_feed_does_not_shift_the_quoted_line() -> None:
+    with pytest.raises(SpecError) as info:
+        loads('world grid {\f\n  map """\n  S . G\n  """\n}\nsafety {\n  never enter \u2028lava\n}\n')
+    assert info.value.first.source_line is not None and "lava" in info.value.first.source_line
