@@ -703,7 +703,7 @@ def test_the_four_conditions_and_the_baseline() -> None:
         "L4": (True, False, True),
         "none": (False, False, False),
     }
-    assert {name: (c.shield, c.preferences, c.explanations) for name, c in CONDITIONS.items()} == expected
+    assert {name: (c.shielded, c.preferences, c.explanations) for name, c in CONDITIONS.items()} == expected
     for name in ("l3", " L3 ", "L3"):
         assert parse_condition(name).name == "L3"
     assert parse_condition("NONE").name == "none"
@@ -723,3 +723,18 @@ def test_unknown_conditions() -> None:
     with pytest.raises(DataError) as error:
         parse_condition("nonе")  # a Cyrillic e
     assert error.value.hint is not None and error.value.hint.startswith("did you mean `none`?")
+
+
+@pytest.mark.parametrize("value", [np.array([]), "no", 1, None, [True]])
+def test_switches_are_bools(value: Any) -> None:
+    with pytest.raises(DataError, match="must be True or False"):
+        Shield(corridor(), preferences=value)
+    with pytest.raises(DataError, match="must be True or False"):
+        Shield(corridor(), explanations=value)
+    assert Shield(corridor(), preferences=np.False_).preferences is False
+
+
+@pytest.mark.parametrize("states", [["", b"\x80"], [[1], [1, 2]], [2**70], [1, "a"]])
+def test_batches_numpy_cannot_read(states: Any) -> None:
+    with pytest.raises(DataError, match="decide_batch cannot read|must be an integer"):
+        Shield(corridor()).decide_batch(states, states)

@@ -293,3 +293,21 @@ def test_reset_options_that_work() -> None:
     assert env.reset(options={"start": 7})[0] == 7
     assert env.reset(options={"start": None})[0] == 24
     assert env.reset(options={})[0] == 24
+
+
+@pytest.mark.parametrize("action", [False, True, 1.0, 1.5, None, "1", float("nan"), np.float64(1)])
+def test_the_grid_env_refuses_what_is_not_an_action(action: object) -> None:
+    env = _paper_env()
+    env.reset()
+    with pytest.raises(DataError, match="is not an action of this world"):
+        env.step(action)  # type: ignore[arg-type]
+    assert env.step(np.int64(1))[0] == 25 and env.step(np.array(0))[0] == 19
+
+
+@pytest.mark.parametrize("render_mode", [["ansi"], 1, "human"])
+def test_the_grid_env_refuses_a_render_mode_it_cannot_draw(render_mode: object) -> None:
+    import shieldlang
+    from tests.conftest import ROOT
+
+    with pytest.raises(DataError, match="render_mode"):
+        shieldlang.make_env(shieldlang.load(ROOT / "specs" / "paper_clockwise.shield"), render_mode=render_mode)  # type: ignore[arg-type]

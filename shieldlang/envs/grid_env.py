@@ -134,7 +134,7 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         layout = spec.world
         if not isinstance(layout, GridLayout):
             raise DataError("GridWorldEnv needs a grid spec", hint="use make_env(spec) for gym worlds")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in self.metadata["render_modes"]):
             raise DataError(
                 f"render_mode {render_mode!r} is not supported",
                 hint="use 'ansi' (text) or 'rgb_array' (an image array), or None",
@@ -178,11 +178,13 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
 
     def step(self, action: int) -> tuple[int, SupportsFloat, bool, bool, dict[str, Any]]:
         state = self._state
+        if action.__class__ is not int:  # numpy integers are actions; bools, floats, NaN are not
+            action = self._action_of(action)
         try:
             if action < 0:
                 raise IndexError
             following = self._next[state][action]
-        except (IndexError, TypeError):
+        except IndexError:
             raise DataError(f"action {action!r} is not an action of this world (0..{self._n_actions - 1})") from None
         reward = self._reward[state][action]
         violation = self._violation[state][action]
@@ -252,6 +254,14 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         margin = p // 4
         image[r * p + margin : (r + 1) * p - margin, c * p + margin : (c + 1) * p - margin] = _ROBOT
         return image
+
+    def _action_of(self, action: Any) -> int:
+        if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
+            action = action.item()
+        if isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_)):
+            return int(action)
+        shown = repr(action) if len(repr(action)) <= 60 else repr(action)[:57] + "..."
+        raise DataError(f"action {shown} ({type(action).__name__}) is not an action of this world (an integer 0..{self._n_actions - 1})")
 
     def _reset_start(self, options: Any) -> int:
         """The start `reset(options=...)` asks for: `{"start": s}`, `{"start": None}` or `{}`."""

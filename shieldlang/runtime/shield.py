@@ -189,8 +189,8 @@ class Shield:
     ) -> None:
         _check_tables(tables)
         self._tables = tables
-        self._preferences = bool(preferences)
-        self._explanations = bool(explanations)
+        self._preferences = _switch(preferences, "preferences")
+        self._explanations = _switch(explanations, "explanations")
         self._seed = seed
         self.explainer = Explainer(tables)
         n_states, n_actions = tables.safe.shape
@@ -573,8 +573,8 @@ class Shield:
         The random replacements come from the same generator as `decide`'s, drawn per batch,
         so a batch does not reproduce the exact draws of N single calls.
         """
-        s = np.asarray(states)
-        a = np.asarray(proposed)
+        s = _as_array(states, "states")
+        a = _as_array(proposed, "proposals")
         if s.ndim != 1 or a.shape != s.shape:
             raise DataError(f"decide_batch needs states and proposals as vectors of one length, got shapes {s.shape} and {a.shape}")
         if s.size == 0:  # `[]` arrives as float64
@@ -585,7 +585,7 @@ class Shield:
         n_actions = self._n_actions
         q: np.ndarray | None = None
         if q_values is not None:
-            q = np.asarray(q_values)
+            q = _as_array(q_values, "q_values")
             if q.shape != (n, n_actions):
                 raise DataError(f"decide_batch needs q_values of shape ({n}, {n_actions}) (one row per state), got {q.shape}")
             if q.dtype.kind not in _REAL_KINDS:
@@ -711,7 +711,7 @@ class Shield:
             raise self._q_error(q_values)
         try:
             array = np.asarray(q_values)
-        except (ValueError, TypeError):  # ragged, or an object numpy cannot read
+        except (ValueError, TypeError, OverflowError, UnicodeError):  # ragged, or what numpy cannot read
             raise self._q_error(q_values) from None
         if array.ndim != 1 or array.shape[0] != self._n_actions:
             raise self._q_error(q_values)
@@ -749,6 +749,23 @@ class Shield:
 #: complex numbers, strings or objects).
 _REAL_KINDS = "iuf"
 _FLOAT64 = np.dtype(np.float64)
+
+
+def _as_array(values: Any, what: str) -> np.ndarray:
+    """`np.asarray`, with what numpy cannot read (ragged lists, huge ints, undecodable bytes)
+    as a DataError."""
+    try:
+        return np.asarray(values)
+    except (ValueError, TypeError, OverflowError, UnicodeError) as error:
+        raise DataError(f"decide_batch cannot read the {what} as an array: {error}", hint="pass numpy arrays (or lists of ints)") from None
+
+
+def _switch(value: Any, name: str) -> bool:
+    """A switch is True or False (a numpy bool too): `preferences="no"` or an array must not
+    be read as its truth value."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise DataError(f"{name} must be True or False, got {_described(value)}", hint=f"e.g. {name}=False")
 
 
 def _described(value: Any) -> str:
