@@ -2,7 +2,8 @@
 grid`) written for Storm and PRISM, after it has been compiled.
 
 `run()` returns rows `{benchmark, figure, value, unit, target}` for benchmarks/run.py. Times are
-the best of a few runs; nothing here is asserted by the test suite.
+the best of a few runs, as wall time and as CPU time (on a shared machine the wall time
+mostly measures the other loads); nothing here is asserted by the test suite.
 """
 
 from __future__ import annotations
@@ -36,6 +37,16 @@ def _best(function: Callable[[], Any]) -> float:
     return min(times)
 
 
+def _cpu(function: Callable[[], Any]) -> float:
+    """Best process time: on a shared machine the wall time mostly measures the other loads."""
+    times = []
+    for _ in range(REPEATS):
+        started = time.process_time()
+        function()
+        times.append(time.process_time() - started)
+    return min(times)
+
+
 def run() -> list[dict[str, Any]]:
     from shieldlang.interop.export import drn_bytes, export_model, prism_bytes, write_files
     from shieldlang.lang.loading import loads
@@ -51,7 +62,9 @@ def run() -> list[dict[str, Any]]:
     with tempfile.TemporaryDirectory() as tmp:
         drn_path, prism_path = Path(tmp) / "bench.drn", Path(tmp) / "bench.prism"
         drn_total = _best(lambda: write_files(model(), drn=drn_path))
+        drn_cpu = _cpu(lambda: write_files(model(), drn=drn_path))
         prism_total = _best(lambda: write_files(model(), prism=prism_path))
+        prism_cpu = _cpu(lambda: write_files(model(), prism=prism_path))
         drn_mb = drn_path.stat().st_size / 1e6
         prism_mb = prism_path.stat().st_size / 1e6
     label = f"{SIDE}x{SIDE} map export"
@@ -59,8 +72,10 @@ def run() -> list[dict[str, Any]]:
         {"benchmark": label, "figure": "export model (sinks, labels)", "value": _best(model), "unit": "s", "target": ""},
         {"benchmark": label, "figure": "DRN text", "value": _best(lambda: drn_bytes(exported)), "unit": "s", "target": ""},
         {"benchmark": label, "figure": "--drn: model + text + write", "value": drn_total, "unit": "s", "target": 2.0},
+        {"benchmark": label, "figure": "--drn: the same, CPU time", "value": drn_cpu, "unit": "s", "target": 2.0},
         {"benchmark": label, "figure": "DRN size", "value": drn_mb, "unit": "MB", "target": ""},
         {"benchmark": label, "figure": "PRISM text", "value": _best(lambda: prism_bytes(exported)), "unit": "s", "target": ""},
         {"benchmark": label, "figure": "--prism: model + text + write", "value": prism_total, "unit": "s", "target": 2.0},
+        {"benchmark": label, "figure": "--prism: the same, CPU time", "value": prism_cpu, "unit": "s", "target": 2.0},
         {"benchmark": label, "figure": "PRISM size", "value": prism_mb, "unit": "MB", "target": ""},
     ]

@@ -214,6 +214,18 @@ def test_the_prism_export_of_a_grid_with_sinks_builds_in_storm() -> None:
     built = stormpy.build_model(program, options=stormpy.BuilderOptions(build_full=True))
     assert list(built.labeling.get_states("deadlock")) == []  # every state has a command
     assert "forbidden" in built.labeling.get_labels() and "human" in built.labeling.get_labels()
+    prop = stormpy.parse_properties(properties_text(model), program)[0]
+    values = np.asarray(stormpy.model_checking(built, prop.get_raw_formula(), only_initial_states=False).get_value_vector())
+    from shieldlang.synthesis.compiler import compile_tables
+
+    winning = compile_tables(load(str(SPECS[0].parent / "household.shield"))).tables.winning
+    seen = 0
+    for state in range(built.nr_states):
+        valuation = json.loads(str(built.state_valuations.to_json(state)))
+        if valuation["sink"] == 0:
+            seen += 1
+            assert (values[state] == 0) == winning[valuation["row"] * 8 + valuation["col"]], valuation
+    assert seen > 10
 
 
 @needs_storm

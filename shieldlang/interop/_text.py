@@ -104,3 +104,34 @@ def text(field: Field) -> bytes:
     """The bytes of all lines, in order, NULs dropped."""
     flat = np.ascontiguousarray(field).reshape(-1)
     return flat[flat != 0].tobytes()
+
+
+Part = str | np.ndarray
+
+
+def width(parts: Sequence[Part]) -> int:
+    """How many bytes wide `parts` are side by side."""
+    return sum(len(p.encode("utf-8")) if isinstance(p, str) else int(p.shape[-1]) for p in parts)
+
+
+def fill(target: np.ndarray, parts: Sequence[Part]) -> None:
+    """Write `parts` side by side into `target` (uint8 [..., width(parts)]), in place: texts
+    broadcast to every line, fields reshaped to the target's leading shape. No copies of the
+    whole line are made, which is what joining fields one by one would cost."""
+    lead = target.shape[:-1]
+    column = 0
+    for part in parts:
+        if isinstance(part, str):
+            data = np.frombuffer(part.encode("utf-8"), dtype=np.uint8)
+        else:
+            data = part.reshape(*lead, part.shape[-1])
+        size = int(data.shape[-1])
+        target[..., column : column + size] = data
+        column += size
+
+
+def split(view: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """`view` reshaped without a copy (an error if it cannot be), so writes reach the original."""
+    out = view.view()
+    out.shape = shape
+    return out

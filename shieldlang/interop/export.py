@@ -339,32 +339,29 @@ def drn_bytes(model: ExportedModel) -> bytes:
 def _drn_block(
     model: ExportedModel, lo: int, hi: int, label_text: tuple[list[str], np.ndarray], actions: list[str], ids: np.ndarray
 ) -> bytes:
+    """One block of states: each state's line, its valuation, then per action its line and one
+    line per successor, all written in place into one byte matrix (a row per state)."""
     n = hi - lo
     states = np.arange(lo, hi)
     table, index = label_text
-    state_line = T.line(T.const("state ", n), ids[lo:hi], T.const(" [0]", n), T.words(table, index[lo:hi]), T.const("\n", n))
-    state_line = T.line(state_line, _drn_valuation(model, states))
     n_actions, n_slots = model.n_actions, model.next_state.shape[2]
-    pairs = n * n_actions
+    state_parts: list[T.Part] = ["state ", ids[lo:hi], " [0]", T.words(table, index[lo:hi]), "\n", _drn_valuation(model, states)]
     action_index = np.where(states[:, None] >= model.n_world, n_actions, np.arange(n_actions)[None, :])
-    action_line = T.line(
-        T.words(actions, action_index),
-        T.numbers(model.reward[lo:hi]),
-        T.const("]\n", pairs),
-    )
-    action_line = T.blank(action_line, model.available[lo:hi])
+    action_parts: list[T.Part] = [T.words(actions, action_index), T.numbers(model.reward[lo:hi]), "]\n"]
     probability = model.probability[lo:hi]
-    slot_line = T.line(
-        T.const("\t\t", pairs * n_slots),
-        ids[model.next_state[lo:hi].reshape(-1)],
-        T.const(" : ", pairs * n_slots),
-        T.numbers(probability),
-        T.const("\n", pairs * n_slots),
-    )
-    keep = (probability > 0) & model.available[lo:hi, :, None]
-    slot_line = T.blank(slot_line, keep)
-    per_pair = T.line(action_line, slot_line.reshape(pairs, -1))
-    return T.text(T.line(state_line, per_pair.reshape(n, -1)))
+    slot_parts: list[T.Part] = ["\t\t", ids[model.next_state[lo:hi].reshape(-1)], " : ", T.numbers(probability), "\n"]
+    state_width, action_width, slot_width = T.width(state_parts), T.width(action_parts), T.width(slot_parts)
+    pair_width = action_width + n_slots * slot_width
+    out = np.zeros((n, state_width + n_actions * pair_width), dtype=np.uint8)
+    T.fill(out[:, :state_width], state_parts)
+    pairs = T.split(out[:, state_width:], (n, n_actions, pair_width))
+    T.fill(pairs[:, :, :action_width], action_parts)
+    slots = T.split(pairs[:, :, action_width:], (n, n_actions, n_slots, slot_width))
+    T.fill(slots, slot_parts)
+    available = model.available[lo:hi]
+    pairs[~available] = 0
+    slots[~((probability > 0) & available[:, :, None])] = 0
+    return T.text(out)
 
 
 def _drn_valuation(model: ExportedModel, states: np.ndarray) -> np.ndarray:
@@ -463,15 +460,11 @@ def _prism_state_text(model: ExportedModel) -> tuple[np.ndarray, np.ndarray]:
         guard = T.line(T.const("sink=", n), T.ints(sink_number), T.const(" & row=", n), T.ints(rows), T.const(" & col=", n), T.ints(cols))
         guard_sink = T.line(T.const("sink=", n), T.ints(sink_number))
         guard = np.where(world[:, None], guard, _pad(guard_sink, guard.shape[1]))
-        update = T.line(
-            T.const("(row'=", n),
-            T.ints(rows),
-            T.const(")&(col'=", n),
-            T.ints(cols),
-            T.const(")&(sink'=", n),
-            T.ints(sink_number),
-            T.const(")", n),
-        )
+        # A world state's sink is 0 already (no move leaves a sink): only entering a sink sets it.
+        update = T.line(T.const("(row'=", n), T.ints(rows), T.const(")&(col'=", n), T.ints(cols), T.const(")", n))
+        update_sink = T.line(T.const("(row'=0)&(col'=0)&(sink'=", n), T.ints(sink_number), T.const(")", n))
+        longest = max(update.shape[1], update_sink.shape[1])
+        update = np.where(world[:, None], _pad(update, longest), _pad(update_sink, longest))
     else:
         guard = T.line(T.const("s=", n), T.ints(states))
         update = T.line(T.const("(s'=", n), T.ints(states), T.const(")", n))
