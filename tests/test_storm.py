@@ -261,3 +261,20 @@ def test_export_model_of_a_random_world_is_consistent() -> None:
     model = export_model(world, (NeverEnter("hole"), NeverEnter("hole", probability=0.5)))
     assert model.sinks == ("unsafe",)
     assert model.next_state[0, 0, 0] == model.sink("unsafe") and model.next_state[0, 1, 0] == 0
+
+
+@needs_storm
+def test_verify_storm_checks_the_artifact_it_is_given(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec_path = str(SPECS[0].parent / "paper_clockwise.shield")
+    artifact = tmp_path / "clockwise.npz"
+    assert main(["compile", spec_path, "-o", str(artifact), "-q"]) == 0
+    code = main(["verify", spec_path, "--artifact", str(artifact), "--storm", "--examples", "10"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "Storm agrees" in out
+    # The tables of another world are refused with a message, not compared.
+    from shieldlang.runtime.shield import Shield
+
+    other = Shield.load(str(artifact)).tables
+    with pytest.raises(storm_module.DataError, match="state-action pairs"):
+        cross_check_spec(load(str(SPECS[0].parent / "frozenlake_4x4.shield")), tables=other)

@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     if args.storm:
         from shieldlang.interop.storm import cross_check_spec
 
-        storm_report = cross_check_spec(spec)
+        storm_report = cross_check_spec(spec, tables=shield.tables if shield is not None else None)
         print(storm_report.format())
         return 0 if report.ok and storm_report.ok else 1
     return 0 if report.ok else 1

@@ -204,18 +204,26 @@ def _import_stormpy() -> Any:
 # ---------------------------------------------------------------- the comparison
 
 
-def cross_check_spec(spec: Any) -> StormReport:
-    """Cross-check a checked spec's compiled tables with Storm."""
+def cross_check_spec(spec: Any, tables: Any = None) -> StormReport:
+    """Cross-check a checked spec's compiled tables with Storm (or `tables`, e.g. an artifact's
+    `CompiledTables`; Pmin, which no artifact stores, is always the compiler's)."""
     from shieldlang.synthesis.compiler import compile_tables
 
     result = compile_tables(spec)
     assert result.safety is not None
+    checked = result.tables if tables is None else tables
+    if np.shape(checked.safe) != np.shape(result.tables.safe):
+        raise DataError(
+            f"the tables have {np.shape(checked.safe)} state-action pairs, the spec's world {np.shape(result.tables.safe)}",
+            hint="check an artifact against the spec it was compiled from",
+            where="--storm",
+        )
     return cross_check(
         result.world,
         spec.safety_rules,
         spec.lookahead,
-        safe=result.tables.safe,
-        winning=result.tables.winning,
+        safe=checked.safe,
+        winning=checked.winning,
         pmin=result.safety.pmin,
         name=spec.name,
     )
