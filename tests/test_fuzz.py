@@ -13,6 +13,7 @@ inputs (loaded, SpecError, DataError): docs/robustness.md records the figures.
 
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
 import tracemalloc
@@ -28,7 +29,7 @@ from lark import Lark
 
 from shieldlang.errors import DataError, SpecError
 from shieldlang.lang.loading import load, loads
-from shieldlang.lang.parser import comments, grammar_text, parse
+from shieldlang.lang.parser import comments, grammar_text, keyword_terminals, parse
 from shieldlang.lang.printer import format_spec
 
 pytestmark = pytest.mark.fuzz
@@ -43,6 +44,8 @@ MAX_STATES = 40_000
 MEMORY_BUDGET = 64 * 1024 * 1024
 
 OUTCOMES: dict[str, Counter[str]] = {}
+#: The first code of each refused input, per category (what the fuzzer mostly runs into).
+CODES: dict[str, Counter[str]] = {}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -50,7 +53,8 @@ def _report() -> Iterator[None]:
     yield
     for category, counts in sorted(OUTCOMES.items()):
         shown = ", ".join(f"{outcome} {n:,}" for outcome, n in sorted(counts.items()))
-        print(f"\nfuzz {category}: {sum(counts.values()):,} inputs: {shown}", file=sys.stderr)
+        common = ", ".join(f"{code} {n:,}" for code, n in CODES.get(category, Counter()).most_common(6))
+        print(f"\nfuzz {category}: {sum(counts.values()):,} inputs: {shown} (codes: {common})", file=sys.stderr)
 
 
 def _outcome(category: str, text: str | None = None, path: Path | None = None) -> None:
@@ -67,12 +71,14 @@ def _outcome(category: str, text: str | None = None, path: Path | None = None) -
         counts["loaded"] += 1
     except SpecError as error:
         counts["SpecError"] += 1
+        CODES.setdefault(category, Counter())[error.code] += 1
         assert error.line >= 1 and error.column >= 1
         assert all(d.code != "unclassified" for d in error.diagnostics), error
         report = str(error)
         assert "\x1b" not in report and len(report) < 200_000
     except DataError as error:
         counts["DataError"] += 1
+        CODES.setdefault(category, Counter())[error.code] += 1
         assert error.code != "unclassified", error
     finally:
         peak = tracemalloc.get_traced_memory()[1]
@@ -156,13 +162,50 @@ def test_mutated_specs_load_or_raise_our_errors(text: str) -> None:
     _outcome("text mutations", text)
 
 
-_FUZZ_GRAMMAR = Lark(grammar_text(), parser="lalr", lexer="basic", start="start")
+#: The language's grammar with one more start rule that always has a world, so generated files
+#: get past "no world" to the checker.
+_FUZZ_GRAMMAR = Lark(grammar_text() + "\nfuzz_start: _NL? world (_NL top)* _NL?\n", parser="lalr", lexer="basic", start="fuzz_start")
 
 
-@given(from_lark(_FUZZ_GRAMMAR, start="start"))
+def _spaced_terminals() -> dict[str, st.SearchStrategy[str]]:
+    """A strategy per terminal that ends in a space, so generated tokens lex back as themselves
+    (from_lark joins terminals without the ignored whitespace: `world` `grid` would read as one
+    name) and the text reaches the checker, not only the parser."""
+    keywords = keyword_terminals()
+    explicit: dict[str, st.SearchStrategy[str]] = {name: st.just(word + " ") for name, word in keywords.items()}
+    for terminal in _FUZZ_GRAMMAR.terminals:
+        if terminal.name not in keywords and terminal.name in _PUNCTUATION:
+            explicit[terminal.name] = st.just(_PUNCTUATION[terminal.name] + " ")
+    words = set(keywords.values())
+    explicit["NAME"] = st.from_regex(r"[a-z_][a-z0-9_]{0,6}", fullmatch=True).filter(lambda n: n not in words).map(lambda n: n + " ")
+    explicit["_NL"] = st.sampled_from(["\n", ";", "\n# a comment\n", "\n\n"])
+    # Ignored terminals may stand between any two tokens: a comment there would swallow the
+    # rest of its line, so it comes only inside end-of-line tokens (above).
+    explicit["COMMENT"] = st.just(" ")
+    explicit["WS_INLINE"] = st.sampled_from([" ", "\t", "  "])
+    explicit["INT"] = st.integers(0, 12).map(lambda n: f"{n} ")
+    explicit["SIGNED_NUMBER"] = st.sampled_from(["-1", "0.5", "-0.25", "1e-3", "+2", "1e309", "-1.5e2"]).map(lambda n: n + " ")
+    text = st.text(st.characters(blacklist_characters='"\\\n\r', blacklist_categories=["Cs"]), max_size=12)
+    explicit["ESCAPED_STRING"] = st.one_of(text, st.sampled_from(["FrozenLake-v1", "CliffWalking-v1", "H", "G", "{chosen}", "4x4"])).map(
+        lambda t: f'"{t}" '
+    )
+    row = st.text(st.sampled_from(list(".#SGHK ")), min_size=1, max_size=6)
+    explicit["MAP_STRING"] = st.lists(row, min_size=1, max_size=5).map(lambda rows: '"""\n' + "\n".join(rows) + '\n""" ')
+    return explicit
+
+
+_PUNCTUATION = {"LBRACE": "{", "RBRACE": "}", "LPAR": "(", "RPAR": ")", "COMMA": ",", "EQUALS": "=", "DOTDOT": ".."}
+
+
+@given(from_lark(_FUZZ_GRAMMAR, start="fuzz_start", explicit=_spaced_terminals()))
 @_SETTINGS
 def test_grammar_generated_text_loads_or_raises_our_errors(text: str) -> None:
     _outcome("grammar-generated", text)
+    if os.environ.get("FUZZ_SHOW_SYNTAX"):
+        try:
+            parse(text)
+        except SpecError as error:
+            print(repr(text[:200]), error.message, file=sys.stderr)
 
 
 _SCRATCH = Path(tempfile.mkdtemp(prefix="shieldlang-fuzz-"))
