@@ -293,6 +293,17 @@ def test_malformed_and_oversized_requests_are_refused_clearly(studio: str, path:
     assert "Traceback" not in json.dumps(body)
 
 
+def test_other_sites_cannot_use_the_studio(studio: str) -> None:
+    client = Client(studio)
+    # A cross-site HTML form can only send form or text bodies: refused.
+    status, body = client.post("/api/build", raw=json.dumps({"drawing": PAPER_DRAWING}).encode(), headers={"Content-Type": "text/plain"})
+    assert status == 415 and body["error"] == "the request must be JSON (Content-Type: application/json)"
+    # A page under another name that resolves to 127.0.0.1 (DNS rebinding): refused.
+    status, _ = client.get("/api/config", headers={"Host": "evil.example:80"})
+    assert status == 400
+    assert client.get("/api/config", headers={"Host": "localhost"})[0] == 200
+
+
 def test_training_streams_what_run_computes(studio: str, tmp_path: Path) -> None:
     source = (ROOT / "specs" / "paper_clockwise.shield").read_text()
     status, events = Client(studio).post("/api/train", {"source": source, "condition": "L3", "episodes": 40, "seed": 3})

@@ -53,13 +53,16 @@ def run(args: argparse.Namespace) -> int:
     import secrets
     from pathlib import Path
 
-    from shieldlang.studio.server import create_app, serve
+    from shieldlang.studio.server import LOCAL_HOSTS, create_app, serve
+
+    local = args.host in ("127.0.0.1", "localhost", "::1")
+    hosts = LOCAL_HOSTS if local else ("*",)
 
     if args.study is None:
         if args.db or args.admin_token:
             print("shieldlang studio: --db and --admin-token belong to --study", file=sys.stderr)
             return 2
-        app = create_app()
+        app = create_app(allowed_hosts=hosts)
 
         def ready(url: str) -> None:
             print(f"shieldlang studio at {url}  (Ctrl-C stops it)", flush=True)
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         db = args.db or f"{resolve_study_path(args.study).stem}-study.db"
         store = Store(db, study.source)
         token = args.admin_token or secrets.token_urlsafe(16)
-        app = create_app(study, store, token)
+        app = create_app(study, store, token, hosts)
         people = len(store.participants())
 
         def ready(url: str) -> None:
@@ -83,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"admin:        {url}admin?token={token}")
             print(f"admin token:  {token}", flush=True)
 
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
+    if not local:
         print(f"warning: listening on {args.host}: other machines can reach the studio", file=sys.stderr)
     serve(app, args.host, args.port, ready)
     return 0

@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from starlette.applications import Starlette
+from starlette.middleware import Middleware
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.requests import Request
 from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, Response, StreamingResponse
 from starlette.routing import BaseRoute, Mount, Route
@@ -68,7 +70,11 @@ def _api(handler: Handler) -> Handler:
 
 
 async def _json_body(request: Request) -> dict[str, Any]:
-    """The request's JSON object, refusing oversized, non-JSON and non-object bodies."""
+    """The request's JSON object, refusing oversized, non-JSON and non-object bodies. The
+    content type must say JSON: a plain HTML form on another site cannot send one, so no other
+    page in the browser can post to the studio behind its user's back."""
+    if request.headers.get("content-type", "").split(";")[0].strip().lower() != "application/json":
+        raise _Refused(415, "the request must be JSON (Content-Type: application/json)", "send the body as JSON")
     declared = request.headers.get("content-length")
     if declared is not None and (not declared.isdigit() or int(declared) > MAX_BODY):
         raise _Refused(413, f"the request is larger than {MAX_BODY // 1024} KB", "send a smaller drawing or spec")
@@ -138,8 +144,17 @@ def _check(source: str) -> dict[str, Any]:
     return {"ok": not diagnostics, "diagnostics": diagnostics, "view": view, "name": getattr(spec, "name", None)}
 
 
-def create_app(study: Study | None = None, store: Store | None = None, admin_token: str | None = None) -> Starlette:
-    """The studio app: free mode without `study`, study mode (with `store`) with it."""
+#: The names the page may be reached by when the server listens on this machine only. Any other
+#: Host header is refused, so a web page whose name resolves to 127.0.0.1 (DNS rebinding) cannot
+#: talk to the studio from the browser.
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "[::1]")
+
+
+def create_app(
+    study: Study | None = None, store: Store | None = None, admin_token: str | None = None, allowed_hosts: tuple[str, ...] = LOCAL_HOSTS
+) -> Starlette:
+    """The studio app: free mode without `study`, study mode (with `store`) with it.
+    `allowed_hosts`: the Host names it answers (`("*",)`: any, for `--host` beyond this machine)."""
     if study is not None and (store is None or not admin_token):
         raise ValueError("study mode needs a store and an admin token")
 
@@ -187,7 +202,7 @@ def create_app(study: Study | None = None, store: Store | None = None, admin_tok
         assert store is not None and admin_token is not None
         routes += _study_routes(study, store, admin_token)
     routes.append(Mount("/static", StaticFiles(directory=STATIC), name="static"))
-    app = Starlette(routes=routes)
+    app = Starlette(routes=routes, middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=list(allowed_hosts))])
     app.state.study, app.state.store = study, store
     return app
 
