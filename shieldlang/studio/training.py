@@ -1,7 +1,7 @@
 """Training as the page watches it: exactly what `shieldlang run` runs, as a stream of events.
 
-The same public calls as `shieldlang run` (`compile`, `make_env`, `episode_step_limit`,
-`agents.make_agent`, `agents.train`, `agents.evaluate`) with the same defaults (epsilon
+The same public calls as `shieldlang run` (`compile`, `make_env`, `agents.make_agent`,
+`agents.train`, `agents.evaluate`) with the same defaults (epsilon
 decaying over two thirds of the episodes, the agent's own learning default); the environment is wrapped in a recorder
 that notes each state the robot visits, so the page can play the moves back. A test checks
 that the summary equals `shieldlang run --summary-json` for the same spec, condition and seed.
@@ -99,7 +99,7 @@ def run_training(request: TrainingRequest, emit: Any, stop: threading.Event | No
     """Train as `shieldlang run` does, calling `emit(event)` for every episode and the final
     greedy one; returns the summary `run --summary-json` writes. `stop` ends it early."""
     import agents
-    from shieldlang.envs.grid_env import episode_step_limit, make_env
+    from shieldlang.envs.grid_env import make_env
     from shieldlang.runtime.build import compile as compile_spec
     from shieldlang.runtime.conditions import parse_condition
 
@@ -111,7 +111,9 @@ def run_training(request: TrainingRequest, emit: Any, stop: threading.Event | No
     env = make_env(spec)
     recorder = _Recorder(env)
     n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
-    max_steps = episode_step_limit(env)
+    # The step limit of `shieldlang run` without --max-steps: the world's own, else 4 per state.
+    registered = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+    max_steps = int(getattr(env.unwrapped, "max_steps", None) or registered or 4 * n_states)
     params: dict[str, Any] = {"epsilon_decay_episodes": max(1, (2 * request.episodes) // 3)}
     agent: Any = agents.make_agent(request.agent, n_states, n_actions, seed=request.seed, **params)
 
