@@ -22,7 +22,7 @@ from shieldlang.cli.app import main
 from shieldlang.errors import DataError, SpecError
 from shieldlang.sweep.output import ResultsWriter, curves_path, journal_path, read_curves, read_results
 from shieldlang.sweep.planning import plan_sweep
-from shieldlang.sweep.report import bootstrap_band, bootstrap_interval, iqm, report
+from shieldlang.sweep.reporting import bootstrap_band, bootstrap_interval, iqm, report
 from shieldlang.sweep.runner import prepare, run_sweep
 from shieldlang.sweep.runs import columns
 from shieldlang.sweep.sweepfile import load_sweep, loads_sweep
@@ -291,7 +291,7 @@ def test_parquet_streams_through_a_journal_and_resumes(small_sweep: tuple[Path, 
 def test_the_report_reproduces_the_experiment(tmp_path: Path) -> None:
     from shieldlang.experiment.compare import run_experiment
     from shieldlang.lang.loading import load
-    from shieldlang.sweep.report import accumulated_bands
+    from shieldlang.sweep.reporting import accumulated_bands
 
     spec_path = SPECS / "paper_clockwise.shield"
     experiment = run_experiment(load(spec_path), ["none", "north", "L1"], seeds=4, episodes=25, jobs=1)
@@ -472,3 +472,16 @@ def test_an_unreachable_ray_address_fails_fast(address: str, message: str) -> No
     with pytest.raises(DataError, match=message):
         _check_reachable(address, timeout=2.0)
     assert time.monotonic() - start < 10
+
+
+def test_the_package_names_are_the_functions_whatever_was_imported_first() -> None:
+    """A submodule named like an export would shadow it once imported (`sweep.report` did)."""
+    import shieldlang.sweep as package
+    import shieldlang.sweep.reporting  # noqa: F401
+    from shieldlang.sweep import load_sweep as loaded
+    from shieldlang.sweep import report as exported
+    from shieldlang.sweep import run_sweep as runner
+
+    assert exported is report and callable(loaded) and callable(runner)
+    for name in package.__all__:
+        assert not isinstance(getattr(package, name), type(package)), name

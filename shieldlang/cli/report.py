@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     from shieldlang.errors import DataError
     from shieldlang.sweep.output import curves_path, read_curves, read_results
-    from shieldlang.sweep.report import accumulated_bands, format_report, report, write_summary_csv
+    from shieldlang.sweep.reporting import accumulated_bands, format_report, report, write_summary_csv
 
     if args.plot:
         from shieldlang.experiment.plots import require_matplotlib

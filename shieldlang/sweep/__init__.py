@@ -4,7 +4,7 @@ machine or on Ray, streamed to one results file, and the report over it (docs/sw
 `sweepfile` reads and checks the TOML sweep file; `planning` turns it into runs (each the
 experiment's `Task`); `runs` executes a batch of them; `local` and `ray_backend` schedule the
 batches; `output` streams rows to CSV or Parquet and reads them back; `runner` ties these
-together, with resume; `report` aggregates the rows (bootstrap intervals, interquartile mean)
+together, with resume; `reporting` aggregates the rows (bootstrap intervals, interquartile mean)
 and `plots` draws them.
 """
 
@@ -16,7 +16,7 @@ from shieldlang._lazy import lazy_exports
 
 if TYPE_CHECKING:
     from shieldlang.sweep.output import read_results
-    from shieldlang.sweep.report import report
+    from shieldlang.sweep.reporting import report
     from shieldlang.sweep.runner import prepare, run_sweep
     from shieldlang.sweep.sweepfile import SweepFile, load_sweep, loads_sweep
 
@@ -30,7 +30,7 @@ __getattr__ = lazy_exports(
         "loads_sweep": "sweepfile",
         "prepare": "runner",
         "read_results": "output",
-        "report": "report",
+        "report": "reporting",
         "run_sweep": "runner",
     },
 )

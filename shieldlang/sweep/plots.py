@@ -18,7 +18,7 @@ import numpy as np
 
 from shieldlang.errors import DataError
 from shieldlang.experiment.plots import COLOURS, require_matplotlib
-from shieldlang.sweep.report import Comparison
+from shieldlang.sweep.reporting import Comparison
 
 
 def plot_paths(path: str | os.PathLike[str], comparisons: Sequence[Comparison]) -> list[Path]:

@@ -185,7 +185,7 @@ class _Checker:
         for key in data:
             if key not in KEYS:
                 hint = did_you_mean(key, KEYS, known="keys") or ""
-                raise self.error(key, f"unknown key `{key}` in the sweep file", hint, table=None if isinstance(data[key], dict) else None)
+                raise self.error(key, f"unknown key `{key}` in the sweep file", hint)
         for key in REQUIRED:
             if key not in data:
                 raise DataError(f"the sweep file has no `{key}`", hint=f"add `{key} = ...`: {KEYS[key]}", where=self.filename)
