@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 
+from tests.conftest import ROOT
 from tests.studio_helpers import StudioProcess, quick_study
 
 CHROMIUM = "/usr/bin/chromium"
@@ -115,6 +116,13 @@ def test_draw_pick_train_and_see_explanations(page: Any, tmp_path: Path) -> None
             page.click("#download")
         saved = Path(info.value.path()).read_text()
         assert saved == source.input_value() and "prefer going north" in saved
+        # Opening a .shield file: its map is drawn; a world the studio cannot draw is an error.
+        page.set_input_files("#open", str(ROOT / "specs" / "paper_south.shield"))
+        page.wait_for_function("document.getElementById('source').value.includes('prefer going south')")
+        page.wait_for_selector("#check-state.ok")
+        assert page.get_attribute(cell(3, 4), "class") == "cell obstacle"
+        page.set_input_files("#open", str(ROOT / "specs" / "frozenlake_4x4.shield"))
+        page.wait_for_selector("#diagnostics pre:has-text('the studio draws grid worlds only')")
     finally:
         studio.stop()
 
