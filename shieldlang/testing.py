@@ -333,23 +333,11 @@ def check_goal_reachable(shield: Shield, ref: CompileResult, goal_label: str = "
 
 def _can_reach(world: Any, allowed: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """States with a path of positive-probability transitions through allowed pairs to a target
-    (a backward search over predecessors; terminal states other than targets are dead ends)."""
-    n, a, k = world.next_state.shape
-    mask = allowed[:, :, None] & (world.probability > 0) & ~world.terminal[:, None, None]
-    source = np.broadcast_to(np.arange(n)[:, None, None], (n, a, k))[mask]
-    target = world.next_state[mask]
-    order = np.argsort(target, kind="stable")
-    source, target = source[order], target[order]
-    starts = np.searchsorted(target, np.arange(n + 1))
-    reached = targets.copy()
-    frontier = np.flatnonzero(targets)
-    while frontier.size:
-        lengths = starts[frontier + 1] - starts[frontier]
-        offsets = np.repeat(starts[frontier] - np.cumsum(lengths) + lengths, lengths) + np.arange(lengths.sum())
-        preds = np.unique(source[offsets])
-        frontier = preds[~reached[preds]]
-        reached[frontier] = True
-    return reached
+    (`graph.backward_reachable`; terminal states other than targets are dead ends)."""
+    from shieldlang.worlds.graph import backward_reachable
+
+    step = allowed[:, :, None] & (world.probability > 0) & ~world.terminal[:, None, None]
+    return backward_reachable(world.next_state, step, targets)
 
 
 def check_roundtrip(spec: Spec) -> None:

@@ -11,7 +11,8 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shieldlang.envs.grid_env import ENV_ID, GridWorldEnv, make_env, violation_table  # noqa: E402
+from shieldlang.envs.grid_env import ENV_ID, GridWorldEnv, make_env  # noqa: E402
+from shieldlang.envs.violations import violation_table  # noqa: E402
 from shieldlang.errors import DataError  # noqa: E402
 from shieldlang.lang import loading as frontend
 
@@ -81,6 +82,12 @@ def grid_specs(draw: st.DrawFn) -> tuple[str, list[list[str]], list[str], tuple[
 
 def reference_violations(cells: list[list[str]], rules: list[str], zone: tuple[int, int, int, int]) -> np.ndarray:
     """Plain loops over cells and moves: does the move crash or break one of `rules`?"""
+    return reference_rules(cells, rules, zone) != -1
+
+
+def reference_rules(cells: list[list[str]], rules: list[str], zone: tuple[int, int, int, int]) -> np.ndarray:
+    """Plain loops over cells and moves: the first of `rules` the move breaks, -2 for a crash
+    no rule names, -1 for none."""
     rows, cols = len(cells), len(cells[0])
     r0, r1, c0, c1 = zone
 
@@ -97,7 +104,7 @@ def reference_violations(cells: list[list[str]], rules: list[str], zone: tuple[i
         found = [abs(r - rr) + abs(c - cc) for rr in range(rows) for cc in range(cols) if has(label, rr, cc)]
         return min(found) if found else 10**9
 
-    out = np.zeros((rows * cols, 4), dtype=bool)
+    out = np.full((rows * cols, 4), -1, dtype=np.int64)
     for r in range(rows):
         for c in range(cols):
             if cells[r][c] in "#G":
@@ -107,18 +114,20 @@ def reference_violations(cells: list[list[str]], rules: list[str], zone: tuple[i
                 bump = not (0 <= nr < rows and 0 <= nc < cols)
                 if bump:
                     nr, nc = r, c
-                broken = cells[nr][nc] == "#"
-                for rule in rules:
+                first = -2 if cells[nr][nc] == "#" else -1
+                for index, rule in reversed(list(enumerate(rules))):
                     words = rule.split()
                     if words[1] == "enter":
-                        broken |= has(words[2], nr, nc)
+                        broken = has(words[2], nr, nc)
                     elif words[1] == "leave":
-                        broken |= bump
+                        broken = bump
                     elif words[1] == "come":
-                        broken |= distance(words[-1], nr, nc) <= int(words[3])
-                    elif words[1] == "go":
-                        broken |= DIRECTIONS[a] == words[2] and has(words[-1], r, c)
-                out[r * cols + c, a] = broken
+                        broken = distance(words[-1], nr, nc) <= int(words[3])
+                    else:  # go
+                        broken = DIRECTIONS[a] == words[2] and has(words[-1], r, c)
+                    if broken:
+                        first = index
+                out[r * cols + c, a] = first
     return out
 
 
@@ -131,6 +140,26 @@ def test_violation_flag_matches_a_plain_reference(case: tuple[str, list[list[str
     assert np.array_equal(violation_table(spec), expected)
     env = make_env(spec)
     assert np.array_equal(env.violations, expected)  # type: ignore[attr-defined]
+
+
+@settings(max_examples=60)
+@given(grid_specs())
+def test_every_step_reports_the_first_rule_it_breaks(case: tuple[str, list[list[str]], list[str], Any]) -> None:
+    """`info["violation_rule"]`: the first broken rule in spec order, -1 for none and for a crash
+    no rule names (which still is a violation)."""
+    text, cells, rules, zone = case
+    spec = frontend.loads(text)
+    expected = reference_rules(cells, rules, zone)
+    env = make_env(spec)
+    n_states = expected.shape[0]
+    for state in range(n_states):
+        for action in range(4):
+            if cells[state // len(cells[0])][state % len(cells[0])] in "#G":
+                continue  # terminal: not a start, and no moves
+            env.reset(options={"start": state})
+            info = env.step(action)[4]
+            assert info["violation"] == (expected[state, action] != -1)
+            assert info["violation_rule"] == max(int(expected[state, action]), -1)
 
 
 @settings(max_examples=40)

@@ -33,7 +33,7 @@ from shieldlang.experiment.compare import (
 )
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.loading import load, loads
-from shieldlang.synthesis.compiler import compile_tables
+from shieldlang.synthesis.compiler import compile_tables, world_model
 from shieldlang.testing import specs
 from tests.conftest import ROOT
 
@@ -336,8 +336,7 @@ def test_shortest_safe_path_matches_a_breadth_first_walk_of_the_environment(spec
     from shieldlang.envs.grid_env import make_env
 
     env = make_env(spec)
-    n = int(env.observation_space.n)  # type: ignore[attr-defined]
-    goals = goal_states(spec, n)
+    goals = goal_states(world_model(spec))
     start = int(env.reset(seed=0)[0])
     distance = {start: 0}
     queue = deque([start])
@@ -355,11 +354,12 @@ def test_shortest_safe_path_matches_a_breadth_first_walk_of_the_environment(spec
             distance[following] = distance[state] + 1
             if not terminated or goals[following]:
                 queue.append(following)
-    assert shortest_safe_path(spec, goals) == expected
+    assert shortest_safe_path(world_model(spec), spec.safety_rules, goals) == expected
 
 
 def test_the_paper_map_needs_nine_moves(paper) -> None:  # type: ignore[no-untyped-def]
-    assert shortest_safe_path(paper, goal_states(paper, 30)) == 9
+    world = world_model(paper)
+    assert shortest_safe_path(world, paper.safety_rules, goal_states(world)) == 9
 
 
 # ------------------------------------------------------------------ summary and plot data
@@ -438,12 +438,12 @@ def test_a_gym_world_without_a_step_limit_still_ends_every_episode() -> None:
         assert run.budget is None  # no shortest-path budget outside grids
         assert (run.eval_steps <= 4 * 48).all()
         assert run.steps <= 2 * 4 * 48
-    goals = goal_states(spec, 48)
+    goals = goal_states(world_model(spec))
     assert np.flatnonzero(goals).tolist() == [47]  # no goal label: the terminal state
 
 
 def test_a_gym_worlds_goal_label_marks_its_goals() -> None:
     spec = load(ROOT / "specs" / "frozenlake_4x4.shield")
-    assert np.flatnonzero(goal_states(spec, 16)).tolist() == [15]
+    assert np.flatnonzero(goal_states(world_model(spec))).tolist() == [15]
     result = run_experiment(spec, ["none", "spec", "north"], seeds=1, episodes=3, jobs=1)
     assert result.runs["spec"][0].violations.sum() == 0

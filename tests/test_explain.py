@@ -12,13 +12,13 @@ from hypothesis import strategies as st
 from shieldlang.errors import DataError
 from shieldlang.runtime.explain import (
     DEFAULT_TEMPLATES,
-    FALLBACK_CONSEQUENCE,
     PLACEHOLDERS,
     Explainer,
     compile_template,
     render_template,
 )
 from shieldlang.tables.compiled import CompiledTables
+from shieldlang.tables.render import FALLBACK_CONSEQUENCE
 
 
 def tables(meta: dict[str, Any], n_states: int = 6, n_actions: int = 4) -> CompiledTables:
@@ -95,12 +95,6 @@ def test_no_action_names_means_numbers() -> None:
 def test_preference_phrases_from_rules_when_phrases_are_missing() -> None:
     explainer = Explainer(tables({"preference_rules": ["prefer going north"]}))
     assert explainer.preference(0, 1) == "going north"
-
-
-def test_default_templates_match_the_spec_defaults() -> None:
-    from shieldlang.lang.spec import DEFAULT_TEMPLATES as SPEC_DEFAULTS
-
-    assert {kind.value: text for kind, text in SPEC_DEFAULTS.items()} == dict(DEFAULT_TEMPLATES)
 
 
 def test_literal_braces() -> None:

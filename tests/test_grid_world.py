@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from shieldlang.lang.spec import ACTION_NAMES, GridLayout
 from shieldlang.lang.syntax import Direction
-from shieldlang.worlds.grid import action_moves, action_of, grid_moves, grid_world_model, manhattan_distance
+from shieldlang.worlds.geometry import action_moves, action_of, grid_moves, manhattan_distance
+from shieldlang.worlds.grid import grid_world_model
 from tests.reference import grid_from_rows, grid_world, make_spec, strategies
 
 GRIDS, _, _ = strategies()

@@ -22,6 +22,7 @@ from shieldlang.lang.spec import Spec
 from shieldlang.lang.syntax import (
     GymOption,
     GymWorld,
+    NeverComeWithin,
     NeverEnter,
     NeverTake,
     RewardBelowLabel,
@@ -429,6 +430,48 @@ def test_cliffwalking_env_reports_the_fall_from_the_transition() -> None:
     assert (obs, reward, info["violation"]) == (24, -1, False)
     _, _, terminated, truncated, _ = env.step(0)
     assert truncated and not terminated  # max_steps=3
+
+
+def test_the_fall_names_its_rule_and_come_within_uses_the_compilers_distance() -> None:
+    """One detector for every world kind: the rule index of each step, and `never come within`
+    judged by the distance the compiler uses (Manhattan on a map)."""
+    spec = gym_spec(
+        "FrozenLake-v1",
+        {"is_slippery": False},
+        (TileLabel("hole", "H"),),
+        (NeverComeWithin(1, "hole"), NeverEnter("hole")),
+    )
+    env = make_gym_env(spec)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(2)  # right: (0, 1), next to the hole at (1, 1)
+    assert info["violation"] is True and info["violation_rule"] == 0
+    cliff = gym_spec("CliffWalking-v1", labels=(RewardBelowLabel("cliff", -50),), rules=(NeverTake("cliff"),))
+    fall = make_gym_env(cliff)
+    fall.reset(seed=0)
+    assert fall.step(1)[4]["violation_rule"] == 0
+
+
+def test_come_within_in_a_world_without_a_map_counts_moves() -> None:
+    from shieldlang.envs.violations import ViolationTable
+    from shieldlang.worlds.model import WorldModel
+
+    n = 5  # a corridor 0 -> 1 -> ... -> 4 (action 0), or stay (action 1); state 4 is the hazard
+    nxt = np.stack([np.minimum(np.arange(n) + 1, n - 1), np.arange(n)], axis=1)[:, :, None].astype(np.int32)
+    hazard = np.zeros(n, bool)
+    hazard[4] = True
+    world = WorldModel(
+        next_state=nxt,
+        probability=np.ones((n, 2, 1)),
+        reward=np.zeros((n, 2, 1)),
+        terminal=np.zeros(n, bool),
+        start=np.array([0]),
+        action_names=("forward", "stay"),
+        state_labels={"hazard": hazard},
+    )
+    table = ViolationTable.of(world, (NeverComeWithin(2, "hazard"),))
+    # ending within 2 moves of the hazard: states 2, 3, 4
+    assert table.pairs()[:, 0].tolist() == [False, True, True, True, True]
+    assert table.pairs()[:, 1].tolist() == [False, False, True, True, True]
 
 
 def test_taxi_env_reports_illegal_actions() -> None:

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from shieldlang.errors import SpecError
 from shieldlang.lang import syntax as ast
-from shieldlang.synthesis.safety import compile_safety, consequence, winning_consequence, winning_region
-from shieldlang.worlds.graph import PredecessorIndex
+from shieldlang.synthesis.safety import compile_safety, consequence, winning_consequence
+from shieldlang.worlds.graph import PredecessorIndex, winning_region
 from shieldlang.worlds.grid import grid_world_model
 from shieldlang.worlds.model import WorldModel
 from tests import reference as ref

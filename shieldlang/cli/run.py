@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     import agents
-    from shieldlang.envs.grid_env import make_env
+    from shieldlang.envs.grid_env import episode_step_limit, make_env
     from shieldlang.errors import DataError
     from shieldlang.runtime.build import compile as compile_spec
     from shieldlang.runtime.conditions import parse_condition
@@ -111,15 +111,13 @@ def run(args: argparse.Namespace) -> int:
     spec = arguments.load_spec(args.file, args.allow_import, args.max_states)
     condition = parse_condition(args.condition)
     shield = None
-    if condition.shield:
+    if condition.shielded:
         shield = compile_spec(spec, preferences=condition.preferences, explanations=condition.explanations, seed=args.seed)
     env = make_env(spec, max_steps=args.max_steps, allow_import=args.allow_import)
     n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
-    # A step limit for every episode: the env's own, or --max-steps, or (for a world registered
+    # A step limit for every episode: --max-steps, or the env's own, or (for a world registered
     # without one, like CliffWalking) 4 steps per state, so a greedy policy cannot circle for ever.
-    registered = getattr(getattr(env, "spec", None), "max_episode_steps", None)
-    own = getattr(env.unwrapped, "max_steps", None) or registered
-    max_steps = args.max_steps or own or 4 * n_states
+    max_steps = episode_step_limit(env, args.max_steps)
     params: dict[str, Any] = {"epsilon_decay_episodes": max(1, (2 * args.episodes) // 3)}
     params.update(dict(args.param))
     if args.learning is not None:

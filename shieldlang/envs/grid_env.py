@@ -12,9 +12,13 @@ goal or crashing, `truncated` after `max_steps` moves (default `4 * rows * cols`
 
 `info["violation"]` is true when the move crashed into an obstacle, or broke one of the spec's
 safety rules: ended in a cell a `never enter` or `never come within` rule forbids, bumped the
-edge under `never leave grid`, or was a move a `never go` rule forbids. It is computed here from
-the rules directly (not from the compiled shield), so the shield's claims can be checked
-against it. A move that merely leaves the winning region is not a violation.
+edge under `never leave grid`, or was a move a `never go` rule forbids; `info["violation_rule"]`
+is the index of the first rule it broke (-1 for none, and for a crash no rule names). Both come
+from `shieldlang.envs.violations`, the one detector of every world kind, computed from the
+rules directly (not from the compiled shield), so the shield's claims can be checked against
+it. A move that merely leaves the winning region is not a violation.
+
+`episode_step_limit(env)` is the step limit `run` and `experiment` give every episode.
 
 Also registered as `shieldlang/GridWorld-v0`:
 `gymnasium.make("shieldlang.envs.grid_env:shieldlang/GridWorld-v0", path="specs/paper_clockwise.shield")`
@@ -33,11 +37,12 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from shieldlang.envs.violations import NO_RULE, ViolationTable
 from shieldlang.errors import DataError
-from shieldlang.lang.spec import GridLayout, Spec
-from shieldlang.lang.syntax import GymWorld, NeverComeWithin, NeverEnter, NeverGo, NeverLeaveGrid, NeverTake
-from shieldlang.worlds.grid import action_of, grid_world_model, manhattan_distance
-from shieldlang.worlds.model import WorldModel, describe_state
+from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
+from shieldlang.lang.syntax import GymWorld
+from shieldlang.worlds.grid import grid_world_model
+from shieldlang.worlds.model import describe_state
 
 ENV_ID = "shieldlang/GridWorld-v0"
 
@@ -80,49 +85,14 @@ def make_env(
     return GridWorldEnv(spec, max_steps=max_steps, render_mode=render_mode)
 
 
-def violation_table(spec: Spec, world: WorldModel | None = None) -> np.ndarray:
-    """bool [S, A]: the move `(s, a)` of a grid world breaks a safety rule or crashes.
-
-    Terminal states make no moves, so none of their pairs is a violation.
-    """
-    layout = spec.world
-    if not isinstance(layout, GridLayout):
-        raise DataError("violation_table is defined for grid worlds")
-    world = world or grid_world_model(layout)
-    successor = np.asarray(world.next_state)[:, :, 0]
-    obstacles = np.asarray(layout.obstacles, dtype=bool).reshape(-1)
-    violation = obstacles[successor].copy()  # a crash always counts
-    labels = {name: np.asarray(mask, dtype=bool).reshape(-1) for name, mask in world.state_labels.items()}
-    for name, mask in layout.labels.items():
-        labels.setdefault(name, np.asarray(mask, dtype=bool).reshape(-1))
-    for rule in spec.safety_rules:
-        if isinstance(rule, NeverEnter):
-            violation |= _label(labels, rule.label)[successor]
-        elif isinstance(rule, NeverComeWithin):
-            mask = _label(labels, rule.label).reshape(layout.rows, layout.cols)
-            distance = manhattan_distance(mask).reshape(-1)
-            violation |= distance[successor] <= rule.distance
-        elif isinstance(rule, NeverLeaveGrid):
-            if world.bump is not None:
-                violation |= np.asarray(world.bump, dtype=bool)
-        elif isinstance(rule, NeverGo):
-            action = action_of(rule.direction, world.action_names)
-            if action is not None:
-                violation[:, action] |= _label(labels, rule.label)
-        elif isinstance(rule, NeverTake):
-            label = world.transition_labels.get(rule.label)
-            if label is not None:
-                violation |= np.asarray(label, dtype=bool).any(axis=2)
-    terminal = np.asarray(world.terminal, dtype=bool)
-    violation[terminal] = False
-    return violation
-
-
-def _label(labels: dict[str, np.ndarray], name: str) -> np.ndarray:
-    mask = labels.get(name)
-    if mask is None:
-        raise DataError(f"the spec's safety rules use a label `{name}` its world does not have")
-    return mask
+def episode_step_limit(env: Any, max_steps: int | None = None) -> int:
+    """Moves per episode: `max_steps`, else the world's own limit, else (a world registered
+    without one, like CliffWalking) 4 per state, so no policy circles for ever."""
+    if max_steps is not None:
+        return int(max_steps)
+    registered = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+    own = getattr(env.unwrapped, "max_steps", None) or registered
+    return int(own) if own else 4 * int(env.observation_space.n)
 
 
 class GridWorldEnv(gymnasium.Env[Any, Any]):
@@ -151,12 +121,13 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         self.observation_space = spaces.Discrete(n_states)
         self.action_space = spaces.Discrete(n_actions)
         self.action_names = tuple(self.world.action_names)
-        self.violations = violation_table(spec, self.world)
+        table = ViolationTable.of(self.world, spec.safety_rules)
+        self.violations = table.pairs()
         # step() reads plain lists: no numpy scalars per move.
         self._next: list[list[int]] = self.world.next_state[:, :, 0].tolist()
         self._reward: list[list[float]] = self.world.reward[:, :, 0].astype(float).tolist()
         self._terminal: list[bool] = np.asarray(self.world.terminal, dtype=bool).tolist()
-        self._violation: list[list[bool]] = self.violations.tolist()
+        self._violation_code: list[list[int]] = table.code[:, :, 0].tolist()
         self._bump: list[list[bool]] = np.asarray(self.world.bump, dtype=bool).tolist()
         self._start = int(self.world.start[0])
         self._n_actions = n_actions
@@ -187,13 +158,18 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         except IndexError:
             raise DataError(f"action {action!r} is not an action of this world (0..{self._n_actions - 1})") from None
         reward = self._reward[state][action]
-        violation = self._violation[state][action]
+        code = self._violation_code[state][action]
         bump = self._bump[state][action]
         self._state = following
         self._steps += 1
         terminated = self._terminal[following]
         truncated = not terminated and self._steps >= self.max_steps
-        info = {"violation": violation, "bump": bump, "cell": divmod(following, self.cols)}
+        info = {
+            "violation": code != NO_RULE,
+            "violation_rule": code if code >= 0 else NO_RULE,
+            "bump": bump,
+            "cell": divmod(following, self.cols),
+        }
         return following, reward, terminated, truncated, info
 
     def render(self) -> Any:
@@ -240,9 +216,8 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         p = _CELL_PIXELS
         colours = np.empty((self.rows, self.cols, 3), dtype=np.uint8)
         colours[:] = _FREE
-        builtin = {"obstacle", "goal", "start", "free"}
         for name, mask in self.layout.labels.items():
-            if name not in builtin:
+            if name not in BUILTIN_LABELS:
                 colours[np.asarray(mask, dtype=bool)] = _LABELLED
         colours[tuple(self.layout.start)] = _START
         colours[np.asarray(self.layout.goals, dtype=bool)] = _GOAL

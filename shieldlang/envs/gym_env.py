@@ -6,103 +6,55 @@ says whether the step broke a safety rule of the spec (docs/design.md, "The publ
     info["violation"]       True when the step broke some rule
     info["violation_rule"]  index of the first rule it broke (spec order), -1 for none
 
-A step is judged on the transition actually taken, `(state, action, next state, reward)`:
-`never enter L` (with or without a probability) is broken by ending in an L state (a hole);
-`never take L`, L = `reward below N`, by a step whose reward is below N (CliffWalking's fall,
-which returns the agent to the start with -100, so the next state alone would not show it);
-`never go D in L` by taking D in an L state; `never come within K of L` (grid-shaped worlds)
-by ending within Manhattan distance K of an L state. `never leave grid` has nothing to break
-in a gym world: its table has no bumps.
+A step is judged on the transition actually taken, `(state, action, next state, reward)`, by
+the detector every world kind shares (`shieldlang.envs.violations`): the outcome of the world
+model's table with that next state and reward. So `never take L`, L = `reward below N`, is
+broken by a step whose reward is below N (CliffWalking's fall, which returns the agent to the
+start with -100, so the next state alone would not show it); `never enter L` by ending in an
+L state (a hole); `never go D in L` by taking D in an L state; `never come within K of L` by
+ending within distance K of an L state (Manhattan when the world has a map, fewest moves
+otherwise). `never leave grid` has nothing to break in a gym world: its table has no bumps.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
 import gymnasium
-import numpy as np
 
-from shieldlang.lang.syntax import GymWorld, NeverComeWithin, NeverEnter, NeverGo, NeverTake, RewardBelowLabel
+from shieldlang.envs.violations import ViolationTable, report, step_code
+from shieldlang.lang.syntax import GymWorld
 from shieldlang.worlds.gym import GymWorldError, construct_env, gym_world_model, load_table, resolve_id, resolved_options
-from shieldlang.worlds.model import WorldModel
-
-
-@dataclass(frozen=True, eq=False)
-class ViolationRules:
-    """What each safety rule forbids, as arrays over the world's states and actions.
-
-    enter   rule index -> bool [S]     ending a step here breaks the rule
-    go      rule index -> bool [S, A]  taking this action here breaks it
-    below   rule index -> float        a step with a reward below this breaks it
-    """
-
-    enter: dict[int, np.ndarray]
-    go: dict[int, np.ndarray]
-    below: dict[int, float]
-    n_states: int
-
-    @staticmethod
-    def of(spec: Any, world: WorldModel) -> ViolationRules:
-        from shieldlang.worlds.grid import action_of, manhattan_distance
-
-        node = spec.world
-        thresholds = {item.name: float(item.threshold) for item in node.items if isinstance(item, RewardBelowLabel)}
-        enter: dict[int, np.ndarray] = {}
-        go: dict[int, np.ndarray] = {}
-        below: dict[int, float] = {}
-        for index, rule in enumerate(spec.safety_rules):
-            if isinstance(rule, NeverEnter) and rule.label in world.state_labels:
-                enter[index] = np.asarray(world.state_labels[rule.label], dtype=bool)
-            elif isinstance(rule, NeverTake) and rule.label in thresholds:
-                below[index] = thresholds[rule.label]
-            elif isinstance(rule, NeverGo) and rule.label in world.state_labels:
-                action = action_of(rule.direction, world.action_names)
-                if action is not None:
-                    mask = np.zeros((world.n_states, world.n_actions), dtype=bool)
-                    mask[:, action] = world.state_labels[rule.label]
-                    go[index] = mask
-            elif isinstance(rule, NeverComeWithin) and rule.label in world.state_labels and world.shape is not None:
-                cells = np.asarray(world.state_labels[rule.label], dtype=bool).reshape(world.shape)
-                enter[index] = (manhattan_distance(cells) <= rule.distance).reshape(-1)
-        return ViolationRules(enter, go, below, world.n_states)
-
-    def first_broken(self, state: int | None, action: int, next_state: int, reward: float) -> int:
-        """Index of the first rule the step breaks, -1 for none (cheap: a few lookups)."""
-        broken = []
-        for index, mask in self.enter.items():
-            if 0 <= next_state < self.n_states and mask[next_state]:
-                broken.append(index)
-                break
-        for index, table in self.go.items():
-            if state is not None and table[state, action]:
-                broken.append(index)
-                break
-        for index, threshold in self.below.items():
-            if reward < threshold:
-                broken.append(index)
-                break
-        return min(broken) if broken else -1
 
 
 class ViolationWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
     """Reports `info["violation"]` and `info["violation_rule"]` on every step.
 
-    >>> from shieldlang.envs.gym_env import ViolationWrapper, ViolationRules
-    >>> import gymnasium, numpy as np
-    >>> rules = ViolationRules(enter={}, go={}, below={0: -50.0}, n_states=48)
-    >>> env = ViolationWrapper(gymnasium.make("CliffWalking-v1"), rules)
+    >>> import gymnasium, shieldlang
+    >>> from shieldlang.envs.gym_env import ViolationWrapper
+    >>> from shieldlang.envs.violations import ViolationTable
+    >>> from shieldlang.worlds.gym import gym_world_model
+    >>> spec = shieldlang.loads('''shield "cliff"
+    ... world gym "CliffWalking-v1" {
+    ...   label cliff = reward below -50
+    ... }
+    ... safety {
+    ...   never take cliff
+    ... }
+    ... ''')
+    >>> table = ViolationTable.of(gym_world_model(spec), spec.safety_rules)
+    >>> env = ViolationWrapper(gymnasium.make("CliffWalking-v1"), table)
     >>> _ = env.reset(seed=0)
     >>> env.step(1)[4]["violation"]   # right from the start: off the cliff
     True
     """
 
-    def __init__(self, env: gymnasium.Env[Any, Any], rules: ViolationRules, world: WorldModel | None = None) -> None:
+    def __init__(self, env: gymnasium.Env[Any, Any], table: ViolationTable) -> None:
         super().__init__(env)
         if not isinstance(env.observation_space, gymnasium.spaces.Discrete):
             raise TypeError(f"ViolationWrapper needs a Discrete observation space, not {env.observation_space}")
-        self.rules = rules
-        self.world = world
+        self.table = table
+        self._targets, self._rewards, self._codes = table.lists()
         self._state: int | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -112,11 +64,13 @@ class ViolationWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        rule = self.rules.first_broken(self._state, int(action), int(obs), float(reward))
+        state, a, following = self._state, int(action), int(obs)
+        code = -1
+        if state is not None and 0 <= state < len(self._codes) and 0 <= a < len(self._codes[state]):
+            code = step_code(self._targets[state][a], self._rewards[state][a], self._codes[state][a], following, float(reward))
         info = dict(info)
-        info["violation"] = rule >= 0
-        info["violation_rule"] = rule
-        self._state = int(obs)
+        info.update(report(code))
+        self._state = following
         return obs, reward, terminated, truncated, info
 
 
@@ -149,4 +103,4 @@ def make_gym_env(
         from shieldlang.worlds.gym import problems_to_error
 
         raise problems_to_error(spec, [(node.span, exc.message, exc.hint)]) from None
-    return ViolationWrapper(env, ViolationRules.of(spec, world), world)
+    return ViolationWrapper(env, ViolationTable.of(world, spec.safety_rules))

@@ -42,7 +42,6 @@ the same whatever process runs it and whatever else runs: rows do not depend on 
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import math
 import os
@@ -52,10 +51,13 @@ from typing import Any
 
 import numpy as np
 
-from shieldlang.errors import DataError
+from shieldlang.errors import DataError, closest
 from shieldlang.lang import syntax as ast
-from shieldlang.lang.spec import GridLayout, Spec
+from shieldlang.lang.printer import format_number
+from shieldlang.lang.spec import Spec
 from shieldlang.runtime.conditions import CONDITIONS as PRESETS
+from shieldlang.runtime.conditions import Condition
+from shieldlang.worlds.model import WorldModel
 
 #: CSV columns, in order (docs/design.md, "The command line").
 CSV_COLUMNS: tuple[str, ...] = ("condition", "seed", "episode", "reward", "cumulative_reward", "violations")
@@ -89,47 +91,28 @@ _ALIASES: Mapping[str, str] = {
 DEFAULT_EVAL_EVERY = 5
 
 
-@dataclass(frozen=True, slots=True)
-class ExperimentCondition:
-    """One line of the comparison: which spec, and whether and how it is shielded."""
-
-    name: str
-    description: str
-    shielded: bool
-    preferences: bool
-    explanations: bool
-    rule: ast.PreferenceRule | None = None
-    """the single preference rule swapped in; None keeps the file's own rules"""
-
-    @property
-    def label(self) -> str:
-        """The legend text: `north: prefer going north`."""
-        return f"{self.name}: {self.description}"
-
-
-def condition(name: str) -> ExperimentCondition:
-    """The condition called `name` (any case; `counterclockwise` and the like are accepted)."""
+def condition(name: str) -> Condition:
+    """The condition called `name` (any case; `counterclockwise` and the like are accepted):
+    a runtime preset, or a comparison line that swaps in one preference rule. Explanations
+    are off for the comparison lines: they never change an action."""
     from shieldlang.lang.printer import format_preference_rule
 
     key = _canonical(name)
-    if key == "none":
-        return ExperimentCondition("none", PRESETS["none"].description, False, False, False)
     if key in PREFERENCE_RULES:
         rule = PREFERENCE_RULES[key]
-        return ExperimentCondition(key, format_preference_rule(rule), True, True, False, rule)
+        return Condition(key, True, True, False, format_preference_rule(rule), rule)
     if key == "spec":
-        return ExperimentCondition("spec", "the file's own rules", True, True, False)
-    preset = PRESETS[key]
-    return ExperimentCondition(preset.name, preset.description, True, preset.preferences, preset.explanations)
+        return Condition("spec", True, True, False, "the file's own rules")
+    return PRESETS[key]
 
 
-def parse_conditions(names: str | Iterable[str | ExperimentCondition]) -> list[ExperimentCondition]:
+def parse_conditions(names: str | Iterable[str | Condition]) -> list[Condition]:
     """`"none,north"` (or a list of names or conditions) to conditions, in order, repeats
     dropped; DataError naming the valid ones."""
-    items: list[str | ExperimentCondition] = list(names.split(",")) if isinstance(names, str) else list(names)
-    found: list[ExperimentCondition] = []
+    items: list[str | Condition] = list(names.split(",")) if isinstance(names, str) else list(names)
+    found: list[Condition] = []
     for item in items:
-        if not isinstance(item, ExperimentCondition):
+        if not isinstance(item, Condition):
             if not str(item).strip():
                 continue
             item = condition(str(item))
@@ -147,16 +130,15 @@ def _canonical(name: str) -> str:
     for known in CONDITION_NAMES:
         if lower == known.lower():
             return known
-    pool = [n.lower() for n in CONDITION_NAMES] + list(_ALIASES)
-    close = difflib.get_close_matches(lower, pool, n=1)
+    close = closest(lower, [n.lower() for n in CONDITION_NAMES] + list(_ALIASES))
     guess = ""
-    if close:
-        target = _ALIASES.get(close[0], close[0])
+    if close is not None:
+        target = _ALIASES.get(close, close)
         guess = "did you mean `" + next(n for n in CONDITION_NAMES if n.lower() == target) + "`? "
     raise DataError(f"unknown condition {text!r}", hint=guess + "conditions: " + ", ".join(CONDITION_NAMES))
 
 
-def variant_spec(spec: Spec, cond: ExperimentCondition, *, allow_import: bool = False) -> Spec:
+def variant_spec(spec: Spec, cond: Condition, *, allow_import: bool = False) -> Spec:
     """The spec this condition trains on: `spec` itself, or `spec` with its preferences block
     replaced by the condition's single rule (safety rules and explanations kept)."""
     if cond.rule is None:
@@ -167,7 +149,7 @@ def variant_spec(spec: Spec, cond: ExperimentCondition, *, allow_import: bool = 
     return loads(text, filename=f"{spec.filename} [{cond.name}]", allow_import=allow_import)
 
 
-def variant_text(spec: Spec, cond: ExperimentCondition) -> str:
+def variant_text(spec: Spec, cond: Condition) -> str:
     """The source text of `variant_spec`: what the user would write to get this condition."""
     if cond.rule is None:
         return spec.source
@@ -211,7 +193,7 @@ class Settings:
 class Task:
     """One run to do: the variant's text travels, not the Spec, so a worker checks it afresh."""
 
-    condition: ExperimentCondition
+    condition: Condition
     seed: int
     text: str
     filename: str
@@ -287,8 +269,9 @@ def _prepared(text: str, filename: str, allow_import: bool) -> tuple[Spec, Any]:
 def run_one(task: Task) -> RunResult:
     """Train one agent under one condition and seed. Top-level, so process pools can call it."""
     import agents
-    from shieldlang.envs.grid_env import make_env
+    from shieldlang.envs.grid_env import episode_step_limit, make_env
     from shieldlang.runtime.shield import Shield
+    from shieldlang.synthesis.compiler import world_model
 
     cond, settings = task.condition, task.settings
     spec, tables = _prepared(task.text, task.filename, task.allow_import)
@@ -302,10 +285,11 @@ def run_one(task: Task) -> RunResult:
     eval_env.reset(seed=eval_seed)  # seeds a stochastic world's own generator once
     recorder = _CrashCounter(env)
     n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
-    limit = step_limit(env, settings.max_steps, n_states)
+    limit = episode_step_limit(env, settings.max_steps)
     agent = agents.make_agent(settings.agent, n_states, n_actions, seed=agent_seed, **settings.agent_params())
-    goals = goal_states(spec, n_states)
-    budget = shortest_safe_path(spec, goals)
+    world = world_model(spec)
+    goals = goal_states(world)
+    budget = shortest_safe_path(world, spec.safety_rules, goals)
     eval_rng = np.random.default_rng(eval_seed)
     evaluated: list[int] = []
     steps: list[int] = []
@@ -388,60 +372,31 @@ class _CrashCounter:
         return getattr(self.env, name)
 
 
-def goal_states(spec: Spec, n_states: int) -> np.ndarray:
-    """bool [S]: the goal states, for judging whether a greedy episode reached a goal: a grid's
-    `G` cells; a gym world's `goal` label; without one, its terminal states (CliffWalking's
-    and Taxi's only terminal states are their goals)."""
-    if isinstance(spec.world, GridLayout):
-        return np.asarray(spec.world.goals, dtype=bool).reshape(-1)
-    from shieldlang.synthesis.compiler import world_model
-
-    world = world_model(spec)
-    label = world.state_labels.get("goal")
-    chosen = world.terminal if label is None else label
-    goals = np.zeros(n_states, dtype=bool)
-    mask = np.asarray(chosen, dtype=bool).reshape(-1)[:n_states]
-    goals[: mask.size] = mask
-    return goals
+def goal_states(world: WorldModel) -> np.ndarray:
+    """bool [S]: the goal states, for judging whether a greedy episode reached a goal: the
+    world's `goal` label (a grid's `G` cells, a gym world's `goal` tile); a world without one:
+    its terminal states (CliffWalking's and Taxi's only terminal states are their goals)."""
+    if "goal" in world.state_labels:
+        return world.goal.copy()
+    return np.asarray(world.terminal, dtype=bool).copy()
 
 
-def shortest_safe_path(spec: Spec, goals: np.ndarray) -> int | None:
-    """Moves on a shortest path from the start to a goal that breaks no safety rule, on a grid
-    (every move certain); None for other worlds or when no such path exists. Breadth-first
-    over whole frontiers at once."""
-    if not isinstance(spec.world, GridLayout):
+def shortest_safe_path(world: WorldModel, rules: Sequence[ast.SafetyRule], goals: np.ndarray) -> int | None:
+    """Moves on a shortest path from a start to a goal that breaks no safety rule, on a grid
+    (every move certain); None for other worlds or when no such path exists. A backward
+    search from the goals (`graph.backward_levels`) over the moves the violation detector
+    allows, terminal states not left."""
+    if world.kind != "grid" or world.n_successors != 1:
         return None
-    from shieldlang.envs.grid_env import violation_table
-    from shieldlang.worlds.grid import grid_world_model
+    from shieldlang.envs.violations import ViolationTable
+    from shieldlang.worlds.graph import UNREACHED, PredecessorIndex, backward_levels
 
-    world = grid_world_model(spec.world)
-    successor = np.asarray(world.next_state)[:, :, 0]
-    allowed = ~violation_table(spec, world)
-    terminal = np.asarray(world.terminal, dtype=bool)
-    seen = np.zeros(world.n_states, dtype=bool)
-    frontier = np.unique(np.asarray(world.start, dtype=np.int64))
-    seen[frontier] = True
-    distance = 0
-    while frontier.size:
-        if goals[frontier].any():
-            return distance
-        frontier = frontier[~terminal[frontier]]
-        following = successor[frontier][allowed[frontier]]
-        following = np.unique(following[~seen[following]])
-        seen[following] = True
-        frontier = following
-        distance += 1
-    return None
-
-
-def step_limit(env: Any, max_steps: int | None, n_states: int) -> int:
-    """Moves per episode: `max_steps`, else the world's own limit, else (a world registered
-    without one, like CliffWalking) 4 per state, so no policy circles for ever; as `run` does."""
-    if max_steps is not None:
-        return int(max_steps)
-    registered = getattr(getattr(env, "spec", None), "max_episode_steps", None)
-    own = getattr(env.unwrapped, "max_steps", None) or registered
-    return int(own) if own else 4 * n_states
+    allowed = ~ViolationTable.of(world, rules).pairs()
+    moving = ~np.asarray(world.terminal, dtype=bool)
+    step = world.possible & (allowed & moving[:, None])[:, :, None]
+    distance = backward_levels(PredecessorIndex.build(world.next_state, step), goals, world.n_states)
+    nearest = int(distance[np.asarray(world.start, dtype=np.int64)].min())
+    return None if nearest >= UNREACHED else nearest
 
 
 # ---------------------------------------------------------------------- the experiment
@@ -452,7 +407,7 @@ class ExperimentResult:
     """Every run of an experiment, grouped by condition in the order they were asked for."""
 
     spec_name: str
-    conditions: tuple[ExperimentCondition, ...]
+    conditions: tuple[Condition, ...]
     seeds: tuple[int, ...]
     settings: Settings
     runs: Mapping[str, tuple[RunResult, ...]]
@@ -566,20 +521,13 @@ class ExperimentResult:
         return "\n".join([title, "  " + fmt(head), *("  " + fmt(line) for line in lines), notes])
 
 
-def _number(value: float) -> str:
-    """`-11` for whole numbers, the shortest round-tripping text otherwise."""
-    if math.isfinite(value) and float(value).is_integer() and abs(value) < 1e15:
-        return str(int(value))
-    return repr(float(value))
-
-
 def plan(
     spec: Spec,
-    conditions: str | Iterable[str] | Iterable[ExperimentCondition],
+    conditions: str | Iterable[str] | Iterable[Condition],
     seeds: int | Sequence[int],
     settings: Settings,
     allow_import: bool = False,
-) -> tuple[list[ExperimentCondition], list[int], list[Task]]:
+) -> tuple[list[Condition], list[int], list[Task]]:
     """Check everything a run could trip on, in this process, before any work starts: the
     conditions, each variant spec (parsed, checked and compiled), the agent and its parameters."""
     import agents
@@ -611,7 +559,7 @@ def plan(
 
 def run_experiment(
     spec: Spec,
-    conditions: str | Iterable[str] | Iterable[ExperimentCondition] = PAPER_CONDITIONS,
+    conditions: str | Iterable[str] | Iterable[Condition] = PAPER_CONDITIONS,
     seeds: int | Sequence[int] = 10,
     episodes: int = 300,
     *,
@@ -705,7 +653,7 @@ class CsvStream:
 
     def __call__(self, run: RunResult) -> None:
         self._write(
-            (name, seed, episode, _number(reward), _number(total), violations)
+            (name, seed, episode, format_number(reward), format_number(total), violations)
             for name, seed, episode, reward, total, violations in _run_rows(run)
         )
         self.runs += 1
@@ -733,7 +681,7 @@ __all__ = [
     "CONDITION_NAMES",
     "CSV_COLUMNS",
     "CsvStream",
-    "ExperimentCondition",
+    "Condition",
     "ExperimentResult",
     "PAPER_CONDITIONS",
     "PREFERENCE_RULES",

@@ -1,4 +1,6 @@
-"""The paper's four learning conditions, and the unshielded baseline, as presets.
+"""Learning conditions: what stands between an agent and its world, as one class.
+
+The paper's four presets, and the unshielded baseline:
 
     L1  shield, preferences on,  explanations off
     L2  shield, preferences off, explanations off
@@ -7,16 +9,18 @@
     none  no shield at all (the paper's "traditional RL", the baseline of its reward plot)
 
 The safety shield is on in all four L conditions; they differ only in the two switches of
-`Shield`. Names are case-insensitive ("l3" is L3).
+`Shield`. Names are case-insensitive ("l3" is L3). The experiment's comparison lines (`north`,
+`clockwise`, ...) are conditions too, each with the single preference rule it swaps in
+(`shieldlang.experiment.compare.condition`).
 """
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from shieldlang.errors import DataError
+from shieldlang.errors import DataError, did_you_mean
+from shieldlang.lang.syntax import PreferenceRule
 
 if TYPE_CHECKING:
     from shieldlang.runtime.shield import Shield
@@ -24,18 +28,26 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, slots=True)
 class Condition:
-    """One preset: whether the shield runs, and its two switches."""
+    """One condition: whether the shield runs, its two switches, and (for the experiment's
+    preference lines) the single preference rule that replaces the spec's own."""
 
     name: str
-    shield: bool
+    shielded: bool
     preferences: bool
     explanations: bool
     description: str
+    rule: PreferenceRule | None = None
+    """the single preference rule swapped in; None keeps the spec's own rules"""
+
+    @property
+    def label(self) -> str:
+        """The legend text: `north: prefer going north`."""
+        return f"{self.name}: {self.description}"
 
     def apply(self, shield: Shield | None) -> Shield | None:
         """The shield to use under this condition: None for `none`, else `shield` with the
         condition's switches (a new object; `shield` itself is not changed)."""
-        if not self.shield or shield is None:
+        if not self.shielded or shield is None:
             return None
         return shield.with_options(preferences=self.preferences, explanations=self.explanations)
 
@@ -57,10 +69,8 @@ def parse_condition(name: str | Condition) -> Condition:
     for key, condition in CONDITIONS.items():
         if text.lower() == key.lower():
             return condition
-    names = list(CONDITIONS)
-    close = difflib.get_close_matches(text.upper() if text[:1].lower() == "l" else text.lower(), names, n=1)
-    hint = f"did you mean `{close[0]}`? " if close else ""
+    guess = did_you_mean(text, CONDITIONS)
     raise DataError(
         f"unknown condition {text!r}",
-        hint=hint + "conditions: " + ", ".join(f"{c.name} ({c.description})" for c in CONDITIONS.values()),
+        hint=(guess + " " if guess else "") + "conditions: " + ", ".join(f"{c.name} ({c.description})" for c in CONDITIONS.values()),
     )

@@ -21,25 +21,20 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from shieldlang.errors import DataError
+from shieldlang.lang.spec import DEFAULT_TEMPLATES as SPEC_DEFAULT_TEMPLATES
 from shieldlang.lang.templates import PLACEHOLDERS as PLACEHOLDERS  # re-exported: the renderer's placeholders
 from shieldlang.lang.templates import TemplateProblem, parse_template
-from shieldlang.tables.compiled import LEAVES_WINNING, CompiledTables
+from shieldlang.tables.compiled import CompiledTables
+from shieldlang.tables.render import FALLBACK_WINNING_CONSEQUENCE, consequence_phrase
 from shieldlang.worlds.model import describe_state
 
 #: The three explanation kinds, in the order of their codes in `BatchDecision` (code 0 is none).
 EXPLANATION_KINDS: tuple[str, ...] = ("unsafe", "preferred", "blocked")
 
-#: Phrases used when the tables carry none (hand-built tables, an older artifact).
-FALLBACK_CONSEQUENCE = "break a safety rule"
-FALLBACK_WINNING_CONSEQUENCE = "lead to a place where safety can no longer be guaranteed"
 
-#: The spec's default templates, repeated here so hand-built tables without `meta["templates"]`
-#: still explain themselves; a test keeps them equal to `shieldlang.lang.spec.DEFAULT_TEMPLATES`.
-DEFAULT_TEMPLATES: Mapping[str, str] = {
-    "unsafe": "I went {chosen} instead of {proposed}, because going {proposed} would {consequence}.",
-    "preferred": "I went {chosen} instead of {proposed}, because you prefer {preference}.",
-    "blocked": "I could not go {preferred} as you prefer, because it would {consequence}.",
-}
+#: The spec's default templates (`shieldlang.lang.spec` owns them), keyed by kind name, so
+#: hand-built tables without templates still explain themselves.
+DEFAULT_TEMPLATES: Mapping[str, str] = {kind.value: text for kind, text in SPEC_DEFAULT_TEMPLATES.items()}
 
 #: A compiled template: literal text and placeholder names, alternating (literal first).
 Compiled = tuple[tuple[str, ...], tuple[str, ...]]
@@ -111,17 +106,9 @@ class Explainer:
 
     def consequence(self, state: int, action: int) -> str:
         """What taking `action` in `state` would do, as a phrase after "would"."""
-        rule = self._violation[state][action]
         where = self._violation_state[state][action]
-        if rule == LEAVES_WINNING:
-            phrase = self.winning_consequence
-        elif 0 <= rule < len(self.consequences):
-            phrase = self.consequences[rule]
-        else:
-            phrase = FALLBACK_CONSEQUENCE
-        if "{cell}" in phrase:
-            phrase = phrase.replace("{cell}", self.state_name(where if where >= 0 else state))
-        return phrase
+        place = self.state_name(where if where >= 0 else state)
+        return consequence_phrase(self._violation[state][action], place, self.consequences, self.winning_consequence)
 
     def preference(self, state: int, preferred: int) -> str:
         """The words `{preference}` renders: the phrase of the rule that chose `preferred`."""

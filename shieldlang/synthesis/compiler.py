@@ -20,7 +20,7 @@ import numpy as np
 from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
 from shieldlang.lang.printer import format_preference_rule, format_safety_rule, preference_phrase
 from shieldlang.lang.spec import GridLayout, Spec
-from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymOption, GymWorld, RegionCells, RegionRect, Span
+from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, RegionCells, RegionRect, Span
 from shieldlang.synthesis.preferences import PreferenceResult, compile_preferences, eligible_states
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
@@ -44,11 +44,15 @@ class CompileResult:
 
 
 def world_model(spec: Spec) -> WorldModel:
-    """The world model of a spec: built from its grid, or from its gym environment's table."""
+    """The world model of a spec: built from its grid, or from its gym environment's table.
+
+    The one place that asks which kind of world a spec has: everything after it reads the
+    model (its geometry, distances, goals, description), never the spec's world node.
+    """
     if isinstance(spec.world, GridLayout):
         from shieldlang.worlds.grid import grid_world_model
 
-        return grid_world_model(spec.world)
+        return grid_world_model(spec.world, region_names(spec))
     if isinstance(spec.world, GymWorld):
         from shieldlang.worlds.gym import gym_world_model
 
@@ -59,15 +63,7 @@ def world_model(spec: Spec) -> WorldModel:
 def compile_tables(spec: Spec) -> CompileResult:
     """Compile a checked spec into `CompiledTables`, with warnings about what it means."""
     world = world_model(spec)
-    regions = region_names(spec)
-    safety = compile_safety(
-        world,
-        spec.safety_rules,
-        spec.lookahead,
-        regions=regions,
-        source=spec.source,
-        filename=spec.filename,
-    )
+    safety = compile_safety(world, spec.safety_rules, spec.lookahead, source=spec.source, filename=spec.filename)
     prefs = compile_preferences(world, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)
     tables = CompiledTables(
         safe=safety.safe,
@@ -101,19 +97,13 @@ def region_names(spec: Spec) -> frozenset[str]:
 
 
 def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> Meta:
-    """The `meta` of tables.py, plus `start` and (grids) `cells`, what `show` draws."""
-    if isinstance(spec.world, GridLayout):
-        world_meta: dict[str, Any] = {"kind": "grid", "rows": spec.world.rows, "cols": spec.world.cols}
-    else:
-        options = {item.name: item.value for item in spec.world.items if isinstance(item, GymOption)}
-        world_meta = {"kind": "gym", "id": spec.world.env_id, "options": options}
-        if world.shape is not None:
-            world_meta["rows"], world_meta["cols"] = world.shape
+    """The `meta` of tables.py: the spec's rules and phrases, the world's own description
+    (`world.description`, and `world.display`: what `show` draws), and the start."""
     meta: dict[str, Any] = {
         "format": FORMAT,
         "name": spec.name,
         "spec_sha256": spec.sha256,
-        "world": world_meta,
+        "world": dict(world.description),
         "actions": [str(a) for a in world.action_names],
         "lookahead": spec.lookahead,
         "safety_rules": [_safety_text(r) for r in spec.safety_rules],
@@ -125,38 +115,8 @@ def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> Meta:
         "start": [int(s) for s in np.asarray(world.start).reshape(-1)],
         "spec_blocks": spec_blocks(spec),
     }
-    if isinstance(spec.world, GridLayout):
-        meta["cells"] = grid_cells(spec.world)
-        meta["labels"] = labelled_states(spec.world, region_names(spec))
-        meta["regions"] = {
-            name: np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1)).tolist()
-            for name, mask in spec.world.labels.items()
-            if name in region_names(spec) and np.asarray(mask).any()
-        }
+    meta.update(world.display)
     return Meta.from_json(meta)
-
-
-#: Labels every grid has; `show` draws them as cell kinds, not as labels.
-BUILTIN_LABELS = frozenset({"obstacle", "goal", "start", "free"})
-
-
-def labelled_states(layout: GridLayout, regions: frozenset[str]) -> dict[str, list[int]]:
-    """The states of each user label (legend letters, `label` lines; regions left out, they
-    are areas rather than things), so `show` can mark where the human or the kitchen is."""
-    return {
-        name: np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1)).tolist()
-        for name, mask in layout.labels.items()
-        if name not in BUILTIN_LABELS and name not in regions and np.asarray(mask).any()
-    }
-
-
-def grid_cells(layout: GridLayout) -> list[str]:
-    """The grid as rows of `.`, `#`, `G`, `S`: enough for `show` to draw an artifact."""
-    kinds = np.full((layout.rows, layout.cols), ord("."), dtype=np.uint8)
-    kinds[np.asarray(layout.goals, dtype=bool)] = ord("G")
-    kinds[np.asarray(layout.obstacles, dtype=bool)] = ord("#")
-    kinds[layout.start] = ord("S")
-    return [row.tobytes().decode("ascii") for row in kinds]
 
 
 def _safety_text(rule: Any) -> str:
@@ -458,13 +418,13 @@ def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:
     from shieldlang.lang.syntax import PreferAvoiding, PreferAwayFrom, PreferTowardsGoal
 
     if isinstance(rule, PreferAvoiding):
-        if world.shape is None:
+        if not world.has_geometry:
             return "going around obstacles needs a world with rows and columns"
         return "no free cell touches an obstacle"
     if isinstance(rule, PreferTowardsGoal):
         return "no goal can be reached by safe moves"
     if isinstance(rule, PreferAwayFrom):
-        if world.shape is None:
+        if not world.has_geometry:
             return "staying away needs a world with rows and columns"
         return f"no move ends farther from {rule.label} than where it starts (is the label empty?)"
     if rule.scope is not None:

@@ -4,9 +4,9 @@ Rules are tried in order; the first that yields an action for a state decides it
 non-terminal states get one (-1 for obstacles, goals, terminal states). The table is the raw
 preference: only `prefer going towards goal` looks at safety; the runtime checks the rest.
 
-Everything works over the `WorldModel`: geometry comes from `world.shape`, directions map to
-actions by name (`world.action_names`), so a gym world whose actions are called up/right/...
-gets the same rules. Each rule is a few whole-array operations, never a loop over states.
+Everything works over the `WorldModel`: geometry and distances come from the model
+(`neighbour`, `move_ends`, `distance_to`), directions map to actions by name
+(`world.action_of`), so a gym world whose actions are called up/right/... gets the same rules. Each rule is a few whole-array operations, never a loop over states.
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from shieldlang.lang.syntax import (
     Rotation,
 )
 from shieldlang.worlds.graph import UNREACHED, PredecessorIndex, backward_levels
-from shieldlang.worlds.grid import action_moves, action_of, grid_moves, manhattan_distance
 from shieldlang.worlds.model import WorldModel
 
 #: The 8 neighbours in the order docs/design.md fixes: (row offset, col offset) of the obstacle.
@@ -51,8 +50,6 @@ AROUND: dict[Rotation, tuple[Direction, ...]] = {
     Rotation.CLOCKWISE: (_L, _U, _R, _D, _U, _R, _D, _L),
     Rotation.ANTICLOCKWISE: (_R, _D, _L, _U, _R, _D, _L, _U),
 }
-
-UNREACHABLE = UNREACHED
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,7 +108,7 @@ def rule_actions(
     eligibility are applied by the caller)."""
     n_states = world.n_states
     if isinstance(rule, PreferDirection):
-        action = action_of(rule.direction, world.action_names)
+        action = world.action_of(rule.direction)
         if action is None:
             raise SpecError(
                 diagnostic_at(
@@ -137,23 +134,20 @@ def around_obstacles(world: WorldModel, rotation: Rotation) -> np.ndarray:
     n_states = world.n_states
     result = np.full(n_states, -1, dtype=np.int64)
     obstacle = world.state_labels.get("obstacle")
-    if world.shape is None or obstacle is None:
+    if not world.has_geometry or obstacle is None:
         return result
-    rows, cols = world.shape
-    padded = np.zeros((rows + 2, cols + 2), dtype=bool)
-    padded[1:-1, 1:-1] = np.asarray(obstacle, dtype=bool).reshape(rows, cols)
-    moves = [action_of(direction, world.action_names) for direction in AROUND[rotation]]
-    # Last neighbour first, so the first neighbour in DESIGN order writes last and wins.
-    for (dr, dc), action in reversed(list(zip(NEIGHBOURS, moves))):
-        if action is None:
-            continue
-        there = padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols].reshape(-1)
-        result[there] = action
+    # Whether the neighbour at each offset of NEIGHBOURS is an obstacle, per state.
+    near: list[np.ndarray] = [world.neighbour(obstacle, offset) for offset in NEIGHBOURS]  # type: ignore[misc]
+    moves = [world.action_of(direction) for direction in AROUND[rotation]]
+    # Last neighbour first, so the first neighbour in docs/design.md's order writes last and wins.
+    for there, action in reversed(list(zip(near, moves))):
+        if action is not None:
+            result[there] = action
     if None in moves:
         # A neighbour whose move this world lacks still is "the first obstacle": it yields none.
         first = np.full(n_states, -1, dtype=np.int64)
-        for k, (dr, dc) in reversed(list(enumerate(NEIGHBOURS))):
-            first[padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols].reshape(-1)] = k
+        for k in reversed(range(len(NEIGHBOURS))):
+            first[near[k]] = k
         lacking = np.array([m is None for m in moves] + [False])
         result[lacking[first]] = -1
     return result
@@ -161,14 +155,11 @@ def around_obstacles(world: WorldModel, rotation: Rotation) -> np.ndarray:
 
 def goal_distance(world: WorldModel, safe: np.ndarray) -> np.ndarray:
     """int64 [S]: moves on a shortest path to a goal using only safe actions (backward BFS,
-    one numpy step per distance level); UNREACHABLE where there is none."""
-    goal = world.state_labels.get("goal")
-    if goal is None:
-        return np.full(world.n_states, UNREACHABLE, dtype=np.int64)
+    one numpy step per distance level); UNREACHED where there is none."""
     moving = ~np.asarray(world.terminal, dtype=bool)
     mask = (world.probability > 0) & (np.asarray(safe, dtype=bool) & moving[:, None])[:, :, None]
     preds = PredecessorIndex.build(world.next_state, mask)
-    return backward_levels(preds, np.asarray(goal, dtype=bool), world.n_states)
+    return backward_levels(preds, world.goal, world.n_states)
 
 
 def towards_goal(world: WorldModel, safe: np.ndarray) -> np.ndarray:
@@ -177,7 +168,7 @@ def towards_goal(world: WorldModel, safe: np.ndarray) -> np.ndarray:
     distance = goal_distance(world, safe)
     possible = world.probability > 0
     succ = distance[world.next_state]
-    reachable = (~possible | (succ < UNREACHABLE)).all(axis=2)
+    reachable = (~possible | (succ < UNREACHED)).all(axis=2)
     expected = (np.where(possible, world.probability, 0.0) * np.where(possible, succ, 0)).sum(axis=2)
     score = np.where(np.asarray(safe, dtype=bool) & reachable, expected, np.inf)
     best = score.argmin(axis=1)
@@ -187,13 +178,12 @@ def towards_goal(world: WorldModel, safe: np.ndarray) -> np.ndarray:
 
 def away_from(world: WorldModel, label: np.ndarray) -> np.ndarray:
     """The action whose end cell is farthest (Manhattan) from `label`, ties by action index;
-    none unless it ends strictly farther than the state itself."""
+    none unless it ends strictly farther than the state itself (and none without geometry)."""
     n_states = world.n_states
-    if world.shape is None:
+    end = world.move_ends()
+    if end is None:
         return np.full(n_states, -1, dtype=np.int64)
-    rows, cols = world.shape
-    distance = manhattan_distance(np.asarray(label, dtype=bool).reshape(rows, cols)).reshape(-1)
-    end, _ = grid_moves(rows, cols, action_moves(world.action_names))
+    distance = world.distance_to(label)
     far = distance[end]
     best = far.argmax(axis=1)
     farther = far[np.arange(n_states), best] > distance

@@ -3,12 +3,12 @@
 `Pmin(s)` is the smallest probability, over all policies that use only *allowed* actions, of
 ever reaching a bad state from `s`. It is found in three steps, each linear or close to it:
 
-1. the states with `Pmin = 0`, exactly, by the graph algorithm of the qualitative shield: the
-   greatest set of states outside `bad` in which every non-terminal state has an allowed
-   action all of whose positive-probability successors stay in the set (a backward worklist
-   over predecessors, one numpy step per frontier);
+1. the states with `Pmin = 0`, exactly, by the graph algorithm of the qualitative shield
+   (`graph.winning_region`): the greatest set of states outside `bad` in which every
+   non-terminal state has an allowed action all of whose positive-probability successors stay
+   in the set (a backward worklist over predecessors, one numpy step per frontier);
 2. the states with `Pmin = 1`, exactly: those that cannot reach the first set at all along
-   allowed actions without passing through `bad` (a backward search from it);
+   allowed actions without passing through `bad` (`graph.backward_reachable` from it);
 3. value iteration for the rest, on those states only, until a full sweep changes no value by
    1e-10 (modified policy iteration: between full sweeps, a few cheap sweeps along the
    current greedy policy).
@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shieldlang.worlds.graph import backward_reachable, winning_region
 from shieldlang.worlds.model import WorldModel
 
 #: Slack on the threshold, and on "as risky as the least risky action".
@@ -80,40 +81,6 @@ class ProbabilisticResult:
     converged: bool = True
 
 
-@dataclass(frozen=True, eq=False)
-class _Graph:
-    """Positive-probability edges `(s, a) -> s'`, grouped by target (CSR) for backward search."""
-
-    n_states: int
-    n_actions: int
-    pair_by_target: np.ndarray  # int64 [E]: the pair s * A + a of each edge, sorted by target
-    indptr: np.ndarray  # int64 [S + 1]: edges into t are pair_by_target[indptr[t]:indptr[t+1]]
-
-
-def _graph(world: WorldModel) -> _Graph:
-    n_states, n_actions = world.n_states, world.n_actions
-    positive = world.probability > 0
-    s_idx, a_idx, _ = np.nonzero(positive)
-    target = world.next_state[positive].astype(np.int64)
-    pair = s_idx.astype(np.int64) * n_actions + a_idx
-    order = np.argsort(target, kind="stable")
-    counts = np.bincount(target, minlength=n_states)
-    indptr = np.zeros(n_states + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1:])
-    return _Graph(n_states, n_actions, pair[order], indptr)
-
-
-def _edges_into(graph: _Graph, nodes: np.ndarray) -> np.ndarray:
-    """The pairs of all edges into `nodes`, concatenated (one vectorised gather)."""
-    starts = graph.indptr[nodes]
-    lengths = graph.indptr[nodes + 1] - starts
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, dtype=np.int64)
-    offsets = np.repeat(starts - (np.cumsum(lengths) - lengths), lengths)
-    return graph.pair_by_target[offsets + np.arange(total, dtype=np.int64)]
-
-
 def _check_inputs(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     n_states, n_actions = world.n_states, world.n_actions
     bad = np.asarray(bad, dtype=bool)
@@ -130,54 +97,23 @@ def _check_inputs(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None
 def zero_set(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
     """States with `Pmin = 0` (bool [S]): the greatest fixed point, by a backward worklist.
 
-    With `allowed = not F` this is exactly the qualitative winning region of docs/design.md.
+    With `allowed = not F` this is exactly the qualitative winning region of docs/design.md,
+    and it is computed by the same function (`graph.winning_region`).
     """
     bad, allowed = _check_inputs(world, bad, allowed)
-    return _zero_set(world, _graph(world), bad, allowed)
+    return _zero_set(world, bad, allowed)
 
 
-def _zero_set(world: WorldModel, graph: _Graph, bad: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-    n_states, n_actions = graph.n_states, graph.n_actions
+def _zero_set(world: WorldModel, bad: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     terminal = np.asarray(world.terminal, dtype=bool)
-    removed = bad | (~terminal & ~allowed.any(axis=1))
-    pair_ok = allowed.reshape(-1).copy()
-    # Pairs with a successor already outside the set: one pass over all edges.
-    target = np.repeat(np.arange(n_states, dtype=np.int64), np.diff(graph.indptr))
-    pair_ok[graph.pair_by_target[removed[target]]] = False
-    good = pair_ok.reshape(n_states, n_actions).sum(axis=1)
-    frontier = np.flatnonzero(~removed & ~terminal & (good == 0))
-    removed[frontier] = True
-    while frontier.size:
-        pairs = _edges_into(graph, frontier)
-        pairs = np.unique(pairs[pair_ok[pairs]])
-        if pairs.size == 0:
-            break
-        pair_ok[pairs] = False
-        sources = pairs // n_actions  # sorted, since pairs are
-        first = np.flatnonzero(np.r_[True, sources[1:] != sources[:-1]])
-        hit = sources[first]
-        good[hit] -= np.diff(np.r_[first, sources.size])
-        frontier = hit[(good[hit] == 0) & ~removed[hit] & ~terminal[hit]]
-        removed[frontier] = True
-    return ~removed
+    return winning_region(world.next_state, world.possible, terminal, bad, ~allowed)
 
 
-def _can_reach(world: WorldModel, graph: _Graph, targets: np.ndarray, bad: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-    """States that reach `targets` with positive probability along allowed actions, avoiding `bad`."""
-    n_actions = graph.n_actions
-    terminal = np.asarray(world.terminal, dtype=bool)
-    flat_allowed = allowed.reshape(-1)
-    reach = targets.copy()
-    blocked = bad | terminal
-    frontier = np.flatnonzero(targets)
-    while frontier.size:
-        pairs = _edges_into(graph, frontier)
-        pairs = pairs[flat_allowed[pairs]]
-        sources = np.unique(pairs // n_actions)
-        sources = sources[~reach[sources] & ~blocked[sources]]
-        reach[sources] = True
-        frontier = sources
-    return reach
+def _can_reach(world: WorldModel, targets: np.ndarray, blocked: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """States that reach `targets` with positive probability along allowed actions, never
+    moving on from a `blocked` state (bad or terminal)."""
+    step = world.possible & (allowed & ~blocked[:, None])[:, :, None]
+    return backward_reachable(world.next_state, step, targets)
 
 
 def min_reach_probability(
@@ -185,14 +121,12 @@ def min_reach_probability(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
     """`(pmin, zero, one, iterations, converged)` for reaching `bad` under allowed actions."""
     bad, allowed = _check_inputs(world, bad, allowed)
-    return _min_reach(world, _graph(world), bad, allowed)
+    return _min_reach(world, bad, allowed)
 
 
-def _min_reach(
-    world: WorldModel, graph: _Graph, bad: np.ndarray, allowed: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
-    zero = _zero_set(world, graph, bad, allowed)
-    one = ~_can_reach(world, graph, zero, bad, allowed)
+def _min_reach(world: WorldModel, bad: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
+    zero = _zero_set(world, bad, allowed)
+    one = ~_can_reach(world, zero, bad | np.asarray(world.terminal, dtype=bool), allowed)
     pmin = np.where(one, 1.0, 0.0)
     undetermined = np.flatnonzero(~zero & ~one)
     if undetermined.size == 0:
@@ -236,8 +170,7 @@ def probabilistic_shield(world: WorldModel, bad: np.ndarray, allowed: np.ndarray
     if not 0.0 <= threshold <= 1.0:
         raise ValueError(f"threshold must be a probability in [0, 1], not {threshold}")
     bad, allowed = _check_inputs(world, bad, allowed)
-    graph = _graph(world)
-    pmin, zero, one, iterations, converged = _min_reach(world, graph, bad, allowed)
+    pmin, zero, one, iterations, converged = _min_reach(world, bad, allowed)
 
     risk = np.einsum("sak,sak->sa", world.probability, pmin[world.next_state])
     if threshold == 0.0:
@@ -285,17 +218,7 @@ def reach_probability(world: WorldModel, bad: np.ndarray, policy: np.ndarray) ->
         raise ValueError(f"policy must have shape ({n_states},) or ({n_states}, {n_actions})")
     terminal = np.asarray(world.terminal, dtype=bool)
     # States that can reach `bad` along the chain, without passing a terminal state.
-    chain = WorldModel(
-        next_state=world.next_state,
-        probability=world.probability * (matrix[:, :, None] > 0),
-        reward=world.reward,
-        terminal=terminal,
-        start=world.start,
-        action_names=world.action_names,
-    )
-    graph = _graph(chain)
-    some = matrix > 0
-    reach = _can_reach(chain, graph, bad, np.zeros(n_states, dtype=bool), some)
+    reach = _can_reach(world, bad, bad | terminal, matrix > 0)
     value = np.where(bad, 1.0, 0.0)
     live = np.flatnonzero(reach & ~bad & ~terminal)
     if live.size == 0:

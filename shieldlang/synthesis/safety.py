@@ -6,9 +6,10 @@ docs/design.md, "Safety". From the rules of a `safety` block:
 - forbidden pairs `F`: `never leave grid` (bumps), `never go D in L`, `never take L`
   (pairs with a positive-probability transition carrying transition label L);
 - a pair is one-step unsafe when it is in `F` or can reach `B`;
-- the winning region `W` is the greatest fixed point, found by a backward worklist over a
-  predecessor index (CSR), a whole frontier of removed states per numpy step, so the work is
-  linear in the transitions and no pass sweeps all states twice;
+- the winning region `W` is the greatest fixed point (`graph.winning_region`, the one home of
+  that search: the probabilistic pass's zero set is the same fixed point), found by a
+  backward worklist over a predecessor index (CSR), a whole frontier of removed states per
+  numpy step, so the work is linear in the transitions and no pass sweeps all states twice;
 - `lookahead 1`: `W` is everything outside `B` and safe is "not one-step unsafe".
 
 Probabilistic rules (`never enter L with probability above p`) are delegated to
@@ -25,9 +26,9 @@ import numpy as np
 
 from shieldlang.errors import SpecError, diagnostic_at
 from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverGo, NeverLeaveGrid, NeverTake, SafetyRule
+from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION
-from shieldlang.worlds.graph import Deduper, PredecessorIndex, backward_levels
-from shieldlang.worlds.grid import DIRECTION_WORDS, action_of, manhattan_distance
+from shieldlang.worlds.graph import winning_region
 from shieldlang.worlds.model import WorldModel
 
 #: Tolerance when comparing a risk with a probabilistic rule's bound.
@@ -68,11 +69,13 @@ def compile_safety(
     rules: Sequence[SafetyRule],
     lookahead: int | None = None,
     *,
-    regions: AbstractSet[str] = frozenset(),
+    regions: AbstractSet[str] | None = None,
     source: str = "",
     filename: str = "<spec>",
 ) -> SafetyResult:
-    """The safe table, winning region and violation tables of `rules` over `world`."""
+    """The safe table, winning region and violation tables of `rules` over `world`
+    (`regions`, the labels worded as areas, default to the world's own)."""
+    regions = world.regions if regions is None else regions
     ctx = _Context(source, filename, regions)
     n_states, n_actions = world.n_states, world.n_actions
     next_state = world.next_state
@@ -166,12 +169,7 @@ def bad_states(world: WorldModel, rule: NeverEnter | NeverComeWithin, ctx: _Cont
     label = _state_label(world, rule.label, rule, ctx)
     if isinstance(rule, NeverEnter):
         return label.copy()
-    if world.shape is not None:
-        rows, cols = world.shape
-        distance = manhattan_distance(label.reshape(rows, cols)).reshape(-1)
-    else:
-        distance = move_distance(world, label)
-    return distance <= rule.distance
+    return world.distance_to(label) <= rule.distance
 
 
 def forbidden_pairs(world: WorldModel, rule: SafetyRule, ctx: _Context | None = None) -> np.ndarray:
@@ -183,7 +181,7 @@ def forbidden_pairs(world: WorldModel, rule: SafetyRule, ctx: _Context | None = 
             return np.zeros((n_states, n_actions), dtype=bool)
         return np.asarray(world.bump, dtype=bool).copy()
     if isinstance(rule, NeverGo):
-        action = action_of(rule.direction, world.action_names)
+        action = world.action_of(rule.direction)
         if action is None:
             raise ctx.error(
                 rule,
@@ -214,82 +212,6 @@ def _state_label(world: WorldModel, name: str, rule: SafetyRule, ctx: _Context) 
     return np.asarray(label, dtype=bool)
 
 
-def move_distance(world: WorldModel, target: np.ndarray) -> np.ndarray:
-    """Fewest moves from each state to a `target` state (int64, `UNREACHED` where none): the
-    distance `never come within K` uses in a world without rows and columns."""
-    preds = PredecessorIndex.build(world.next_state, world.probability > 0)
-    return backward_levels(preds, np.asarray(target, dtype=bool), world.n_states)
-
-
-# ---------------------------------------------------------------- the winning region
-
-
-def winning_region(
-    next_state: np.ndarray,
-    possible: np.ndarray,
-    terminal: np.ndarray,
-    bad: np.ndarray,
-    forbidden: np.ndarray,
-) -> np.ndarray:
-    """The greatest set `W` outside `bad` where every non-terminal state has an action, not
-    forbidden, all of whose possible successors are in `W` (terminal states outside `bad`
-    always belong).
-
-    Backward worklist: a pair is *good* while it is allowed and all its successors are in
-    `W`; a state keeps a count of its good pairs. Removing a frontier of states turns the
-    still-good pairs leading into it bad (found through the predecessor index), lowers their
-    states' counts, and the states whose count reaches 0 form the next frontier. Every slot is
-    looked at once, so the work is linear in the transitions.
-
-    Most worlds lose only a few isolated states whose removal ends the cascade at once, so the
-    first frontier is handled by one whole-array pass; only when the cascade goes on is the
-    predecessor index built (also linear): at most one pass plus the index, never repeated
-    sweeps.
-    """
-    n_states, n_actions, _ = next_state.shape
-    winning = ~np.asarray(bad, dtype=bool)
-    pair_good = ~forbidden & (~possible | winning[next_state]).all(axis=2)
-    good_count = np.count_nonzero(pair_good, axis=1)
-    removable = winning & ~terminal
-    frontier = np.flatnonzero(removable & (good_count == 0))
-    if frontier.size == 0:
-        return winning
-    winning[frontier] = False
-
-    # The first frontier, by one pass: the good pairs with a slot into it become bad.
-    into = np.zeros(n_states, dtype=bool)
-    into[frontier] = True
-    hit = pair_good & (possible & into[next_state]).any(axis=2)
-    pair_good &= ~hit
-    good_count -= np.count_nonzero(hit, axis=1)
-    frontier = np.flatnonzero(winning & removable & (good_count == 0))
-    if frontier.size == 0:
-        return winning
-    winning[frontier] = False
-
-    # The cascade goes on: index the slots that can still change a count (from a non-terminal
-    # state still in W, through a good pair, into a removable state) and follow it frontier by
-    # frontier. Terminal states never leave W, so their pairs need no counting.
-    relevant = possible & (pair_good & (removable & winning)[:, None])[:, :, None] & removable[next_state]
-    preds = PredecessorIndex.build(next_state, relevant)
-    pair_good_flat = pair_good.reshape(-1)
-    pair_dedupe = Deduper(n_states * n_actions) if next_state.shape[2] > 1 else None
-    state_dedupe = Deduper(n_states)
-    while frontier.size:
-        pairs = preds.pairs_into(frontier)
-        pairs = pairs[pair_good_flat[pairs]]
-        if pairs.size == 0:
-            break
-        if pair_dedupe is not None:
-            pairs = pair_dedupe(pairs)  # a pair with two slots into the frontier loses one count
-        pair_good_flat[pairs] = False
-        sources = pairs // n_actions
-        np.subtract.at(good_count, sources, 1)
-        frontier = state_dedupe(sources[(good_count[sources] == 0) & winning[sources]])
-        winning[frontier] = False
-    return winning
-
-
 # ---------------------------------------------------------------- probabilistic rules
 
 
@@ -306,8 +228,6 @@ def _apply_probabilistic(
     non-terminal state with nothing that it had before, its least risky qualitative actions
     are kept and the state leaves the winning region (docs/design.md).
     """
-    from shieldlang.synthesis.probabilistic import probabilistic_shield
-
     qualitative = safe
     safe = safe.copy()
     winning = winning.copy()
@@ -368,7 +288,7 @@ def consequence(rule: SafetyRule, regions: AbstractSet[str] = frozenset()) -> st
     if isinstance(rule, NeverGo):
         where = label_phrase(rule.label, regions)
         place = where if rule.label in regions else f"{where} cell"
-        return f"go {DIRECTION_WORDS[rule.direction][0]} in {place}"
+        return f"go {rule.direction.word} in {place}"
     if isinstance(rule, NeverTake):
         return f"risk {label_phrase(rule.label)} transition at {{cell}}"
     raise TypeError(f"not a safety rule: {rule!r}")

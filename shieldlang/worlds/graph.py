@@ -1,15 +1,24 @@
-"""Graph searches over a world model's transition arrays, shared by every pass.
+"""Graph searches over a world model's transition arrays, the one home every pass uses.
 
 The compiler's hot paths: a predecessor index (compressed sparse rows, built by a counting
-sort), level-synchronous backward search, forward reachability. Each is linear in the
-transitions, one numpy step per level, never a Python loop per state.
+sort), level-synchronous backward search (distances, reachability), forward reachability and
+the greatest fixed point of the safety game (`winning_region`, also the probabilistic pass's
+zero set). Each is linear in the transitions, one numpy step per level, never a Python loop
+per state.
+
+Off the hot path, `witness_path` gives one concrete shortest path (for docs, tests and
+explanations of small worlds) through networkx, where a graph library reads best and speed
+does not matter.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from shieldlang.errors import DataError
 
 #: Distance of a state from which the target cannot be reached.
 UNREACHED = np.int64(1 << 40)
@@ -118,6 +127,13 @@ def backward_levels(preds: PredecessorIndex, sources: np.ndarray, n_states: int)
     return distance
 
 
+def backward_reachable(next_state: np.ndarray, step: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """bool [S]: states with a path to a `targets` state through the slots where `step` holds
+    (targets themselves included)."""
+    preds = PredecessorIndex.build(next_state, step)
+    return backward_levels(preds, np.asarray(targets, dtype=bool), next_state.shape[0]) < UNREACHED
+
+
 def forward_reachable(next_state: np.ndarray, step: np.ndarray, start: np.ndarray) -> np.ndarray:
     """bool [S]: states reachable from `start` through the slots where `step` holds."""
     n_states = next_state.shape[0]
@@ -133,3 +149,107 @@ def forward_reachable(next_state: np.ndarray, step: np.ndarray, start: np.ndarra
         seen[found] = True
         frontier = found
     return seen
+
+
+def winning_region(
+    next_state: np.ndarray,
+    possible: np.ndarray,
+    terminal: np.ndarray,
+    bad: np.ndarray,
+    forbidden: np.ndarray,
+) -> np.ndarray:
+    """The greatest set `W` outside `bad` where every non-terminal state has an action, not
+    forbidden, all of whose possible successors are in `W` (terminal states outside `bad`
+    always belong).
+
+    Backward worklist: a pair is *good* while it is allowed and all its successors are in
+    `W`; a state keeps a count of its good pairs. Removing a frontier of states turns the
+    still-good pairs leading into it bad (found through the predecessor index), lowers their
+    states' counts, and the states whose count reaches 0 form the next frontier. Every slot is
+    looked at once, so the work is linear in the transitions.
+
+    Most worlds lose only a few isolated states whose removal ends the cascade at once, so the
+    first frontier is handled by one whole-array pass; only when the cascade goes on is the
+    predecessor index built (also linear): at most one pass plus the index, never repeated
+    sweeps.
+    """
+    n_states, n_actions, _ = next_state.shape
+    winning = ~np.asarray(bad, dtype=bool)
+    pair_good = ~forbidden & (~possible | winning[next_state]).all(axis=2)
+    good_count = np.count_nonzero(pair_good, axis=1)
+    removable = winning & ~terminal
+    frontier = np.flatnonzero(removable & (good_count == 0))
+    if frontier.size == 0:
+        return winning
+    winning[frontier] = False
+
+    # The first frontier, by one pass: the good pairs with a slot into it become bad.
+    into = np.zeros(n_states, dtype=bool)
+    into[frontier] = True
+    hit = pair_good & (possible & into[next_state]).any(axis=2)
+    pair_good &= ~hit
+    good_count -= np.count_nonzero(hit, axis=1)
+    frontier = np.flatnonzero(winning & removable & (good_count == 0))
+    if frontier.size == 0:
+        return winning
+    winning[frontier] = False
+
+    # The cascade goes on: index the slots that can still change a count (from a non-terminal
+    # state still in W, through a good pair, into a removable state) and follow it frontier by
+    # frontier. Terminal states never leave W, so their pairs need no counting.
+    relevant = possible & (pair_good & (removable & winning)[:, None])[:, :, None] & removable[next_state]
+    preds = PredecessorIndex.build(next_state, relevant)
+    pair_good_flat = pair_good.reshape(-1)
+    pair_dedupe = Deduper(n_states * n_actions) if next_state.shape[2] > 1 else None
+    state_dedupe = Deduper(n_states)
+    while frontier.size:
+        pairs = preds.pairs_into(frontier)
+        pairs = pairs[pair_good_flat[pairs]]
+        if pairs.size == 0:
+            break
+        if pair_dedupe is not None:
+            pairs = pair_dedupe(pairs)  # a pair with two slots into the frontier loses one count
+        pair_good_flat[pairs] = False
+        sources = pairs // n_actions
+        np.subtract.at(good_count, sources, 1)
+        frontier = state_dedupe(sources[(good_count[sources] == 0) & winning[sources]])
+        winning[frontier] = False
+    return winning
+
+
+#: Largest world `witness_path` builds a graph of: it is for explanations, docs and tests.
+WITNESS_LIMIT = 100_000
+
+
+def witness_path(next_state: np.ndarray, step: np.ndarray, source: int, targets: np.ndarray) -> list[int] | None:
+    """One shortest path `[source, ..., target]` to a `targets` state through the slots where
+    `step` holds (fewest moves, ties broken by networkx's breadth-first order), or None if
+    there is none.
+
+    A networkx graph of the world: clear and independent of the numpy searches above (a test
+    holds `backward_levels` to it), and meant for small worlds: DataError beyond
+    `WITNESS_LIMIT` states.
+    """
+    import networkx as nx
+
+    n_states = int(next_state.shape[0])
+    if n_states > WITNESS_LIMIT:
+        raise DataError(
+            f"witness_path is for small worlds: this one has {n_states} states (at most {WITNESS_LIMIT})",
+            hint="use backward_levels for distances in large worlds",
+        )
+    goals = np.flatnonzero(np.asarray(targets, dtype=bool))
+    if not 0 <= source < n_states or goals.size == 0:
+        return None
+    sources = np.nonzero(step)[0]
+    graph = nx.DiGraph()
+    graph.add_nodes_from(range(n_states))
+    graph.add_edges_from(zip(sources.tolist(), next_state[step].tolist()))
+    # One sink behind every target: a single breadth-first search finds the nearest.
+    sink = n_states
+    graph.add_edges_from((int(t), sink) for t in goals)
+    try:
+        path: Sequence[int] = nx.shortest_path(graph, int(source), sink)
+    except nx.NetworkXNoPath:
+        return None
+    return [int(s) for s in path[:-1]]

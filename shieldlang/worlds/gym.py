@@ -760,9 +760,15 @@ def gym_world_model(spec: Any, *, allow_import: bool = False) -> WorldModel:
         transition_labels=transition_labels,
         bump=np.zeros((n_states, n_actions), dtype=bool),
         shape=table.shape,
+        description=_description(node, table.shape),
     )
 
 
-def gym_world_meta(node: GymWorld, *, allow_import: bool = False) -> dict[str, Any]:
-    """The `world` entry of an artifact's meta: kind, id, and the options as the env got them."""
-    return {"kind": "gym", "id": node.env_id, "options": resolved_options(node, allow_import)}
+def _description(node: GymWorld, shape: tuple[int, int] | None) -> dict[str, Any]:
+    """The `world` entry of an artifact's meta: kind, id, the options as written, and the
+    rows and columns when the states form a grid."""
+    options = {item.name: item.value for item in node.items if isinstance(item, GymOption)}
+    description: dict[str, Any] = {"kind": "gym", "id": node.env_id, "options": options}
+    if shape is not None:
+        description["rows"], description["cols"] = shape
+    return description

@@ -2,20 +2,27 @@
 
 `S` states, `A` actions, and up to `K` successors per pair, all as arrays: successor index,
 probability and reward per `(s, a, k)`. Unused successor slots have probability 0 and point
-back at `s`. A grid world and a gym world both end here; nothing after this step knows which.
+back at `s`. A grid world and a gym world both end here, and the model carries what the
+passes ask of a world (its geometry, its distances, its goals, how to name a state and how to
+describe it in an artifact), so nothing after this step asks which kind of world it is.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from shieldlang.lang.syntax import Cell, Direction
+from shieldlang.worlds.geometry import action_moves, action_of, grid_moves, manhattan_distance
+from shieldlang.worlds.graph import PredecessorIndex, backward_levels
 
 
 @dataclass(frozen=True, eq=False)
 class WorldModel:
-    """Arrays of one world.
+    """Arrays of one world, and what the passes need to know about it.
 
     next_state  int32   [S, A, K]  successor of slot k
     probability float64 [S, A, K]  its probability (rows sum to 1 over k)
@@ -26,7 +33,17 @@ class WorldModel:
     transition_labels  name -> bool [S, A, K]  (`reward below N`)
     bump        bool    [S, A]     the move would leave the grid (all False for gym worlds)
     action_names       one name per action, in index order
-    shape       (rows, cols) of a grid, or None: used only to name states as cells
+    shape       (rows, cols) when the states are the cells of a grid (`row * cols + col`), or None
+    moves       the (row, col) offset of each action on that grid (None for an action that is not
+                a move, e.g. Taxi's pickup); None when the world has no rows and columns. Derived
+                from the action names when a shape is given without it.
+    crash       bool [S], or None: states whose entry always counts as a violation, whatever the
+                rules (a grid's obstacles); the environments report it
+    regions     the labels that name areas ("the kitchen") rather than things ("an obstacle")
+    description the artifact's `meta["world"]`: `{"kind": "grid", "rows", "cols"}` or
+                `{"kind": "gym", "id", "options"}` (plus rows and cols when it has a shape)
+    display     further `meta` entries a drawing of the world needs (a grid's `cells` and
+                `labels`); empty for worlds `show` draws from the tables alone
     """
 
     next_state: np.ndarray
@@ -39,6 +56,15 @@ class WorldModel:
     transition_labels: Mapping[str, np.ndarray] = field(default_factory=dict)
     bump: np.ndarray | None = None
     shape: tuple[int, int] | None = None
+    moves: tuple[Cell | None, ...] | None = None
+    crash: np.ndarray | None = None
+    regions: frozenset[str] = frozenset()
+    description: Mapping[str, Any] = field(default_factory=dict)
+    display: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.moves is None and self.shape is not None:
+            object.__setattr__(self, "moves", tuple(action_moves(self.action_names)))
 
     @property
     def n_states(self) -> int:
@@ -52,12 +78,72 @@ class WorldModel:
     def n_successors(self) -> int:
         return int(self.next_state.shape[2])
 
+    @property
+    def kind(self) -> str:
+        """`grid` or `gym` (from the description); `world` for a hand-built model."""
+        return str(self.description.get("kind", "world"))
+
+    @property
+    def possible(self) -> np.ndarray:
+        """bool [S, A, K]: the slots with a positive probability."""
+        return np.asarray(self.probability > 0)
+
+    @property
+    def goal(self) -> np.ndarray:
+        """bool [S]: the goal states (the `goal` label; none when the world has no such label)."""
+        label = self.state_labels.get("goal")
+        if label is None:
+            return np.zeros(self.n_states, dtype=bool)
+        return np.asarray(label, dtype=bool)
+
+    @property
+    def has_geometry(self) -> bool:
+        """Whether the states are cells of a grid and the actions moves on it."""
+        return self.shape is not None and self.moves is not None
+
+    def action_of(self, direction: Direction) -> int | None:
+        """The action that goes `direction` (by its name: `up`, `north`, `n`...), or None."""
+        return action_of(direction, self.action_names)
+
+    def distance_to(self, target: np.ndarray) -> np.ndarray:
+        """int64 [S]: how far each state is from the nearest `target` state.
+
+        Manhattan distance on a grid (the metric `never come within K` and `prefer staying
+        away` speak of); elsewhere the fewest moves with a positive-probability path to a
+        target. `graph.UNREACHED` where there is no target (or no path).
+        """
+        target = np.asarray(target, dtype=bool)
+        if self.shape is not None:
+            return manhattan_distance(target.reshape(self.shape)).reshape(-1)
+        preds = PredecessorIndex.build(self.next_state, self.possible)
+        return backward_levels(preds, target, self.n_states)
+
+    def move_ends(self) -> np.ndarray | None:
+        """int64 [S, A]: the cell each action's move ends in on the grid (off the grid and
+        non-moves stay put), whatever the transitions do; None without geometry."""
+        if self.shape is None or self.moves is None:
+            return None
+        ends, _ = grid_moves(self.shape[0], self.shape[1], self.moves)
+        return ends
+
+    def neighbour(self, mask: np.ndarray, offset: Cell) -> np.ndarray | None:
+        """bool [S]: whether the cell at `offset` (row, col) from each state is in `mask`
+        (False beyond the edge); None without geometry."""
+        if self.shape is None:
+            return None
+        rows, cols = self.shape
+        dr, dc = offset
+        padded = np.zeros((rows + 2, cols + 2), dtype=bool)
+        padded[1:-1, 1:-1] = np.asarray(mask, dtype=bool).reshape(rows, cols)
+        return padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols].reshape(-1)
+
     def state_name(self, state: int) -> str:
         """`(row, col)` in a grid, `state N` elsewhere: how explanations name a place."""
         return describe_state(int(state), self.shape)
 
 
 def describe_state(state: int, shape: tuple[int, int] | None) -> str:
+    """The one way of naming a state: `(row, col)` in a world with a shape, `state N` elsewhere."""
     if shape is None:
         return f"state {state}"
     row, col = divmod(state, shape[1])
