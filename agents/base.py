@@ -20,6 +20,11 @@ expectation range over the state's safe actions, which the shield gives through 
 `safe` table: the agent learns the values of the moves it can actually make. Exploration still
 proposes any action (the shield replaces unsafe ones, and explains them), and the shield's
 decisions do not change. Without a shield both modes are the same plain learner.
+
+How: `use_shield` sets the Q-value of every unsafe pair to `UNSAFE_Q`, a floor no learned value
+comes near, the way masked logits are set to minus infinity. Those pairs are never executed, so
+never updated, and every `max` and `argmax` then skips them at no cost per step (the hot path
+is the plain learner's). Finite rather than -inf, so that `unsafe_penalty` updates stay numbers.
 """
 
 from __future__ import annotations
@@ -152,20 +157,20 @@ def _not_finite(q: Any) -> Exception:
     )
 
 
-def greedy_action(q: Any, rng: np.random.Generator, allowed: Sequence[int] | None = None) -> int:
-    """argmax of `q` over `allowed` (None: every action), ties broken at random (a fresh
-    Q-table would otherwise always pick 0). A DataError, not an IndexError, for NaN values.
+#: The Q-value `learning="safe"` gives unsafe pairs: far below any learned value, finite.
+UNSAFE_Q = -1e300
+
+
+def greedy_action(q: Any, rng: np.random.Generator) -> int:
+    """argmax of `q`, ties broken at random (a fresh Q-table would otherwise always pick 0).
+    A DataError, not an IndexError, for NaN values.
 
     Plain Python over the few values of one state: for a handful of actions that is several
     times faster than numpy's per-call overhead.
     """
     values = q.tolist() if isinstance(q, np.ndarray) else list(q)
-    if allowed is None:
-        best = max(values)
-        ties = [a for a, value in enumerate(values) if value == best]
-    else:
-        best = max([values[a] for a in allowed])
-        ties = [a for a in allowed if values[a] == best]
+    best = max(values)
+    ties = [a for a, value in enumerate(values) if value == best]
     if len(ties) == 1:
         return ties[0]
     if not ties:
@@ -173,12 +178,12 @@ def greedy_action(q: Any, rng: np.random.Generator, allowed: Sequence[int] | Non
     return ties[int(rng.random() * len(ties))]
 
 
-def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator, allowed: Sequence[int] | None = None) -> int:
+def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
     """A uniformly random action (any action: a shield replaces unsafe ones) with probability
-    epsilon, else the greedy one over `allowed`."""
+    epsilon, else the greedy one."""
     if rng.random() < epsilon:
         return int(rng.random() * q.shape[0])
-    return greedy_action(q, rng, allowed)
+    return greedy_action(q, rng)
 
 
 def epsilon_greedy_probabilities(q: np.ndarray, epsilon: float, allowed: Sequence[int] | None = None) -> np.ndarray:
@@ -236,6 +241,7 @@ class EpsilonGreedyAgent:
     #: Per state, the actions the greedy choice and the targets range over: None for a state
     #: where that is every action; None as a whole when unrestricted (no shield, or `paper`).
     allowed: list[tuple[int, ...] | None] | None = None
+    _masked: np.ndarray | None = None
 
     def new_table(self) -> np.ndarray:
         return np.full((self.n_states, self.n_actions), self.params.initial_q, dtype=np.float64)
@@ -243,38 +249,45 @@ class EpsilonGreedyAgent:
     def reset_tables(self) -> None:
         self.q = self.new_table()
 
+    def tables(self) -> tuple[np.ndarray, ...]:
+        """The Q-tables the agent learns in (Double Q-learning has two)."""
+        return (self.q,)
+
     def use_shield(self, shield: Any) -> None:
         """Learn under `shield`: with `learning="safe"`, range the greedy choice and the targets
-        over its safe actions (`shield.safe`, the public table); with `paper`, ignore it."""
-        self.allowed = None
+        over its safe actions (`shield.safe`, the public table), by giving the unsafe pairs the
+        value `UNSAFE_Q`; with `paper`, ignore it. A second call (another shield) first gives
+        the pairs masked before back their `initial_q`."""
+        if self._masked is not None:
+            for table in self.tables():
+                table[self._masked] = self.params.initial_q
+        self.allowed, self._masked = None, None
         if self.params.learning == "paper":
             return
         self.allowed = allowed_actions(shield, self.n_states, self.n_actions)
+        if self.allowed is None:
+            return
+        safe = np.asarray(shield.safe, dtype=bool)
+        restricted = np.array([a is not None for a in self.allowed], dtype=bool)
+        self._masked = restricted[:, None] & ~safe
+        for table in self.tables():
+            table[self._masked] = UNSAFE_Q
 
     def allowed_at(self, state: int) -> tuple[int, ...] | None:
+        """The actions of `state` the agent ranges over; None: every action."""
         allowed = self.allowed
         return None if allowed is None else allowed[state]
-
-    def best_value(self, state: int) -> float:
-        """max Q(state, a) over the allowed actions: Q-learning's bootstrap."""
-        values = self.q[state].tolist()
-        allowed = self.allowed
-        if allowed is not None:
-            chosen = allowed[state]
-            if chosen is not None:
-                return max([values[a] for a in chosen])
-        return max(values)  # type: ignore[no-any-return]
 
     def q_values(self, state: int) -> np.ndarray:
         return self.q[state]
 
     def act(self, state: int) -> int:
-        return epsilon_greedy(self.q[state], self.epsilon, self.rng, self.allowed_at(state))
+        return epsilon_greedy(self.q[state], self.epsilon, self.rng)
 
     def greedy(self, state: int, rng: np.random.Generator | None = None) -> int:
-        """The greedy action over the allowed ones; ties broken from `rng` (default: the
-        agent's own, which an evaluation with its own generator leaves alone)."""
-        return greedy_action(self.q_values(state), rng or self.rng, self.allowed_at(state))
+        """The greedy action; ties broken from `rng` (default: the agent's own generator,
+        which an evaluation with a generator of its own leaves alone)."""
+        return greedy_action(self.q_values(state), rng or self.rng)
 
     def update(
         self,
@@ -295,7 +308,8 @@ class EpsilonGreedyAgent:
 
 def allowed_actions(shield: Any, n_states: int, n_actions: int) -> list[tuple[int, ...] | None] | None:
     """Per state, the shield's safe actions (None where every action is safe, or none is: the
-    shield then lets any proposal through); None when `shield` has no `safe` table."""
+    shield then lets any proposal through); None when that holds in every state, or `shield`
+    has no `safe` table."""
     from shieldlang.errors import DataError
 
     table = getattr(shield, "safe", None)
@@ -310,6 +324,9 @@ def allowed_actions(shield: Any, n_states: int, n_actions: int) -> list[tuple[in
         )
     counts = safe.sum(axis=1)
     allowed: list[tuple[int, ...] | None] = [None] * n_states
-    for state in np.flatnonzero((counts > 0) & (counts < n_actions)).tolist():
+    restricted = np.flatnonzero((counts > 0) & (counts < n_actions)).tolist()
+    if not restricted:
+        return None
+    for state in restricted:
         allowed[state] = tuple(np.flatnonzero(safe[state]).tolist())
     return allowed

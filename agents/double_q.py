@@ -25,6 +25,9 @@ class DoubleQLearning(EpsilonGreedyAgent):
         self.qa = self.new_table()
         self.qb = self.new_table()
 
+    def tables(self) -> tuple[np.ndarray, ...]:
+        return (self.qa, self.qb)
+
     @property
     def q(self) -> np.ndarray:  # type: ignore[override]
         """The Q-table the agent acts on: the mean of the two."""
@@ -34,7 +37,7 @@ class DoubleQLearning(EpsilonGreedyAgent):
         return (self.qa[state] + self.qb[state]) / 2.0
 
     def act(self, state: int) -> int:
-        return epsilon_greedy(self.q_values(state), self.epsilon, self.rng, self.allowed_at(state))
+        return epsilon_greedy(self.q_values(state), self.epsilon, self.rng)
 
     def update(
         self,
@@ -49,6 +52,6 @@ class DoubleQLearning(EpsilonGreedyAgent):
         if terminated:
             target = reward
         else:
-            best = greedy_action(learner[next_state], self.rng, self.allowed_at(next_state))
+            best = greedy_action(learner[next_state], self.rng)
             target = reward + self.params.gamma * critic[next_state, best]
         learner[state, action] += self.params.learning_rate * (target - learner[state, action])

@@ -4,7 +4,7 @@
 
 The target ignores which action comes next, so the agent learns the greedy policy's values
 while it explores epsilon-greedily. This is the learner of the paper. Under a shield with
-`learning="safe"` (the default) the max ranges over the safe actions of s' (`best_value`).
+`learning="safe"` (the default) the max ranges over the safe actions of s' (`agents.base`).
 """
 
 from __future__ import annotations
@@ -27,5 +27,5 @@ class QLearning(EpsilonGreedyAgent):
         terminated: bool,
         next_action: int | None = None,
     ) -> None:
-        target = reward if terminated else reward + self.params.gamma * self.best_value(next_state)
+        target = reward if terminated else reward + self.params.gamma * self.q[next_state].max()
         self.q[state, action] += self.params.learning_rate * (target - self.q[state, action])

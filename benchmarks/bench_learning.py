@@ -19,6 +19,8 @@ number, so the figures do not depend on the number of processes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import os
 import sys
 import time
@@ -53,21 +55,50 @@ def measure(
     conditions: tuple[str, ...] = CONDITIONS,
     learning: str | None = None,
     jobs: int | None = None,
+    log: str | None = None,
 ) -> tuple[dict[tuple[str, str], dict[int, Outcome]], float]:
-    """Every (map, agent, condition) outcome, by (agent, condition) and map; and the seconds."""
+    """Every (map, agent, condition) outcome, by (agent, condition) and map; and the seconds.
+    With `log`, each outcome is also appended to that file as one JSON line as it arrives, so
+    an interrupted run keeps what it measured (`--from-log` reads it back)."""
     tasks = [(m, a, c, learning) for m in range(maps) for a in agents for c in conditions]
     start = time.perf_counter()
     found: dict[tuple[str, str], dict[int, Outcome]] = defaultdict(dict)
     workers = max(1, min(jobs or os.cpu_count() or 1, len(tasks)))
-    if workers == 1:
-        results = map(_one, tasks)
+    sink = open(log, "a", encoding="utf-8") if log else None  # noqa: SIM115 (closed below)
+    try:
+        if workers == 1:
+            results: Any = map(_one, tasks)
+            pool = None
+        else:
+            pool = ProcessPoolExecutor(max_workers=workers)
+            results = pool.map(_one, tasks)
         for number, outcome in results:
             found[(outcome.agent, outcome.condition)][number] = outcome
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for number, outcome in pool.map(_one, tasks, chunksize=4):
-                found[(outcome.agent, outcome.condition)][number] = outcome
+            if sink is not None:
+                sink.write(json.dumps({"map": number, **dataclasses.asdict(outcome)}) + "\n")
+                sink.flush()
+        if pool is not None:
+            pool.shutdown()
+    finally:
+        if sink is not None:
+            sink.close()
     return dict(found), time.perf_counter() - start
+
+
+def read_log(path: str) -> tuple[dict[tuple[str, str], dict[int, Outcome]], int]:
+    """The outcomes of a `--log` file, and the number of maps every (agent, condition) has."""
+    found: dict[tuple[str, str], dict[int, Outcome]] = defaultdict(dict)
+    with open(path, encoding="utf-8") as handle:
+        for line in handle:
+            record = json.loads(line)
+            number = record.pop("map")
+            found[(record["agent"], record["condition"])][number] = Outcome(**record)
+    complete = set.intersection(*(set(v) for v in found.values())) if found else set()
+    maps = 0
+    while maps in complete:
+        maps += 1
+    trimmed = {key: {m: o for m, o in v.items() if m < maps} for key, v in found.items()}
+    return trimmed, maps
 
 
 def rows_of(found: dict[tuple[str, str], dict[int, Outcome]], maps: int, seconds: float, learning: str | None) -> list[dict[str, Any]]:
@@ -121,7 +152,7 @@ def rows_of(found: dict[tuple[str, str], dict[int, Outcome]], maps: int, seconds
     rows.append(
         {
             "benchmark": f"learning, {maps} random maps, learning {mode}",
-            "figure": f"wall time, {len(agents)} agents x {len(CONDITIONS)} conditions x {maps} maps",
+            "figure": f"wall time, {len(agents)} agents x {len({c for _, c in found})} conditions x {maps} maps",
             "value": seconds,
             "unit": "s",
             "target": None,
@@ -140,13 +171,27 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--maps", type=int, default=MAPS, help=f"maps in the corpus (default: {MAPS})")
     parser.add_argument("--agents", default=",".join(AGENTS), help="comma-separated agents (default: all four)")
+    parser.add_argument(
+        "--conditions",
+        default=",".join(CONDITIONS),
+        help="comma-separated conditions (default: all five; L3 and L4 learn exactly as L1 and L2, "
+        "explanations change no action, so `none,L1,L2` measures the same in 3/5 of the time)",
+    )
     parser.add_argument("--learning", choices=("safe", "paper"), default=None, help="the agents' learning mode (default: theirs)")
     parser.add_argument("--jobs", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--failures", action="store_true", help="also list every map that failed")
+    parser.add_argument("--log", metavar="PATH", help="append each outcome to PATH as a JSON line as it arrives")
+    parser.add_argument("--from-log", metavar="PATH", help="measure nothing: report the maps 0..k-1 complete in a --log file")
     args = parser.parse_args(argv)
     chosen = tuple(a.strip() for a in args.agents.split(",") if a.strip())
-    found, seconds = measure(args.maps, chosen, CONDITIONS, args.learning, args.jobs)
-    for row in rows_of(found, args.maps, seconds, args.learning):
+    conditions = tuple(c.strip() for c in args.conditions.split(",") if c.strip())
+    if args.from_log:
+        found, maps = read_log(args.from_log)
+        seconds = float("nan")
+    else:
+        found, seconds = measure(args.maps, chosen, conditions, args.learning, args.jobs, args.log)
+        maps = args.maps
+    for row in rows_of(found, maps, seconds, args.learning):
         value = row["value"]
         shown = f"{value:.2f}" if isinstance(value, float) else str(value)
         print(f"{row['figure']:<70} {shown:>10} {row['unit']}")

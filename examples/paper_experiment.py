@@ -32,7 +32,9 @@ def main() -> None:
     north = variant_text(spec, condition("north"))
     print(north[north.index("safety {") :])
 
-    result = run_experiment(spec, PAPER_CONDITIONS, seeds=args.seeds, episodes=args.episodes)
+    # learning="paper": the paper's agent, which ranges over every action (the default ranges
+    # over the safe ones; docs/paper.md shows both).
+    result = run_experiment(spec, PAPER_CONDITIONS, seeds=args.seeds, episodes=args.episodes, params={"learning": "paper"})
     print(result.format_summary())
 
     # The curves themselves: mean accumulated reward after the last episode, by condition.

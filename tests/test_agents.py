@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import agents
-from agents.base import TabularAgent, TabularParams, epsilon_greedy_probabilities, greedy_action
+from agents.base import UNSAFE_Q, TabularAgent, TabularParams, epsilon_greedy_probabilities, greedy_action
 from agents.schedules import Constant, ExponentialSchedule, LinearSchedule, make_schedule
 from shieldlang.envs.grid_env import make_env  # noqa: E402
 from shieldlang.errors import DataError
@@ -196,8 +196,11 @@ class TwoStates:
 def test_the_shielded_agent_learns_the_executed_action() -> None:
     inner = agents.QLearning(2, 3, seed=0, params=TabularParams(learning_rate=1.0, epsilon_start=1.0, epsilon_schedule="constant"))
     result = agents.train(TwoStates(), inner, everything_goes_to_zero(), 30)
-    assert np.all(inner.q[:, 1:] == 0.0)  # proposals 1 and 2 were never executed, never learned
+    assert np.all(inner.q[:, 1:] == UNSAFE_Q)  # proposals 1 and 2 were never executed: the floor stays
     assert np.all(inner.q[:, 0] != 0.0)
+    paper = agents.QLearning(2, 3, seed=0, params=TabularParams(learning_rate=1.0, epsilon_schedule="constant", learning="paper"))
+    agents.train(TwoStates(), paper, everything_goes_to_zero(), 30)
+    assert np.all(paper.q[:, 1:] == 0.0)  # the paper's mode: never learned, still initial_q
     assert result.violations == 0
     by_rule = result.overrides_by_rule
     assert set(by_rule) == {"never do it"} and by_rule["never do it"] == result.overrides["unsafe"]
@@ -315,27 +318,27 @@ def test_public_names() -> None:
 # ---------------------------------------------------------------- learning under a shield (issue 11)
 
 
-def _restricted(name: str, learning: str) -> Any:
-    """An agent of 2 states and 3 actions whose shield allows only action 0 in state 1."""
+class _SafeTable:
+    """A shield-like object with only the public `safe` table."""
+
+    def __init__(self, safe: list[list[int]]) -> None:
+        self.safe = np.array(safe, dtype=bool)
+
+
+def _restricted(name: str, learning: str, row: list[float]) -> Any:
+    """An agent of 2 states and 3 actions, Q(1, .) = `row`, whose shield allows only action 0
+    in state 1 (as training would: values first learned, the shield handed over at the start)."""
     agent = agents.make_agent(name, 2, 3, seed=0, learning_rate=1.0, gamma=1.0, learning=learning, epsilon_start=0.0, epsilon_end=0.0)
-    safe = np.array([[1, 1, 1], [1, 0, 0]], dtype=bool)
-
-    class Safe:
-        pass
-
-    holder = Safe()
-    holder.safe = safe  # type: ignore[attr-defined]
-    agent.use_shield(holder)
+    for table in agent.tables():
+        table[1] = row
+    agent.use_shield(_SafeTable([[1, 1, 1], [1, 0, 0]]))
     return agent
 
 
 @pytest.mark.parametrize("name", ["q-learning", "double-q"])
 def test_safe_learning_bootstraps_from_the_safe_actions_only(name: str) -> None:
     for learning, expected in (("safe", -1.0 + -5.0), ("paper", -1.0 + 9.0)):
-        agent = _restricted(name, learning)
-        tables = (agent.qa, agent.qb) if name == "double-q" else (agent.q,)
-        for table in tables:
-            table[1] = [-5.0, 9.0, 9.0]  # the unsafe actions 1 and 2 look best, untouched
+        agent = _restricted(name, learning, [-5.0, 9.0, 9.0])  # the unsafe actions 1 and 2 look best
         agent.update(0, 0, -1.0, 1, False)
         learned = agent.q_values(0)[0] * (2 if name == "double-q" else 1)  # one of two tables moved
         assert learned == pytest.approx(expected), learning
@@ -343,9 +346,8 @@ def test_safe_learning_bootstraps_from_the_safe_actions_only(name: str) -> None:
 
 def test_safe_expected_sarsa_takes_the_expectation_over_the_executed_policy() -> None:
     agent = agents.make_agent("expected-sarsa", 2, 3, seed=0, learning_rate=1.0, gamma=1.0, epsilon_start=0.3, epsilon_schedule="constant")
-    holder = type("Holder", (), {"safe": np.array([[1, 1, 1], [1, 1, 0]], dtype=bool)})()
-    agent.use_shield(holder)
     agent.q[1] = [1.0, 2.0, 50.0]
+    agent.use_shield(_SafeTable([[1, 1, 1], [1, 1, 0]]))
     agent.update(0, 0, 0.0, 1, False)
     # random part spread over the two safe actions, greedy part on action 1; action 2 never runs
     assert agent.q[0, 0] == pytest.approx(0.15 * 1.0 + (0.15 + 0.7) * 2.0)
@@ -353,10 +355,7 @@ def test_safe_expected_sarsa_takes_the_expectation_over_the_executed_policy() ->
 
 @pytest.mark.parametrize("name", sorted(agents.AGENTS))
 def test_the_greedy_choice_ranges_over_the_safe_actions(name: str) -> None:
-    safe_agent, paper_agent = _restricted(name, "safe"), _restricted(name, "paper")
-    for agent in (safe_agent, paper_agent):
-        for table in (agent.qa, agent.qb) if name == "double-q" else (agent.q,):
-            table[1] = [-5.0, 9.0, 9.0]
+    safe_agent, paper_agent = _restricted(name, "safe", [-5.0, 9.0, 9.0]), _restricted(name, "paper", [-5.0, 9.0, 9.0])
     assert {safe_agent.greedy(1) for _ in range(20)} == {0}
     assert {safe_agent.act(1) for _ in range(20)} == {0}  # epsilon 0
     assert {paper_agent.greedy(1) for _ in range(20)} == {1, 2}
@@ -388,6 +387,17 @@ def test_the_paper_mode_keeps_the_papers_mechanism() -> None:
     assert agent.allowed is None
     stuck = [s for s in range(30) if safe[s].any() and not safe[s].all() and not safe[s, int(np.argmax(agent.q[s]))]]
     assert stuck  # states where the greedy proposal is an unsafe, never-learned action
+
+
+def test_unsafe_pairs_hold_the_floor_and_a_new_shield_gives_them_back() -> None:
+    agent = agents.make_agent("double-q", 2, 3, seed=0, initial_q=0.5)
+    agent.use_shield(_SafeTable([[1, 1, 1], [1, 0, 0]]))
+    assert agent.qa[1].tolist() == agent.qb[1].tolist() == [0.5, UNSAFE_Q, UNSAFE_Q]
+    assert agent.allowed == [None, (0,)] and agent.allowed_at(1) == (0,)
+    agent.use_shield(_SafeTable([[1, 0, 1], [1, 1, 1]]))
+    assert agent.qa[0].tolist() == [0.5, UNSAFE_Q, 0.5] and agent.qa[1].tolist() == [0.5, 0.5, 0.5]
+    agent.use_shield(_SafeTable([[0, 0, 0], [1, 1, 1]]))  # no safe action: the shield lets anything through
+    assert agent.allowed is None and np.all(agent.qa == 0.5)
 
 
 def test_a_shield_for_another_world_is_refused_by_the_agent() -> None:
