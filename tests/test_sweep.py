@@ -485,3 +485,54 @@ def test_the_package_names_are_the_functions_whatever_was_imported_first() -> No
     assert exported is report and callable(loaded) and callable(runner)
     for name in package.__all__:
         assert not isinstance(getattr(package, name), type(package)), name
+
+
+def test_one_writer_per_results_file(small_sweep: tuple[Path, Path], tmp_path: Path) -> None:
+    path, _ = small_sweep
+    out = tmp_path / "locked.csv"
+    sweep = load_sweep(path)
+    first = ResultsWriter(out, columns(sweep.param_names), curves=False)
+    first.open()
+    try:
+        with pytest.raises(DataError, match="another `shieldlang sweep` is writing to this file"):
+            run_sweep(sweep, out, jobs=1)
+    finally:
+        first.close()
+    assert run_sweep(sweep, out, jobs=1).ran == 48  # free again once the first writer is done
+
+
+def test_a_run_recorded_twice_counts_once(small_sweep: tuple[Path, Path], tmp_path: Path) -> None:
+    _, out = small_sweep
+    doubled = tmp_path / "doubled.csv"
+    lines = out.read_text().splitlines(keepends=True)
+    doubled.write_text("".join(lines) + "".join(lines[1:]))
+    assert [s.runs for c in report(read_results(doubled)) for s in c.conditions] == [
+        s.runs for c in report(read_results(out)) for s in c.conditions
+    ]
+
+
+def test_ctrl_c_stops_the_sweep_and_keeps_its_rows(tmp_path: Path) -> None:
+    path = write_sweep(tmp_path, SMALL.replace("seeds = 2", "seeds = 6").replace("episodes = 12", "episodes = 40"))
+    out = tmp_path / "stopped.csv"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    process = subprocess.Popen(
+        [sys.executable, "-m", "shieldlang", "sweep", str(path), "--out", str(out), "--jobs", "2", "-q"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not out.exists() or out.read_text().count("\n") < 10):
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C sends: the whole process group
+    _, err = process.communicate(timeout=60)
+    assert "Traceback" not in err, err
+    rows = out.read_text().count("\n") - 1
+    if process.returncode == 130:
+        assert f"interrupted: {rows} of 144 runs are in {out}; run the same command again to resume" in err
+    else:  # finished before the signal arrived
+        assert process.returncode == 0 and rows == 144
+    assert out.read_text().endswith("\n")
+    assert len(read_results(out)) == rows

@@ -105,7 +105,10 @@ def _run(args: argparse.Namespace, sweep: Any, out: str, plan: Any, run_sweep: A
         smoothing=0.1,
     )
 
+    recorded = [plan.recorded]
+
     def on_records(records: list[Any]) -> None:
+        recorded[0] += len(records)
         last = records[-1].row
         bar.set_postfix_str(f"{last['condition']} seed {last['seed']}", refresh=False)
         bar.update(len(records))
@@ -116,8 +119,8 @@ def _run(args: argparse.Namespace, sweep: Any, out: str, plan: Any, run_sweep: A
         )
     except KeyboardInterrupt:
         bar.close()
-        print(f"interrupted: {bar.n} of {len(plan.jobs)} runs are in {out}; run the same command again to resume", file=sys.stderr)
-        raise
+        print(f"interrupted: {recorded[0]} of {len(plan.jobs)} runs are in {out}; run the same command again to resume", file=sys.stderr)
+        return 130
     finally:
         bar.close()
     print(

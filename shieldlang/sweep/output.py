@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import os
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError
+from shieldlang.lang.printer import format_number
 from shieldlang.sweep.runs import CURVE_COLUMNS, KEY_COLUMNS, MEASURE_COLUMNS, RUN_COLUMN, RunRecord
 
 #: How each known column is read back; parameters are read as bool, int, float or text.
@@ -77,10 +77,7 @@ def format_value(value: Any) -> str:
     if isinstance(value, (int, np.integer)):
         return str(int(value))
     if isinstance(value, (float, np.floating)):
-        number = float(value)
-        if math.isfinite(number) and number.is_integer() and abs(number) < 1e15:
-            return str(int(number))
-        return repr(number)
+        return format_number(float(value))
     return str(value)
 
 
@@ -282,12 +279,31 @@ class ResultsWriter:
             self._stream = open(self.stream_path, "a", newline="", encoding="utf-8")
         except OSError as error:
             raise DataError(f"cannot write the results: {error.strerror or error}", where=str(self.stream_path)) from None
+        self._lock()
         if fresh:
             self._stream.write(_line(self.columns))
             self._stream.flush()
         if self.curves:
             self._open_curves(done)
         return done
+
+    def _lock(self) -> None:
+        """One writer per results file: a second sweep on the same output would run the same
+        runs again and write every row twice. The lock goes with the process, even on a kill."""
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no lock
+            return
+        try:
+            fcntl.flock(self._stream.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._stream.close()
+            self._stream = None
+            raise DataError(
+                "another `shieldlang sweep` is writing to this file",
+                hint="wait for it to finish, or stop it: running the sweep again then resumes",
+                where=str(self.stream_path),
+            ) from None
 
     def _check(self, results: Results) -> list[str]:
         if results.columns != self.columns:

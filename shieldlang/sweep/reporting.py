@@ -165,7 +165,11 @@ def report(
         raise DataError("the results hold no runs yet", where=results.path)
     data = results.data
     groups: dict[tuple[Any, ...], dict[str, list[int]]] = {}
+    seen: set[str] = set()
     for i in range(n):
+        if data["run"][i] in seen:
+            continue  # a run recorded twice (two sweeps on one file): its rows are the same
+        seen.add(data["run"][i])
         key = tuple(data[c][i] for c in columns)
         groups.setdefault(key, {}).setdefault(data["condition"][i], []).append(i)
     values = np.asarray(data[metric], dtype=np.float64)
