@@ -99,7 +99,7 @@ def run_training(request: TrainingRequest, emit: Any, stop: threading.Event | No
     """Train as `shieldlang run` does, calling `emit(event)` for every episode and the final
     greedy one; returns the summary `run --summary-json` writes. `stop` ends it early."""
     import agents
-    from shieldlang.envs.grid_env import make_env
+    from shieldlang.envs.grid_env import episode_step_limit, make_env
     from shieldlang.runtime.build import compile as compile_spec
     from shieldlang.runtime.conditions import parse_condition
 
@@ -112,8 +112,7 @@ def run_training(request: TrainingRequest, emit: Any, stop: threading.Event | No
     recorder = _Recorder(env)
     n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
     # The step limit of `shieldlang run` without --max-steps: the world's own, else 4 per state.
-    registered = getattr(getattr(env, "spec", None), "max_episode_steps", None)
-    max_steps = int(getattr(env.unwrapped, "max_steps", None) or registered or 4 * n_states)
+    max_steps = episode_step_limit(env)
     params: dict[str, Any] = {"epsilon_decay_episodes": max(1, (2 * request.episodes) // 3)}
     agent: Any = agents.make_agent(request.agent, n_states, n_actions, seed=request.seed, **params)
 
