@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from shieldlang.interop import _text as T
+from shieldlang.lang.spec import Spec
 from shieldlang.lang.syntax import NeverEnter, SafetyRule
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.worlds.model import WorldModel
@@ -227,12 +228,10 @@ def export_model(
     )
 
 
-def spec_model(spec: object) -> ExportedModel:
+def spec_model(spec: Spec) -> ExportedModel:
     """The exported MDP of a checked spec, from the compiler's own world model."""
-    from shieldlang.lang.spec import Spec
     from shieldlang.synthesis.compiler import compile_tables
 
-    assert isinstance(spec, Spec)
     result = compile_tables(spec)
     rules = spec.safety_rules
     qualitative = result.safety if not probabilistic_rules(rules) else None
