@@ -307,8 +307,10 @@ def _values(folder: Path) -> st.SearchStrategy[str]:
             [str(folder / n) for n in ("paper_clockwise.shield", "household.shield", "frozenlake_4x4.shield", "broken.shield")]
         ),
         st.sampled_from([str(folder / n) for n in ("paper.npz", "dir", "missing.shield", "out.csv", "out.png", "out.json", "out")]),
-        st.sampled_from(["/dev/null", "/nonexistent/x.csv", "x" * 300, "-", "--", "\x1b[2J", "é", "\x00"]),
-        st.text(max_size=6),
+        st.sampled_from(["/dev/null", "/nonexistent/x.csv", "x" * 300, "-", "--", "\x1b[2J", "é"]),
+        # What a shell can pass: no NUL, and surrogates only as the escapes of undecodable bytes.
+        st.text(st.characters(blacklist_categories=["Cs"], blacklist_characters="\x00"), max_size=6),
+        st.sampled_from(["\udcff", "a\udc80"]),
     )
 
 
@@ -320,7 +322,10 @@ def test_command_line(workspace: Path, monkeypatch: pytest.MonkeyPatch, data: st
     monkeypatch.chdir(workspace)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     command = data.draw(st.sampled_from(COMMANDS), label="command")
-    tokens = data.draw(st.lists(st.one_of(st.sampled_from(OPTIONS[command]), _values(workspace)), max_size=6), label="arguments")
+    option, value = st.sampled_from(OPTIONS[command]), _values(workspace)
+    # An option with a value, a lone option (a flag, or one missing its value), a lone value.
+    pieces = st.one_of(st.tuples(option, value).map(list), option.map(lambda o: [o]), value.map(lambda v: [v]))
+    tokens = [t for piece in data.draw(st.lists(pieces, max_size=4), label="arguments") for t in piece]
     argv = [command, *BOUNDS.get(command, []), *tokens]
     if command in ("check", "fmt", "compile", "show", "verify") and data.draw(st.booleans(), label="with a file"):
         argv.insert(1, str(workspace / data.draw(st.sampled_from(["paper_clockwise.shield", "household.shield", "frozenlake_4x4.shield"]))))
@@ -338,5 +343,5 @@ def test_command_line(workspace: Path, monkeypatch: pytest.MonkeyPatch, data: st
     assert "Traceback" not in err.getvalue(), (argv, err.getvalue())
     if code == 2:
         assert "usage:" in err.getvalue() or "usage:" in out.getvalue(), (argv, err.getvalue())
-    if code == 1:
-        assert "error" in err.getvalue(), (argv, err.getvalue())
+    if code == 1:  # an error, or `fmt --check` saying a file is not in canonical layout
+        assert err.getvalue().strip(), (argv, out.getvalue())

@@ -63,6 +63,8 @@ def read_spec_text(path: str | os.PathLike[str], *, max_bytes: int = MAX_SPEC_BY
         info = os.stat(file)
     except OSError as error:
         raise _os_error(error, name) from None
+    except ValueError:  # a NUL in the name (possible from Python, not from a shell)
+        raise DataError("a file name cannot hold a NUL character", where=repr(name), code="no-such-file") from None
     if stat.S_ISDIR(info.st_mode):
         found = sorted(p.name for p in file.glob("*.shield"))[:3]
         hint = f"give a spec file, e.g. {os.path.join(name, found[0])}" if found else "give a .shield file, not a directory"
