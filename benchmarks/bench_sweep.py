@@ -29,7 +29,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 SEEDS = int(os.environ.get("BENCH_SWEEP_SEEDS", "60"))
-REPEATS = 2
+REPEATS = int(os.environ.get("BENCH_SWEEP_REPEATS", "2"))
 EPISODES = 30
 CPU_TARGET = 0.90
 RAY_TARGET = 1.3
