@@ -99,8 +99,9 @@ if os.geteuid() != 0:  # root reads any file: the permission error cannot happen
 @pytest.mark.parametrize("name", sorted(SPECIAL))
 def test_golden_special_error_text(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
+    make_the_error = SPECIAL[name]
     with pytest.raises(ShieldlangError) as info:
-        SPECIAL[name](tmp_path)
+        make_the_error(tmp_path)
     _compare(name, _text_of(info.value))
 
 
