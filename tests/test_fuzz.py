@@ -8,7 +8,8 @@ survive `fmt`: the canonical text parses back to the same tree and keeps every c
 
 Short in `make test` (the dev profile); long with `make fuzz` (`HYPOTHESIS_PROFILE=fuzz`,
 `FUZZ_EXAMPLES` inputs per category). With `-s` each category prints what happened to its
-inputs (loaded, SpecError, DataError): docs/robustness.md records the figures.
+inputs (loaded, SpecError, DataError, the commonest codes), and `FUZZ_REPORT=FILE` appends the
+same lines to FILE: docs/robustness.md records the figures.
 """
 
 from __future__ import annotations
@@ -54,7 +55,11 @@ def _report() -> Iterator[None]:
     for category, counts in sorted(OUTCOMES.items()):
         shown = ", ".join(f"{outcome} {n:,}" for outcome, n in sorted(counts.items()))
         common = ", ".join(f"{code} {n:,}" for code, n in CODES.get(category, Counter()).most_common(6))
-        print(f"\nfuzz {category}: {sum(counts.values()):,} inputs: {shown} (codes: {common})", file=sys.stderr)
+        line = f"fuzz {category}: {sum(counts.values()):,} inputs: {shown} (codes: {common})"
+        print("\n" + line, file=sys.stderr)
+        if os.environ.get("FUZZ_REPORT"):  # under xdist the printout is lost: also append it to a file
+            with open(os.environ["FUZZ_REPORT"], "a", encoding="utf-8") as report:
+                report.write(line + "\n")
 
 
 def _outcome(category: str, text: str | None = None, path: Path | None = None) -> None:
