@@ -63,10 +63,9 @@ def test_the_default_output_is_readable_on_the_papers_map(tmp_path: Path) -> Non
     lines = result.stdout.splitlines()
     texts = [m.group(3) for m in map(LINE.match, lines) if m]
     assert 0 < len(texts) <= EXPLANATION_CAP and len(set(texts)) == len(texts)
-    assert (
-        any(re.match(r"^\.\.\. and \d+ more distinct explanations? \(--explain episode", line) for line in lines)
-        or len(texts) < EXPLANATION_CAP
-    )
+    assert len(texts) == EXPLANATION_CAP  # the paper's map gives more distinct ones than that
+    more = [line for line in lines if re.match(r"^\.\.\. and \d+ more distinct explanations? \(--explain episode", line)]
+    assert len(more) == 1
     final = result.stdout.split("final greedy episode (no exploration, no learning):")[1]
     printed = [line.split(": ", 1)[1] for line in final.splitlines() if re.match(r"^  step +\d+: ", line)]
     assert len(set(printed)) == len(printed) <= min(EXPLANATION_CAP, summary["final"]["explanations"])
