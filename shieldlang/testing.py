@@ -399,6 +399,10 @@ class VerifyReport:
         return "\n".join(lines)
 
 
+#: Shields of at most this many (state, action) pairs have every pair tried by `verify`.
+_EXHAUSTIVE_PAIRS = 5000
+
+
 def _run_property(
     name: str,
     description: str,
@@ -406,10 +410,15 @@ def _run_property(
     body: Callable[..., None],
     examples: int,
     seed: int,
+    pairs: tuple[int, int] | None = None,
 ) -> PropertyResult:
     """Search for a counterexample with `hypothesis.find` (seeded, no example database, so a
     report depends only on its arguments), shrunk to the minimal one; then run the body on it
-    again for the failure's message. Any exception of the shield under test is a failure too."""
+    again for the failure's message. Any exception of the shield under test is a failure too.
+
+    With `pairs` (states, actions) of a small shield, every (state, proposal) pair is tried
+    first, with equal Q-values (so the preferred action wins every tie): a fault in one pair
+    of a few hundred is then found for certain, not with the luck of the draw."""
 
     def fails(args: Any) -> bool:
         try:
@@ -418,15 +427,20 @@ def _run_property(
             return True
         return False
 
-    try:
-        found = find(
-            strategy,
-            fails,
-            settings=settings(max_examples=examples, database=None, deadline=None, phases=[Phase.generate, Phase.shrink]),
-            random=Random(seed),
-        )
-    except NoSuchExample:
-        return PropertyResult(name, description, True, examples)
+    found: Any = None
+    if pairs is not None and pairs[0] * pairs[1] <= _EXHAUSTIVE_PAIRS:
+        ties = np.zeros(pairs[1])
+        found = next((args for args in ((s, a, ties, seed) for s in range(pairs[0]) for a in range(pairs[1])) if fails(args)), None)
+    if found is None:
+        try:
+            found = find(
+                strategy,
+                fails,
+                settings=settings(max_examples=examples, database=None, deadline=None, phases=[Phase.generate, Phase.shrink]),
+                random=Random(seed),
+            )
+        except NoSuchExample:
+            return PropertyResult(name, description, True, examples)
     try:
         body(*found)
         message = "the property failed on this example once, but not when run again (the shield is not deterministic)"
@@ -504,7 +518,10 @@ def verify(
         if hasattr(under_test, "decider"):  # the per-step form of the training loop, judged the same way
             check_decision(under_test, state, proposed, q, decide(state, proposed, q, rng_seed, bound=True), ref)
 
-    report.results.append(_run_property("safety", "no unsafe action is executed while a safe one exists", inputs, safety, examples, seed))
+    pairs = (shield.n_states, shield.n_actions)
+    report.results.append(
+        _run_property("safety", "no unsafe action is executed while a safe one exists", inputs, safety, examples, seed, pairs)
+    )
     if probabilistic:
         report.results.append(
             PropertyResult("winning", "", True, 0, skipped="a probabilistic shield bounds risk instead of keeping a winning region")
@@ -512,7 +529,7 @@ def verify(
     else:
         report.results.append(
             _run_property(
-                "winning", "from a winning state every executed action stays in the winning region", inputs, winning, examples, seed
+                "winning", "from a winning state every executed action stays in the winning region", inputs, winning, examples, seed, pairs
             )
         )
     silent = _silent_templates(under_test) if under_test.explanations else []
@@ -529,6 +546,7 @@ def verify(
             runtime,
             examples,
             seed,
+            pairs,
         )
     )
     report.results.append(_goal_property(under_test, ref))

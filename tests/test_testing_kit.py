@@ -233,3 +233,17 @@ def test_verify_asks_hypothesis_for_the_counterexample_not_given() -> None:
 
     source = inspect.getsource(kit._run_property)
     assert "find(" in source and "suppress_health_check" not in inspect.getsource(kit)
+
+
+def test_a_fault_in_one_pair_is_found_whatever_the_seed() -> None:
+    """Small shields have every (state, proposal) pair tried before hypothesis draws."""
+    spec = shieldlang.load(PAPER)
+    good = shieldlang.compile(spec)
+    safe = good.safe.copy()
+    safe[13, 1] = True  # (2, 1) may go right, into the obstacle at (2, 2), and nothing else
+    safe[13, [0, 2, 3]] = False
+    broken = _with_tables(good, safe=safe)
+    for seed in range(5):
+        report = verify(spec, shield=broken, examples=10, seed=seed)
+        failure = next(r for r in report.results if r.name == "safety")
+        assert not failure.ok and failure.counterexample is not None and failure.counterexample.startswith("(13, ")
