@@ -184,33 +184,34 @@ def preference_loops(
     their lowest state), the walk from that state (at most NAMED_CELLS + 1 states) and every
     member; and how many loops there are.
 
-    numpy pointer doubling over the functional graph (each state has at most one edge):
-    log2(S) gathers, no Python loop per state, so a 1000 x 1000 grid stays cheap (networkx
-    would build a Python object per edge, seconds there)."""
-    n = world.n_states
+    numpy pointer doubling over the functional graph (each state has at most one edge), on
+    the states that have an edge only: log2 of their number in whole-array gathers, no Python
+    loop per state, so a 1000 x 1000 grid stays cheap (networkx would build a Python object per
+    edge, seconds there)."""
     preferred = np.asarray(preferred, dtype=np.int64)
     states = np.flatnonzero(preferred >= 0)
     actions = preferred[states]
     probability = np.asarray(world.probability)
     keep = np.asarray(safe, dtype=bool)[states, actions] & (probability[states, actions].max(axis=1) >= 1.0)
-    states, actions = states[keep], actions[keep]
-    if states.size < 2:
+    nodes, actions = states[keep], actions[keep]  # ascending: compact index i is state nodes[i]
+    m = int(nodes.size)
+    if m < 2:
         return [], 0
-    slot = probability[states, actions].argmax(axis=1)
-    successor = np.full(n + 1, n, dtype=np.int64)  # n: the sink, for states without an edge
-    successor[states] = np.asarray(world.next_state)[states, actions, slot]
-    successor[successor == np.arange(n + 1)] = n  # a move that stays put is no loop of two or more
+    target = np.asarray(world.next_state)[nodes, actions, probability[nodes, actions].argmax(axis=1)]
+    position = np.full(world.n_states, m, dtype=np.int64)  # m: the sink, for states without an edge
+    position[nodes] = np.arange(m)
+    successor = np.append(np.where(target == nodes, m, position[target]), m)  # staying put is no loop
     jump = successor
-    for _ in range(int(n).bit_length()):
+    for _ in range(m.bit_length()):
         jump = jump[jump]
-    on_loop = np.zeros(n + 1, dtype=bool)
-    on_loop[jump] = True  # after more than n steps every walk is on its loop, or in the sink
-    on_loop[n] = False
+    on_loop = np.zeros(m + 1, dtype=bool)
+    on_loop[jump] = True  # after more than m steps every walk is on its loop, or in the sink
+    on_loop[m] = False
     members = np.flatnonzero(on_loop)
     if members.size == 0:
         return [], 0
-    # Label each loop by its lowest state: the minimum over 2^k steps, doubling k.
-    label = np.arange(n + 1)
+    # Label each loop by its lowest member: the minimum over 2^k steps, doubling k.
+    label = np.arange(m + 1)
     step = successor
     for _ in range(int(members.size).bit_length()):
         label[members] = np.minimum(label[members], label[step[members]])
@@ -222,7 +223,7 @@ def preference_loops(
         walk = [int(first)]
         while len(walk) <= min(inside.size, NAMED_CELLS):
             walk.append(int(successor[walk[-1]]))
-        loops.append((walk, inside))
+        loops.append(([int(nodes[i]) for i in walk], nodes[inside]))
     return loops, int(firsts.size)
 
 
