@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -57,8 +58,20 @@ def _signal_first_child(signum: int, after: float = 0.3) -> threading.Thread:
     return thread
 
 
+@pytest.fixture
+def _quiet_faults() -> Iterator[None]:
+    """pytest's faulthandler, inherited by a forked worker, would print a dump for SIGSEGV."""
+    import faulthandler
+
+    enabled = faulthandler.is_enabled()
+    faulthandler.disable()
+    yield
+    if enabled:
+        faulthandler.enable()
+
+
 @pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM, signal.SIGSEGV])
-def test_a_killed_worker_is_reported_and_its_run_run_again(signum: int) -> None:
+def test_a_killed_worker_is_reported_and_its_run_run_again(signum: int, _quiet_faults: None) -> None:
     warnings: list[str] = []
     thread = _signal_first_child(signum)
     tasks = [(n, 1.0) for n in range(4)]
