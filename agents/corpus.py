@@ -153,12 +153,13 @@ def judge(
     around the obstacles, done here, independently of the compiler."""
     import agents
     from shieldlang.envs.grid_env import make_env
-    from shieldlang.experiment.compare import seed_streams
     from shieldlang.runtime.build import compile as compile_spec
     from shieldlang.runtime.conditions import parse_condition
 
     preset = parse_condition(condition)
-    agent_seed, shield_seed, world_seed, eval_seed = seed_streams(seed)
+    # Four independent streams from one seed, as `shieldlang experiment` draws them (agents
+    # may not import the experiment: they use the shield only through its public calls).
+    agent_seed, shield_seed, world_seed, eval_seed = np.random.SeedSequence(int(seed)).generate_state(4).tolist()
     shield = eval_shield = None
     if getattr(preset, "shielded", getattr(preset, "shield", True)):
         shield = compile_spec(spec, preferences=preset.preferences, explanations=preset.explanations, seed=shield_seed)
