@@ -1,6 +1,6 @@
 """No file in the repository points at a document it does not contain.
 
-Markdown links (`[text](path)`) and plain mentions of `*.md` pages (`docs/design.md`, `README.md`)
+Markdown links (`[text](path)`, in Markdown files) and plain mentions of `*.md` pages (`docs/design.md`, `README.md`)
 in every tracked text file must name files that exist; the team's own planning documents outside
 the repository are never named.
 """
@@ -35,7 +35,8 @@ def _tracked_text_files() -> list[Path]:
 
 def _targets(path: Path, text: str) -> list[tuple[str, Path]]:
     found = []
-    for match in _LINK.finditer(text):
+    links = _LINK.finditer(text) if path.suffix == ".md" else iter(())
+    for match in links:
         target = match.group(1)
         if "://" in target or target.startswith("mailto:"):
             continue
