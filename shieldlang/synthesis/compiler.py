@@ -19,7 +19,7 @@ import numpy as np
 
 from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
 from shieldlang.lang.printer import format_preference_rule, format_safety_rule, preference_phrase
-from shieldlang.lang.spec import GridLayout, Spec
+from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
 from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, RegionCells, RegionRect, Span
 from shieldlang.synthesis.preferences import PreferenceResult, compile_preferences, eligible_states
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
@@ -116,7 +116,27 @@ def build_meta(spec: Spec, world: WorldModel, safety: SafetyResult) -> Meta:
         "spec_blocks": spec_blocks(spec),
     }
     meta.update(world.display)
+    _drawing_meta(world, meta)
     return Meta.from_json(meta)
+
+
+def _drawing_meta(world: WorldModel, meta: dict[str, Any]) -> None:
+    """What `show` draws besides the tables, for worlds whose display does not give it: the
+    cells of a world with rows (a FrozenLake map), its labels by name (a hole is a `hole`),
+    and the named regions of a grid."""
+    states = {name: np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1)) for name, mask in world.state_labels.items()}
+    if world.shape is not None and "cells" not in meta:
+        rows, cols = world.shape
+        kinds = np.full(rows * cols, ord("."), dtype=np.uint8)
+        kinds[states.get("goal", [])] = ord("G")
+        kinds[states.get("obstacle", [])] = ord("#")
+        kinds[np.asarray(world.start).reshape(-1)] = ord("S")
+        meta["cells"] = [row.tobytes().decode("ascii") for row in kinds.reshape(rows, cols)]
+    if "labels" not in meta:
+        meta["labels"] = {
+            name: found.tolist() for name, found in states.items() if name not in BUILTIN_LABELS and name not in world.regions and found.size
+        }
+    meta["regions"] = {name: states[name].tolist() for name in sorted(world.regions) if name in states and states[name].size}
 
 
 def _safety_text(rule: Any) -> str:
