@@ -156,8 +156,9 @@ def test_the_database_and_its_export_give_the_same_analysis(synthetic: Path, tmp
     from_csv = analyze(load_responses(tmp_path / "export.csv"), drop=["uncanny", "weird"])
     assert from_db.dropped == ("uncanny", "weird")
     assert len(from_db.participants) == 8 and from_db.factors[:4] == ["Legibility", "Predictability", "Expectability", TRANSPARENCY]
-    for key, order in (("wilcoxon", ("factor", "first", "second")), ("cronbach_alpha", ("factor",))):
-        a, b = (sorted(r.to_json()[key], key=lambda row: [row[k] for k in order]) for r in (from_db, from_csv))
+    for key in ("wilcoxon", "cronbach_alpha"):
+        # Rows in a canonical order: within a factor, the two sources may list rows differently.
+        a, b = (sorted(r.to_json()[key], key=lambda row: json.dumps(row, sort_keys=True)) for r in (from_db, from_csv))
         assert a == b
 
 
