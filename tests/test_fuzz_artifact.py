@@ -27,6 +27,8 @@ from shieldlang.synthesis.compiler import compile_tables
 from shieldlang.tables.artifact import ARRAYS, CHECKSUM_KEY, load_tables, save_tables, tables_checksum
 from tests.test_artifact import paper_spec
 
+pytestmark = pytest.mark.fuzz
+
 #: The budget the fuzzed reader runs under: a bomb that got through would exceed it.
 MAX_BYTES = 1 << 20
 OUTCOMES: Counter[str] = Counter()
