@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 from shieldlang.lang import syntax as ast
 
@@ -161,6 +162,32 @@ class RefSafety:
     violation: list[list[int]]
     violation_state: list[list[int]]
     bad: set[int]
+    forced_in: list[int]
+
+
+def forced_levels(world: RefWorld, winning: list[bool], bad: set[int], forbidden: Any) -> list[int]:
+    """docs/design.md's `forced_in`, by its definition: 0 on bad states, -1 winning, and k + 1
+    where every action is forbidden or has a successor already known to force within k."""
+    level = [0 if s in bad else -1 for s in range(world.n_states)]
+    unknown = [s for s in range(world.n_states) if not winning[s] and s not in bad]
+    k = 0
+    while unknown:
+        known = list(level)
+        decided = [
+            s
+            for s in unknown
+            if all(
+                forbidden(s, a) or any(0 <= known[nxt] <= k and not winning[nxt] for nxt, _, _ in world.succ[s][a])
+                for a in range(world.n_actions)
+            )
+        ]
+        for s in decided:
+            level[s] = k + 1
+        unknown = [s for s in unknown if s not in decided]
+        k += 1
+        if k > world.n_states + 1:
+            raise AssertionError(f"states {unknown} are outside W but no violation can be forced from them")
+    return level
 
 
 def safety(world: RefWorld, rules: tuple[ast.SafetyRule, ...], lookahead: int | None) -> RefSafety:
@@ -204,6 +231,11 @@ def safety(world: RefWorld, rules: tuple[ast.SafetyRule, ...], lookahead: int | 
                 row.append(not forbidden(s, a) and all(winning[nxt] for nxt, _, _ in world.succ[s][a]))
         safe.append(row)
 
+    if lookahead == 1:
+        forced_in = [0 if s in bad else -1 for s in range(world.n_states)]
+    else:
+        forced_in = forced_levels(world, winning, bad, forbidden)
+
     violation = []
     violation_state = []
     for s in range(world.n_states):
@@ -221,13 +253,14 @@ def safety(world: RefWorld, rules: tuple[ast.SafetyRule, ...], lookahead: int | 
                         found, where = i, s
                         break
                 if found == -1:
+                    # the world's worst choice for the robot: the least forced_in
                     outside = [nxt for nxt, _, _ in world.succ[s][a] if not winning[nxt]]
-                    found, where = -2, outside[0]
+                    found, where = -2, min(outside, key=lambda t: forced_in[t])
             vrow.append(found)
             wrow.append(where)
         violation.append(vrow)
         violation_state.append(wrow)
-    return RefSafety(safe, winning, violation, violation_state, bad)
+    return RefSafety(safe, winning, violation, violation_state, bad, forced_in)
 
 
 # ---------------------------------------------------------------- preferences

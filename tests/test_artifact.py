@@ -12,7 +12,7 @@ import pytest
 from shieldlang.errors import DataError
 from shieldlang.lang import syntax as ast
 from shieldlang.synthesis.compiler import compile_tables
-from shieldlang.tables.artifact import ARRAYS, CHECKSUM_KEY, load_tables, save_tables
+from shieldlang.tables.artifact import ARRAYS, CHECKSUM_KEY, WITNESS_ARRAYS, load_tables, save_tables
 from shieldlang.tables.compiled import CompiledTables
 from tests.reference import grid_from_rows, make_spec
 
@@ -67,7 +67,8 @@ def test_round_trip(saved) -> None:  # type: ignore[no-untyped-def]
 def test_plain_numpy_reads_it(saved) -> None:  # type: ignore[no-untyped-def]
     path, tables = saved
     with np.load(path, allow_pickle=False) as data:
-        assert set(data.files) == {"meta", *ARRAYS}
+        assert set(data.files) == {"meta", *ARRAYS, *WITNESS_ARRAYS}
+        assert data["forced_in"].dtype == np.int32 and data["witness_next"].dtype == np.int32
         assert data["safe"].dtype == bool and data["violation"].dtype == np.int16
         assert data["violation_state"].dtype == np.int32
         meta = json.loads(str(data["meta"]))

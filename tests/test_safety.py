@@ -34,6 +34,7 @@ def test_matches_reference(grid, rules, lookahead) -> None:  # type: ignore[no-u
     assert got.winning.tolist() == want.winning
     assert got.violation.tolist() == want.violation
     assert got.violation_state.tolist() == want.violation_state
+    assert got.forced_in is not None and got.forced_in.tolist() == want.forced_in
     assert set(np.flatnonzero(got.bad).tolist()) == want.bad
     assert got.safe.dtype == bool and got.violation.dtype == np.int16 and got.violation_state.dtype == np.int32
 
@@ -191,6 +192,7 @@ def test_any_world_matches_reference(world, rules, lookahead) -> None:  # type: 
     assert got.winning.tolist() == want.winning
     assert got.violation.tolist() == want.violation
     assert got.violation_state.tolist() == want.violation_state
+    assert got.forced_in is not None and got.forced_in.tolist() == want.forced_in
 
 
 @given(mdps())

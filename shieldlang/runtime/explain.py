@@ -110,6 +110,13 @@ class Explainer:
         place = self.state_name(where if where >= 0 else state)
         return consequence_phrase(self._violation[state][action], place, self.consequences, self.winning_consequence)
 
+    def consequence_of(self, rule: int, where: int, *, place: bool = True) -> str:
+        """The phrase of violation code `rule` happening at state `where`; `place=False`
+        leaves the place out ("enter an obstacle", for a sentence that names it elsewhere)."""
+        if not place and 0 <= rule < len(self.consequences):
+            return self.consequences[rule].replace(" at {cell}", "").replace("{cell}", self.state_name(where))
+        return consequence_phrase(rule, self.state_name(where), self.consequences, self.winning_consequence)
+
     def preference(self, state: int, preferred: int) -> str:
         """The words `{preference}` renders: the phrase of the rule that chose `preferred`."""
         rule = self._preference_rule[state]

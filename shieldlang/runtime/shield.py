@@ -25,13 +25,16 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shieldlang.errors import DataError
 from shieldlang.runtime.explain import Explainer
 from shieldlang.tables.compiled import CompiledTables, Meta
+
+if TYPE_CHECKING:
+    from shieldlang.runtime.why import Why, WhyExplainer
 
 #: `Decision.kind` values, in the order of their codes in `BatchDecision.kind`.
 KINDS: tuple[str, ...] = ("kept", "unsafe", "preferred", "no_safe_action")
@@ -213,6 +216,7 @@ class Shield:
         self._plans: list[list[Any] | None] = [None] * self._n_states
         self._plans_without_q: list[list[Any] | None] = [None] * self._n_states
         self._decisions: dict[int, Decision] = {}
+        self._why: WhyExplainer | None = None
         # For decide_batch: per-pair tables packed into int32 words (see `_pair_tables`).
         act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
         self._batch_action_type = act
@@ -284,6 +288,30 @@ class Shield:
     @property
     def terminal(self) -> np.ndarray:
         return _readonly(self._tables.terminal)
+
+    @property
+    def forced_in(self) -> np.ndarray | None:
+        """int32 [S]: -1 winning, 0 bad, k: a violation can be forced within k moves, -2 only
+        risked (a probabilistic rule); None for tables written before witnesses existed."""
+        forced = self._tables.forced_in
+        return None if forced is None else _readonly(forced)
+
+    def why(self, state: int, action: int, q_values: Sequence[float] | np.ndarray | None = None) -> Why:
+        """Why (or why not) `action` in `state`, executed or not: a frozen `Why` with the
+        verdict, the rule, a sentence and, for an unsafe pair, the witness path
+        (docs/explanations.md). With `q_values`, a safe action the preference did not take
+        says how the Q-values compare."""
+        s = self._state_index(state)
+        a = self._index(action, "action")
+        if not 0 <= a < self._n_actions:
+            raise DataError(f"action {a} is out of range: this shield has {self._n_actions} actions (0..{self._n_actions - 1})")
+        q = None if q_values is None else self._checked_q(q_values)
+        answers = self._why
+        if answers is None:
+            from shieldlang.runtime.why import WhyExplainer
+
+            answers = self._why = WhyExplainer(self._tables, self.explainer, self._preferred_np)
+        return answers.why(s, a, q)
 
     @property
     def n_states(self) -> int:

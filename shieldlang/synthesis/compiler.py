@@ -74,6 +74,9 @@ def compile_tables(spec: Spec) -> CompileResult:
         violation_state=safety.violation_state,
         terminal=np.asarray(world.terminal, dtype=bool).copy(),
         meta=build_meta(spec, world, safety),
+        forced_in=safety.forced_in,
+        witness_action=safety.witness_action,
+        witness_next=safety.witness_next,
     )
     diagnostics = _Warnings(spec, world, safety, prefs).all()
     return CompileResult(tables=tables, world=world, diagnostics=diagnostics, safety=safety, preferences=prefs)

@@ -27,8 +27,8 @@ import numpy as np
 from shieldlang.errors import SpecError, diagnostic_at
 from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverGo, NeverLeaveGrid, NeverTake, SafetyRule
 from shieldlang.synthesis.probabilistic import probabilistic_shield
-from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION
-from shieldlang.worlds.graph import winning_region
+from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
+from shieldlang.worlds.graph import FORCED_NEVER, forcing_levels
 from shieldlang.worlds.model import WorldModel
 
 #: Tolerance when comparing a risk with a probabilistic rule's bound.
@@ -50,6 +50,12 @@ class SafetyResult:
     winning_consequence: str
     #: rule index -> Pmin [S] of each probabilistic rule
     pmin: dict[int, np.ndarray] = field(default_factory=dict)
+    #: int32 [S]: -1 winning, 0 bad, k moves within which a violation can be forced, -2 risk only
+    forced_in: np.ndarray | None = None
+    #: int16 [S] / int32 [S]: the witness's robot move from each state with forced_in >= 1
+    #: (the one that survives longest) and the successor the world picks (-1 elsewhere)
+    witness_action: np.ndarray | None = None
+    witness_next: np.ndarray | None = None
 
 
 class _Context:
@@ -104,15 +110,18 @@ def compile_safety(
     if lookahead == 1:
         winning = ~bad
         safe = one_step_safe.copy()
+        forced_in = np.where(bad, 0, FORCED_NEVER).astype(np.int32)
     else:
-        winning = winning_region(next_state, possible, world.terminal, bad, forbidden)
+        winning, forced_in = forcing_levels(next_state, possible, world.terminal, bad, forbidden)
         stays = (~possible | winning[next_state]).all(axis=2)
         safe = np.where(winning[:, None], ~forbidden & stays, one_step_safe)
+    witness_action, witness_next = _witness_moves(next_state, possible, forbidden, forced_in)
 
     pmin: dict[int, np.ndarray] = {}
     prob_masks: list[tuple[int, np.ndarray, np.ndarray]] = []
     if prob_rules:
         safe, winning, prob_masks, pmin = _apply_probabilistic(world, prob_rules, safe, winning)
+        forced_in[~winning & (forced_in == FORCED_NEVER)] = RISK_ONLY
 
     violation = np.full((n_states, n_actions), NO_VIOLATION, dtype=np.int16)
     violation_state = np.full((n_states, n_actions), -1, dtype=np.int32)
@@ -131,12 +140,15 @@ def compile_safety(
         violation_state[fresh] = where[fresh]
     leaves = ~safe & (violation == NO_VIOLATION)
     if leaves.any():
-        where = _first_slot(next_state, possible & ~winning[next_state])
         violation[leaves] = LEAVES_WINNING
-        violation_state[leaves] = where[leaves]
+        violation_state[leaves] = _worst_successors(next_state, possible, winning, forced_in, leaves)
     # A safe pair explains nothing, even one that a fallback allowed.
     violation[safe] = NO_VIOLATION
     violation_state[safe] = -1
+    # A witness's last move is the violation: it ends where the violation happens.
+    last = np.flatnonzero(forced_in == 1)
+    if last.size:
+        witness_next[last] = violation_state[last, witness_action[last]]
 
     return SafetyResult(
         safe=safe,
@@ -149,7 +161,63 @@ def compile_safety(
         consequences=tuple(consequence(rule, regions) for rule in rules),
         winning_consequence=winning_consequence(rules, regions),
         pmin=pmin,
+        forced_in=forced_in,
+        witness_action=witness_action,
+        witness_next=witness_next,
     )
+
+
+#: A level above any `forced_in`: what a successor in the winning region counts as.
+_NEVER_FORCED = np.int64(1 << 40)
+
+
+def _successor_levels(next_state: np.ndarray, possible: np.ndarray, forced_in: np.ndarray) -> np.ndarray:
+    """int64 [..., K]: `forced_in` of each possible successor, winning ones (and impossible
+    slots) as `_NEVER_FORCED`, so the world's worst choice for the robot is the argmin."""
+    level = forced_in[next_state].astype(np.int64)
+    return np.where(possible & (level >= 0), level, _NEVER_FORCED)
+
+
+def _witness_moves(
+    next_state: np.ndarray, possible: np.ndarray, forbidden: np.ndarray, forced_in: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The witness's continuation, per state with `forced_in >= 1`: the robot's move that
+    survives longest (a forbidden move lasts 1, any other 1 + the worst successor's level;
+    ties go to the lowest action) and that worst successor. Only the losing states are
+    looked at, so this costs nothing where the winning region is everything."""
+    n_states = next_state.shape[0]
+    witness_action = np.full(n_states, -1, dtype=np.int16)
+    witness_next = np.full(n_states, -1, dtype=np.int32)
+    losing = np.flatnonzero(forced_in > 0)
+    if losing.size == 0:
+        return witness_action, witness_next
+    successors = next_state[losing]
+    level = _successor_levels(successors, possible[losing], forced_in)
+    slot = level.argmin(axis=2)
+    worst = np.take_along_axis(level, slot[:, :, None], axis=2)[:, :, 0]
+    lasts = np.where(forbidden[losing], 1, 1 + worst)
+    best = lasts.argmax(axis=1)
+    rows = np.arange(losing.size)
+    witness_action[losing] = best
+    witness_next[losing] = np.take_along_axis(successors, slot[:, :, None], axis=2)[rows, best, 0]
+    return witness_action, witness_next
+
+
+def _worst_successors(
+    next_state: np.ndarray, possible: np.ndarray, winning: np.ndarray, forced_in: np.ndarray, pairs: np.ndarray
+) -> np.ndarray:
+    """int [n]: for each pair where `pairs` holds (each leaves the winning region), the
+    successor outside it the world would pick: the lowest `forced_in`, else (only a
+    probabilistic rule's risk) the first slot outside the winning region."""
+    states, actions = np.nonzero(pairs)
+    successors = next_state[states, actions]
+    can = possible[states, actions]
+    level = _successor_levels(successors, can, forced_in)
+    leaving = can & ~winning[successors]
+    level = np.where(leaving & (level == _NEVER_FORCED), _NEVER_FORCED - 1, level)
+    level = np.where(leaving, level, _NEVER_FORCED)
+    slot = level.argmin(axis=1)
+    return np.take_along_axis(successors, slot[:, None], axis=1)[:, 0]
 
 
 def _first_slot(next_state: np.ndarray, hit: np.ndarray) -> np.ndarray:

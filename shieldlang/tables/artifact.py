@@ -1,7 +1,8 @@
 """The compiled artifact: `CompiledTables` as one `.npz` file (docs/compiling.md, "The artifact").
 
-Arrays `safe, winning, preferred, preference_rule, violation, violation_state, terminal`, and
-`meta`, a 0-d unicode array holding JSON (`Meta`). Nothing is pickled: the file loads with
+Arrays `safe, winning, preferred, preference_rule, violation, violation_state, terminal`, the
+witness arrays `forced_in, witness_action, witness_next` (absent in artifacts written before
+them: those still load, and explain without a witness), and `meta`, a 0-d unicode array holding JSON (`Meta`). Nothing is pickled: the file loads with
 `numpy.load(path, allow_pickle=False)`.
 
 What the checks protect (docs/compiling.md says the same to users):
@@ -40,6 +41,7 @@ from shieldlang.tables.compiled import CHECKSUM_KEY, FORMAT, HMAC_KEY, LEAVES_WI
 
 __all__ = [
     "ARRAYS",
+    "WITNESS_ARRAYS",
     "CHECKSUM_KEY",
     "HMAC_KEY",
     "KEY_ENV",
@@ -64,6 +66,13 @@ ARRAYS: Mapping[str, tuple[np.dtype[Any], str]] = {
     "terminal": (np.dtype(bool), "S"),
 }
 
+#: Arrays an artifact may lack (written before explanations had witnesses): all or none.
+WITNESS_ARRAYS: Mapping[str, tuple[np.dtype[Any], str]] = {
+    "forced_in": (np.dtype(np.int32), "S"),
+    "witness_action": (np.dtype(np.int16), "S"),
+    "witness_next": (np.dtype(np.int32), "S"),
+}
+
 #: The environment variable holding the key of signed artifacts.
 KEY_ENV = "SHIELDLANG_KEY"
 
@@ -83,8 +92,9 @@ _HEADER_LIMIT = 1 << 16
 
 def _digest_input(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Iterator[bytes]:
     """The bytes the checksum and the HMAC cover: every array (fixed order, with dtype and
-    shape) and the meta without the checksum and the HMAC."""
-    for name in ARRAYS:
+    shape) and the meta without the checksum and the HMAC. The witness arrays count when
+    present, so an artifact written before them keeps its checksum."""
+    for name in (*ARRAYS, *(n for n in WITNESS_ARRAYS if n in arrays)):
         array = np.ascontiguousarray(arrays[name])
         yield f"{name}:{array.dtype.str}:{array.shape}\n".encode()
         yield array.tobytes()
@@ -183,6 +193,9 @@ def save_tables(tables: CompiledTables, path: str | os.PathLike[str], *, key: by
     arrays: dict[str, np.ndarray] = {}
     for name, (dtype, _) in ARRAYS.items():
         arrays[name] = np.ascontiguousarray(np.asarray(getattr(tables, name)).astype(dtype, copy=False))
+    if tables.has_witnesses:
+        for name, (dtype, _) in WITNESS_ARRAYS.items():
+            arrays[name] = np.ascontiguousarray(np.asarray(getattr(tables, name)).astype(dtype, copy=False))
     meta = tables.meta.to_json()
     meta.pop(CHECKSUM_KEY, None)
     meta.pop(HMAC_KEY, None)
@@ -327,6 +340,9 @@ def load_tables(
         infos = _members(archive, where, max_bytes)
         meta_array = _read_member(archive, infos["meta"], np.dtype("U"), 0, where)
         arrays = {name: _read_member(archive, infos[name], dtype, len(dims), where) for name, (dtype, dims) in ARRAYS.items()}
+        for name, (dtype, dims) in WITNESS_ARRAYS.items():
+            if name in infos:
+                arrays[name] = _read_member(archive, infos[name], dtype, len(dims), where)
     raw = _parse_meta(meta_array, where)
     _check_shapes(arrays, where)
     expected = raw.get(CHECKSUM_KEY)
@@ -427,7 +443,12 @@ def _members(archive: zipfile.ZipFile, where: str, max_bytes: int) -> dict[str, 
     missing = [n for n in ("meta", *ARRAYS) if n not in infos]
     if missing:
         raise DataError("this is not a shield artifact: it lacks " + ", ".join(f"`{n}`" for n in missing), _RECOMPILE, where)
-    wanted = [infos[n] for n in ("meta", *ARRAYS)]
+    witnesses = [n for n in WITNESS_ARRAYS if n in infos]
+    if witnesses and len(witnesses) != len(WITNESS_ARRAYS):
+        lacking = ", ".join(f"`{n}`" for n in WITNESS_ARRAYS if n not in infos)
+        raise DataError(f"the artifact has some of the witness arrays but lacks {lacking}", _RECOMPILE, where)
+    names = ("meta", *ARRAYS, *witnesses)
+    wanted = [infos[n] for n in names]
     for info in wanted:
         if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
             raise DataError(f"`{info.filename}` uses a compression numpy never writes", _RECOMPILE, where)
@@ -439,7 +460,7 @@ def _members(archive: zipfile.ZipFile, where: str, max_bytes: int) -> dict[str, 
             "if you trust this file and have the memory, pass a larger max_bytes to load_tables",
             where,
         )
-    return {n: infos[n] for n in ("meta", *ARRAYS)}
+    return {n: infos[n] for n in names}
 
 
 def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, dtype: np.dtype[Any], ndim: int, where: str) -> np.ndarray:
@@ -538,7 +559,7 @@ def _check_shapes(arrays: Mapping[str, np.ndarray], where: str) -> None:
     if n_states < 1 or n_actions < 1:
         raise DataError(f"`safe` has shape {arrays['safe'].shape}: a shield needs at least one state and one action", _RECOMPILE, where)
     sizes = {"S": n_states, "A": n_actions}
-    for name, (_, dims) in ARRAYS.items():
+    for name, (_, dims) in (*ARRAYS.items(), *((n, w) for n, w in WITNESS_ARRAYS.items() if n in arrays)):
         shape = tuple(sizes[d] for d in dims)
         if arrays[name].shape != shape:
             raise DataError(f"`{name}` has shape {arrays[name].shape}, expected {shape}", _RECOMPILE, where)
@@ -552,8 +573,13 @@ def _check_values(arrays: Mapping[str, np.ndarray], meta: Meta, where: str) -> N
         "preference_rule": (-1, len(meta.preference_rules) - 1, "a preference rule"),
         "violation": (LEAVES_WINNING, len(meta.safety_rules) - 1, "a safety rule"),
         "violation_state": (-1, n_states - 1, "a state"),
+        "forced_in": (-2, n_states, "a number of moves"),
+        "witness_action": (-1, n_actions - 1, "an action"),
+        "witness_next": (-1, n_states - 1, "a state"),
     }
     for name, (low, high, what) in limits.items():
+        if name not in arrays:
+            continue
         array = arrays[name]
         if array.size and (int(array.min()) < low or int(array.max()) > high):
             raise DataError(f"`{name}` holds {what} index outside {low}..{high}", _RECOMPILE, where)
@@ -625,7 +651,8 @@ def compare_tables(loaded: CompiledTables, fresh: CompiledTables, where: str = "
     recompute does not show the tables were not edited."""
     from shieldlang.worlds.model import describe_state
 
-    for name in ARRAYS:
+    witnesses = tuple(WITNESS_ARRAYS) if loaded.has_witnesses and fresh.has_witnesses else ()
+    for name in (*ARRAYS, *witnesses):
         mine, theirs = np.asarray(getattr(loaded, name)), np.asarray(getattr(fresh, name))
         if mine.shape != theirs.shape:
             raise DataError(f"the artifact's `{name}` has shape {mine.shape}, {source} compiles to {theirs.shape}", _RECOMPILE, where)

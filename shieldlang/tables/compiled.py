@@ -20,12 +20,17 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError
+from shieldlang.worlds.graph import FORCED_NEVER as FORCED_NEVER  # -1: winning, nothing forced
 
 FORMAT = "shieldlang/1"
 
 #: `violation` value of a pair that breaks no rule itself but leaves the winning region.
 LEAVES_WINNING = -2
 NO_VIOLATION = -1
+
+#: `forced_in` of a state outside the winning region only through a probabilistic rule: a
+#: violation is risked there, never forced.
+RISK_ONLY = -2
 
 #: The explanation kinds a spec's `explanations` block sets.
 TEMPLATE_KINDS: tuple[str, ...] = ("unsafe", "preferred", "blocked")
@@ -340,6 +345,15 @@ class CompiledTables:
                                    `s` itself for forbidden moves); -1 none. Explanations name it.
     terminal         bool  [S]     terminal states
     meta             Meta          (a plain dict is accepted and checked into one)
+
+    The witnesses of explanations (docs/explanations.md); None in tables written before them:
+    forced_in        int32 [S]     -1 winning, 0 bad, k: a violation can be forced within k
+                                   moves; -2 outside the winning region only through a
+                                   probabilistic rule's risk
+    witness_action   int16 [S]     where forced_in >= 1, the robot's move that survives
+                                   longest; -1 elsewhere
+    witness_next     int32 [S]     the successor of that move the world picks (where the
+                                   violation happens when forced_in is 1); -1 elsewhere
     """
 
     safe: np.ndarray
@@ -350,12 +364,20 @@ class CompiledTables:
     violation_state: np.ndarray
     terminal: np.ndarray
     meta: Meta = field(default_factory=Meta)
+    forced_in: np.ndarray | None = None
+    witness_action: np.ndarray | None = None
+    witness_next: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.meta, Meta):
             if not isinstance(self.meta, Mapping):
                 raise DataError(f"tables.meta must be a Meta or a dict, got {type(self.meta).__name__}")
             object.__setattr__(self, "meta", Meta.from_json(dict(self.meta)))
+
+    @property
+    def has_witnesses(self) -> bool:
+        """The tables carry `forced_in` and the witness moves (tables compiled since they exist)."""
+        return self.forced_in is not None and self.witness_action is not None and self.witness_next is not None
 
     @property
     def n_states(self) -> int:

@@ -151,12 +151,50 @@ def forward_reachable(next_state: np.ndarray, step: np.ndarray, start: np.ndarra
     return seen
 
 
+#: `forced_in` of a state in the winning region: no violation can be forced from it.
+FORCED_NEVER = -1
+
+
+def forcing_levels(
+    next_state: np.ndarray,
+    possible: np.ndarray,
+    terminal: np.ndarray,
+    bad: np.ndarray,
+    forbidden: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`(winning, forced_in)`: the winning region (`winning_region`) and, from the same
+    worklist, int32 [S] `forced_in`: -1 in the winning region, 0 on bad states, else the
+    number of moves within which the world can force a violation however the robot plays.
+
+    The worklist removes states level by level: a state leaves in round k exactly when every
+    action violates at once (round 1) or has a successor that left in a round < k, and one a
+    successor that left in round k - 1; that is the max-min definition of docs/design.md, so
+    the level is recorded as the state leaves (one store per removed state).
+    """
+    forced_in = np.full(next_state.shape[0], FORCED_NEVER, dtype=np.int32)
+    forced_in[np.asarray(bad, dtype=bool)] = 0
+    winning = _worklist(next_state, possible, terminal, bad, forbidden, forced_in)
+    return winning, forced_in
+
+
 def winning_region(
     next_state: np.ndarray,
     possible: np.ndarray,
     terminal: np.ndarray,
     bad: np.ndarray,
     forbidden: np.ndarray,
+) -> np.ndarray:
+    """bool [S]: the winning region (`forcing_levels` without the levels)."""
+    return _worklist(next_state, possible, terminal, bad, forbidden, None)
+
+
+def _worklist(
+    next_state: np.ndarray,
+    possible: np.ndarray,
+    terminal: np.ndarray,
+    bad: np.ndarray,
+    forbidden: np.ndarray,
+    forced_in: np.ndarray | None,
 ) -> np.ndarray:
     """The greatest set `W` outside `bad` where every non-terminal state has an action, not
     forbidden, all of whose possible successors are in `W` (terminal states outside `bad`
@@ -182,6 +220,8 @@ def winning_region(
     if frontier.size == 0:
         return winning
     winning[frontier] = False
+    if forced_in is not None:
+        forced_in[frontier] = 1
 
     # The first frontier, by one pass: the good pairs with a slot into it become bad.
     into = np.zeros(n_states, dtype=bool)
@@ -193,6 +233,8 @@ def winning_region(
     if frontier.size == 0:
         return winning
     winning[frontier] = False
+    if forced_in is not None:
+        forced_in[frontier] = 2
 
     # The cascade goes on: index the slots that can still change a count (from a non-terminal
     # state still in W, through a good pair, into a removable state) and follow it frontier by
@@ -202,7 +244,9 @@ def winning_region(
     pair_good_flat = pair_good.reshape(-1)
     pair_dedupe = Deduper(n_states * n_actions) if next_state.shape[2] > 1 else None
     state_dedupe = Deduper(n_states)
+    level = 2
     while frontier.size:
+        level += 1
         pairs = preds.pairs_into(frontier)
         pairs = pairs[pair_good_flat[pairs]]
         if pairs.size == 0:
@@ -214,6 +258,8 @@ def winning_region(
         np.subtract.at(good_count, sources, 1)
         frontier = state_dedupe(sources[(good_count[sources] == 0) & winning[sources]])
         winning[frontier] = False
+        if forced_in is not None:
+            forced_in[frontier] = level
     return winning
 
 

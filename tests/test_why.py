@@ -1,0 +1,159 @@
+"""`shield.why`: verdicts, witnesses and their faithfulness (docs/explanations.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import shieldlang
+from shieldlang.errors import DataError
+from shieldlang.lang.loading import load, loads
+from shieldlang.runtime.faithful import Unfaithful, check_why
+from shieldlang.runtime.why import Why
+from shieldlang.synthesis.compiler import compile_tables
+from shieldlang.testing import DIRECTION_WORDS, grid_maps, safety_rules, specs
+
+ROOT = Path(__file__).resolve().parent.parent
+SPECS = sorted((ROOT / "specs").glob("*.shield"))
+
+LANE = """shield "lane"
+
+world grid {
+  map \"\"\"
+    S . . . .
+    . . . . .
+    . # . # .
+    . # . # .
+    . # # # G
+  \"\"\"
+  region lane cells (1, 2), (2, 2), (3, 2)
+}
+
+safety {
+  never enter obstacle
+  never leave grid
+  never go north in lane
+}
+
+preferences {
+  prefer avoiding obstacles clockwise
+}
+"""
+
+
+def every_answer(spec):  # type: ignore[no-untyped-def]
+    result = compile_tables(spec)
+    shield = shieldlang.Shield(result.tables)
+    for state in range(shield.n_states):
+        for action in range(shield.n_actions):
+            yield shield.why(state, action), result
+
+
+def test_a_move_into_a_trap_names_the_witness() -> None:
+    shield = shieldlang.compile(loads(LANE, "lane.shield"))
+    assert shield.forced_in is not None
+    assert shield.forced_in.reshape(5, 5)[1:4, 2].tolist() == [-1, 2, 1]
+    why = shield.why(7, 2)  # (1, 2), down into the one-way part of the lane
+    assert why.verdict == "unsafe"
+    assert why.path == (7, 12, 17, 17) and why.actions == (2, 2, 0)
+    assert why.rule == 2 and why.rule_text == "never go north in lane"
+    assert why.text == (
+        "going down is unsafe: it would lead to (2, 2), from where every way on would, within 2 moves, "
+        "go up in the lane (for example: down to (3, 2), then up at (3, 2))"
+    )
+    assert len(why.actions) == 1 + int(shield.forced_in[why.path[1]])
+
+
+def test_verdicts_of_one_state() -> None:
+    shield = shieldlang.compile(loads(LANE, "lane.shield"))
+    up, right, down, left = (shield.why(6, a) for a in range(4))  # (1, 1), north of an obstacle
+    assert shield.why(0, 0).path == (0, 0) and shield.why(0, 0).text == "going up is unsafe: it would leave the grid"
+    assert right.verdict == "preferred" and right.rule == 0 and right.rule_text == "prefer avoiding obstacles clockwise"
+    assert right.text == "going right is preferred: avoiding obstacles clockwise, circling the obstacle at (2, 1)"
+    assert down.verdict == "unsafe" and down.path == (6, 11) and down.rule == 0
+    assert down.text == "going down is unsafe: it would enter an obstacle at (2, 1)"
+    assert up.verdict == left.verdict == "safe" and up.path == (6,) and up.actions == ()
+    q = np.zeros(4)
+    q[0] = 1.0
+    assert (
+        shield.why(6, 0, q).text == "going up is safe and kept: its Q-value 1 beats the preferred right's 0 (avoiding obstacles clockwise)"
+    )
+    q[:] = 0
+    assert shield.why(6, 0, q).text == (
+        "going up is safe, but the shield would go right instead (avoiding obstacles clockwise): its Q-value 0 is at least up's 0"
+    )
+    assert "whenever its Q-value is at least up's" in up.text
+    # the decision agrees with the answer
+    assert shield.decide(6, 0, q).action == 1
+
+
+def test_why_refuses_bad_input() -> None:
+    shield = shieldlang.compile(loads(LANE, "lane.shield"))
+    with pytest.raises(DataError, match="out of range"):
+        shield.why(0, 4)
+    with pytest.raises(DataError, match="out of range"):
+        shield.why(25, 0)
+    with pytest.raises(DataError, match="one number per action"):
+        shield.why(0, 0, [1.0])
+    with pytest.raises(DataError, match="integer"):
+        shield.why(0, True)
+
+
+@pytest.mark.parametrize("path", SPECS, ids=lambda p: p.stem)
+def test_every_answer_of_every_spec_is_faithful(path: Path) -> None:
+    spec = load(path)
+    for why, result in every_answer(spec):
+        check_why(why, result.tables, result.world, spec.safety_rules)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(specs(), st.data())
+def test_random_specs_answer_faithfully(spec, data) -> None:  # type: ignore[no-untyped-def]
+    result = compile_tables(spec)
+    shield = shieldlang.Shield(result.tables)
+    state = data.draw(st.integers(0, shield.n_states - 1))
+    for action in range(shield.n_actions):
+        check_why(shield.why(state, action), result.tables, result.world, spec.safety_rules)
+    for why, _ in every_answer(spec):
+        check_why(why, result.tables, result.world, spec.safety_rules)
+
+
+@st.composite
+def trap_specs(draw):  # type: ignore[no-untyped-def]
+    """Specs with one-way floors (`never go D in free`, in one or two directions, with
+    `never leave grid`): dead ends, so long forced runs are common."""
+    world = draw(grid_maps(max_side=6, obstacle_probability=0.15))
+    directions = draw(st.lists(st.sampled_from(DIRECTION_WORDS), min_size=1, max_size=2, unique=True))
+    extra = draw(st.lists(safety_rules(), max_size=2, unique=True))
+    rules = ["never enter obstacle", "never leave grid", *(f"never go {d} in free" for d in directions), *extra]
+    return loads(world + "\nsafety {\n" + "".join(f"  {r}\n" for r in dict.fromkeys(rules)) + "}\n", "<hypothesis>")
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(trap_specs())
+def test_forced_runs_answer_faithfully(spec) -> None:  # type: ignore[no-untyped-def]
+    for why, result in every_answer(spec):
+        check_why(why, result.tables, result.world, spec.safety_rules)
+
+
+def test_a_wrong_explanation_is_caught() -> None:
+    spec = loads(LANE, "lane.shield")
+    result = compile_tables(spec)
+    shield = shieldlang.Shield(result.tables)
+    why = shield.why(7, 2)
+    lies: list[Why] = [
+        dataclasses.replace(why, path=why.path[:-1], actions=why.actions[:-1]),  # stops before the violation
+        dataclasses.replace(why, path=(7, 8, 17, 17)),  # teleports
+        dataclasses.replace(why, rule=0),  # names the wrong rule
+        dataclasses.replace(why, verdict="blocked"),  # right is preferred there, not down
+        dataclasses.replace(shield.why(0, 1), verdict="unsafe"),
+    ]
+    for lie in lies:
+        with pytest.raises(Unfaithful):
+            check_why(lie, result.tables, result.world, spec.safety_rules)
+    check_why(why, result.tables, result.world, spec.safety_rules)
