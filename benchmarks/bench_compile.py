@@ -147,6 +147,56 @@ def bench_corridor(folder: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def bench_witnesses(folder: Path) -> list[dict[str, Any]]:
+    """What `forced_in` and the witness moves add to `compile_tables`: the same compile with
+    them and with the pre-witness code path patched back in (the winning region alone, the
+    first slot as the -2 successor), interleaved, best of 7 in CPU time (the machine is shared,
+    and wall time would mostly measure the other loads). Target: at most 10 % at 1000 x 1000."""
+    from shieldlang.lang.loading import loads
+    from shieldlang.synthesis import safety
+    from shieldlang.synthesis.compiler import compile_tables
+    from shieldlang.worlds.graph import winning_region
+
+    def without(spec: Any) -> None:
+        saved = safety.forcing_levels, safety._witness_moves, safety._worst_successors
+
+        def levels(next_state: Any, possible: Any, terminal: Any, bad: Any, forbidden: Any) -> Any:
+            return winning_region(next_state, possible, terminal, bad, forbidden), np.zeros(next_state.shape[0], dtype=np.int32)
+
+        def moves(next_state: Any, *_: Any) -> Any:
+            return np.zeros(next_state.shape[0], dtype=np.int16), np.zeros(next_state.shape[0], dtype=np.int32)
+
+        def first(next_state: Any, possible: Any, winning: Any, forced_in: Any, pairs: Any) -> Any:
+            return safety._first_slot(next_state, possible & ~winning[next_state])[pairs]
+
+        safety.forcing_levels, safety._witness_moves, safety._worst_successors = levels, moves, first  # type: ignore[assignment]
+        try:
+            compile_tables(spec)
+        finally:
+            safety.forcing_levels, safety._witness_moves, safety._worst_successors = saved  # type: ignore[assignment]
+
+    rows = []
+    cases = {
+        "1000x1000 map, 5% obstacles": loads(grid_spec(random_map(1000), PAPER_RULES, PAPER_PREFS), "map1000.shield"),
+        "one-way corridor, dead end 10000 deep": loads(
+            grid_spec(["S" + "." * 10000, "G" + "#" * 10000], ["never enter obstacle", "never leave grid", "never go left in free"], []),
+            "corridor.shield",
+        ),
+    }
+    for name, spec in cases.items():
+        timings: dict[str, list[float]] = {"with": [], "without": []}
+        for _ in range(7):
+            for kind, call in (("with", lambda: compile_tables(spec)), ("without", lambda: without(spec))):
+                started = time.process_time()
+                call()
+                timings[kind].append(time.process_time() - started)
+        with_s, without_s = min(timings["with"]), min(timings["without"])
+        rows.append(_row(f"compile_tables, {name}", "CPU without forced_in and witnesses", without_s, "s", ""))
+        rows.append(_row(f"compile_tables, {name}", "CPU with them", with_s, "s", ""))
+        rows.append(_row(f"compile_tables, {name}", "what forced_in and witnesses add", (with_s / without_s - 1) * 100, "%", "<= 10 %"))
+    return rows
+
+
 def _row(benchmark: str, figure: str, value: float, unit: str, target: str) -> dict[str, Any]:
     return {"benchmark": benchmark, "figure": figure, "value": value, "unit": unit, "target": target}
 
@@ -154,7 +204,7 @@ def _row(benchmark: str, figure: str, value: float, unit: str, target: str) -> d
 def run() -> list[dict[str, Any]]:
     with tempfile.TemporaryDirectory(prefix="shieldlang-bench-") as tmp:
         folder = Path(tmp)
-        return [*bench_command(folder), *bench_per_cell(folder), *bench_corridor(folder)]
+        return [*bench_command(folder), *bench_per_cell(folder), *bench_corridor(folder), *bench_witnesses(folder)]
 
 
 if __name__ == "__main__":

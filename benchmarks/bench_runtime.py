@@ -157,10 +157,35 @@ def bench_training(spec: Any, episodes: int = 1000) -> list[dict[str, Any]]:
     ]
 
 
+def bench_why(pairs: int = 20_000) -> list[dict[str, Any]]:
+    """`shield.why` on a 100 x 100 map (5 % obstacles, the paper's rules plus `never go left
+    in free`, so some moves lead into dead ends and carry a witness): random pairs after the
+    first call, with and without Q-values, best of 5 in CPU time. Target: 50 us a call."""
+    from benchmarks.bench_compile import PAPER_PREFS, PAPER_RULES, grid_spec, random_map
+    from shieldlang import compile as compile_shield
+    from shieldlang.lang.loading import loads
+
+    spec = loads(grid_spec(random_map(100), [*PAPER_RULES, "never go left in free"], PAPER_PREFS), "why.shield")
+    shield = compile_shield(spec)
+    shield.why(0, 0)
+    rng = np.random.default_rng(0)
+    drawn = list(zip(rng.integers(0, shield.n_states, pairs).tolist(), rng.integers(0, shield.n_actions, pairs).tolist()))
+    rows = []
+    for figure, q in (("why, random pairs", None), ("why, random pairs, with Q-values", np.zeros(shield.n_actions))):
+        best = float("inf")
+        for _ in range(5):
+            start = time.process_time()
+            for state, action in drawn:
+                shield.why(state, action, q)
+            best = min(best, (time.process_time() - start) / pairs)
+        rows.append({"benchmark": "runtime, 100x100 map", "figure": figure, "value": round(best * 1e6, 3), "unit": "us", "target": "<= 50"})
+    return rows
+
+
 def run() -> list[dict[str, Any]]:
     spec = _spec()
     shield = shieldlang.compile(spec, seed=0)
-    return [*bench_decide(shield), bench_batch(shield), *bench_training(spec)]
+    return [*bench_decide(shield), bench_batch(shield), *bench_training(spec), *bench_why()]
 
 
 if __name__ == "__main__":

@@ -157,3 +157,19 @@ def test_a_wrong_explanation_is_caught() -> None:
         with pytest.raises(Unfaithful):
             check_why(lie, result.tables, result.world, spec.safety_rules)
     check_why(why, result.tables, result.world, spec.safety_rules)
+
+
+def test_an_artifact_without_witnesses_still_loads_and_explains(tmp_path: Path) -> None:
+    result = compile_tables(loads(LANE, "lane.shield"))
+    old = dataclasses.replace(result.tables, forced_in=None, witness_action=None, witness_next=None)
+    shieldlang.Shield(old).save(tmp_path / "old.npz")
+    loaded = shieldlang.Shield.load(tmp_path / "old.npz")
+    assert loaded.forced_in is None and not loaded.tables.has_witnesses
+    why = loaded.why(7, 2)
+    assert why.verdict == "unsafe" and why.path == (7, 12) and why.rule == -2
+    assert why.text == "going down is unsafe: it would lead to (2, 2), from where an obstacle can no longer be avoided"
+    # the checksum of an artifact written before the witness arrays is what it always was
+    again = shieldlang.Shield.load(tmp_path / "old.npz", spec=loads(LANE, "lane.shield"))
+    assert again.why(7, 2) == why
+    shieldlang.Shield(result.tables).save(tmp_path / "new.npz")
+    assert shieldlang.Shield.load(tmp_path / "new.npz").why(7, 2).path == (7, 12, 17, 17)
