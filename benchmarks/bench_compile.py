@@ -186,9 +186,9 @@ def bench_witnesses(folder: Path) -> list[dict[str, Any]]:
     for name, spec in cases.items():
         timings: dict[str, list[float]] = {"with": [], "without": []}
         for _ in range(7):
-            for kind, call in (("with", lambda: compile_tables(spec)), ("without", lambda: without(spec))):
+            for kind, call in (("with", compile_tables), ("without", without)):
                 started = time.process_time()
-                call()
+                call(spec)
                 timings[kind].append(time.process_time() - started)
         with_s, without_s = min(timings["with"]), min(timings["without"])
         rows.append(_row(f"compile_tables, {name}", "CPU without forced_in and witnesses", without_s, "s", ""))
