@@ -6,12 +6,16 @@ memoryless deterministic policy and solve each one's linear system.
 
 from __future__ import annotations
 
+import itertools
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shieldlang.synthesis.probabilistic import (
+    CONVERGENCE,
     TOLERANCE,
     min_reach_probability,
     probabilistic_shield,
@@ -204,3 +208,88 @@ def test_threshold_must_be_a_probability(threshold: float) -> None:
     world = WorldModel(np.zeros((1, 1, 1), np.int32), np.ones((1, 1, 1)), np.zeros((1, 1, 1)), np.array([False]), np.array([0]), ("a",))
     with pytest.raises(ValueError):
         probabilistic_shield(world, np.array([False]), np.array([[True]]), threshold)
+
+
+def _exact_policy_reach(mdp: SmallMDP, bad: list[bool], choice: dict[int, int]) -> list[Fraction]:
+    """Reachability of `bad` under `choice`, in exact rationals: Gaussian elimination over
+    `Fraction` on the states that can reach a state of value 1 (the others have value 0)."""
+    n = mdp.n_states
+    succ = {s: [(t, Fraction(p).limit_denominator(1000)) for t, p in mdp.succ[s][a]] for s, a in choice.items()}
+    one = {s for s in range(n) if bad[s] or (not mdp.terminal[s] and s not in choice)}
+    reaches, changed = set(one), True
+    while changed:
+        changed = False
+        for s, outs in succ.items():
+            if s not in reaches and any(t in reaches for t, _ in outs):
+                reaches.add(s)
+                changed = True
+    free = [s for s in succ if s in reaches and s not in one]
+    index = {s: i for i, s in enumerate(free)}
+    rows = []
+    for s in free:
+        row = [Fraction(0)] * (len(free) + 1)
+        row[index[s]] += 1
+        for t, p in succ[s]:
+            if t in index:
+                row[index[t]] -= p
+            elif t in one:
+                row[-1] += p
+        rows.append(row)
+    for col in range(len(free)):  # Gauss-Jordan; the system is non-singular (every free state drains)
+        pivot = next(r for r in range(col, len(free)) if rows[r][col] != 0)
+        rows[col], rows[pivot] = rows[pivot], rows[col]
+        rows[col] = [v / rows[col][col] for v in rows[col]]
+        for r in range(len(free)):
+            if r != col and rows[r][col] != 0:
+                factor = rows[r][col]
+                rows[r] = [v - factor * w for v, w in zip(rows[r], rows[col])]
+    value = [Fraction(1) if s in one else Fraction(0) for s in range(n)]
+    for s in free:
+        value[s] = rows[index[s]][-1]
+    return value
+
+
+def _exact_pmin(world: WorldModel, bad: np.ndarray, allowed: np.ndarray) -> list[Fraction]:
+    """Pmin in exact rationals: the minimum over every memoryless deterministic policy."""
+    mdp = small(world)
+    choosers = [s for s in range(world.n_states) if not bad[s] and not world.terminal[s] and allowed[s].any()]
+    options = [np.flatnonzero(allowed[s]).tolist() for s in choosers]
+    best: list[Fraction] | None = None
+    for combo in itertools.product(*options):
+        value = _exact_policy_reach(mdp, bad.tolist(), dict(zip(choosers, combo)))
+        best = value if best is None else [min(x, y) for x, y in zip(best, value)]
+    assert best is not None
+    return best
+
+
+#: Floating-point rounding on top of the proven bound (the world's probabilities are floats).
+ROUNDING = 1e-13
+
+
+@settings(max_examples=40, deadline=None)
+@given(mdps(max_states=5))
+def test_every_pmin_is_within_its_proven_bound_of_the_exact_rational_value(case: tuple[WorldModel, np.ndarray, np.ndarray]) -> None:
+    world, bad, allowed = case
+    result = probabilistic_shield(world, bad, allowed, 0.1)
+    exact = _exact_pmin(world, bad, allowed)
+    assert result.converged and result.error <= CONVERGENCE
+    for s in range(world.n_states):
+        assert abs(Fraction(float(result.pmin[s])) - exact[s]) <= Fraction(result.error + ROUNDING), f"state {s}"
+
+
+@pytest.mark.parametrize("stay", [0.99, 0.9999])
+def test_slow_draining_mass_is_not_stopped_early(stay: float) -> None:
+    """One state that stays with probability `stay` and otherwise goes to bad or to a safe
+    end, half each: Pmin = 1/2 exactly. A sweep changes its value by ever less long before it
+    is near 1/2 (the old stopping rule, "no change of 1e-10", was off by about 1e-10 / (1 -
+    stay)); the proven bound holds it to 1e-10."""
+    leave = (1 - stay) / 2
+    nxt = np.array([[[0, 1, 2]], [[1, 1, 1]], [[2, 2, 2]]], dtype=np.int32)
+    prob = np.array([[[stay, leave, leave]], [[1.0, 0, 0]], [[1.0, 0, 0]]])
+    world = WorldModel(nxt, prob, np.zeros_like(prob), np.array([False, False, True]), np.array([0]), ("on",))
+    bad = np.array([False, True, False])
+    result = probabilistic_shield(world, bad, np.ones((3, 1), bool), 0.5)
+    assert abs(result.pmin[0] - 0.5) <= CONVERGENCE
+    assert result.error <= CONVERGENCE
+    chain = reach_probability(world, bad, np.zeros(3, dtype=int))
+    assert abs(chain[0] - 0.5) <= CONVERGENCE

@@ -9,9 +9,12 @@ ever reaching a bad state from `s`. It is found in three steps, each linear or c
    in the set (a backward worklist over predecessors, one numpy step per frontier);
 2. the states with `Pmin = 1`, exactly: those that cannot reach the first set at all along
    allowed actions without passing through `bad` (`graph.backward_reachable` from it);
-3. value iteration for the rest, on those states only, until a full sweep changes no value by
-   1e-10 (modified policy iteration: between full sweeps, a few cheap sweeps along the
-   current greedy policy).
+3. value iteration for the rest, on those states only (modified policy iteration: between
+   full sweeps, a few cheap sweeps along the current greedy policy), until a *proven* bound
+   on the error is at most 1e-10: every reported `Pmin` is within 1e-10 of the true value
+   (up to floating-point rounding). A small change per sweep is no such bound (mass that
+   drains slowly leaves values low by far more than the change); the bound comes from a
+   weight vector, see `_bounded_iteration`.
 
 `risk[s, a] = sum_s' P(s' | s, a) Pmin(s')` is the probability of reaching `bad` after taking
 `a` and then playing as safely as the allowed actions permit. An allowed action is safe when its
@@ -35,6 +38,7 @@ Conventions (docs/gym-worlds.md explains them):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,8 +49,16 @@ from shieldlang.worlds.model import WorldModel
 #: Slack on the threshold, and on "as risky as the least risky action".
 TOLERANCE = 1e-12
 
-#: Value iteration stops when no value changes by this much in one sweep.
+#: Value iteration stops when its proven error bound is at most this.
 CONVERGENCE = 1e-10
+
+#: Rounding in one Bellman sweep of values in [0, 1] (a few ulps), added to each residual so
+#: that the bound covers it too.
+ROUNDING = 8 * float(np.finfo(np.float64).eps)
+
+#: Full sweeps without a smaller residual after which the bound has met the rounding floor
+#: (a chain that drains very slowly: the result then says it did not converge, and its bound).
+STALLED_SWEEPS = 100
 
 #: Value iteration gives up after this many full sweeps (the result says it did not converge).
 MAX_ITERATIONS = 1_000_000
@@ -68,7 +80,8 @@ class ProbabilisticResult:
     zero       bool    [S]     pmin is exactly 0 (the graph algorithm)
     one        bool    [S]     pmin is exactly 1 (`bad`, and states that cannot avoid it)
     iterations int             full value-iteration sweeps used
-    converged  bool            the last sweep changed no value by CONVERGENCE or more
+    converged  bool            the proven error bound is at most CONVERGENCE
+    error      float           proven bound on |pmin - Pmin| (0 where the graph decides all)
     """
 
     safe: np.ndarray
@@ -79,6 +92,7 @@ class ProbabilisticResult:
     one: np.ndarray
     iterations: int = 0
     converged: bool = True
+    error: float = 0.0
 
 
 def _check_inputs(world: WorldModel, bad: np.ndarray, allowed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -125,38 +139,115 @@ def min_reach_probability(
 
 
 def _min_reach(world: WorldModel, bad: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
+    pmin, zero, one, iterations, error = _min_reach_bounded(world, bad, allowed)
+    return pmin, zero, one, iterations, error <= CONVERGENCE
+
+
+def _min_reach_bounded(world: WorldModel, bad: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
+    """`(pmin, zero, one, full sweeps, proven error bound)`."""
     zero = _zero_set(world, bad, allowed)
     one = ~_can_reach(world, zero, bad | np.asarray(world.terminal, dtype=bool), allowed)
     pmin = np.where(one, 1.0, 0.0)
     undetermined = np.flatnonzero(~zero & ~one)
     if undetermined.size == 0:
-        return pmin, zero, one, 0, True
-
-    # Modified policy iteration on the undetermined states only: a full Bellman sweep
-    # (minimum over allowed actions) picks the greedy policy, then EVALUATION_SWEEPS cheap
-    # sweeps follow that policy alone. Every policy reaches `bad` or the zero set almost surely
-    # from here (an end component that avoided both would lie in the zero set), so each policy
-    # step is a contraction and the iteration converges to the unique fixed point, `Pmin`.
+        return pmin, zero, one, 0, 0.0
     successors = world.next_state[undetermined].astype(np.intp)  # [n, A, K]
-    weights = world.probability[undetermined]
-    blocked = ~allowed[undetermined]
+    values, iterations, error = _bounded_iteration(successors, world.probability[undetermined], ~allowed[undetermined], pmin, undetermined)
+    pmin[undetermined] = values
+    return pmin, zero, one, iterations, error
+
+
+def _bounded_iteration(
+    successors: np.ndarray, weights: np.ndarray, blocked: np.ndarray, fixed: np.ndarray, undetermined: np.ndarray
+) -> tuple[np.ndarray, int, float]:
+    """`Pmin` on the undetermined states (successors, weights [n, A, K], blocked [n, A]),
+    with a proven bound on its error; `fixed` holds the value of every other state.
+
+    The zero and one sets are exact, so the undetermined states hold no end component (one
+    that avoided `bad` would lie in the zero set): every policy leaves them almost surely, and
+    the Bellman operator `T` (minimum over allowed actions) has the single fixed point `Pmin`.
+
+    Values: modified policy iteration from 1 (a full sweep picks the greedy policy, then
+    EVALUATION_SWEEPS cheap sweeps follow it). The bound: a weight vector `w >= 1` with
+    `c = w - max_a P_a w > 0` (P_a restricted to the undetermined states; `w` is found by
+    sweeps of `w <- 1 + max_a P_a w`, the longest expected time to leave, which exists because
+    no policy stays for ever). With the residual `r = |T x - x|` and `d = max(r / c)`, a line
+    of algebra gives `x - d w <= T(x - d w)` and `T(x + d w) <= x + d w`; iterating `T` from
+    either converges to `Pmin`, monotonically, so `x - d w <= Pmin <= x + d w` (sound up to
+    floating-point rounding, which ROUNDING adds to `r`). The iteration stops when
+    `d max(w) <= CONVERGENCE`, or when the residual stops falling (the rounding floor, which
+    `w` amplifies where mass drains very slowly: then `converged` is False and `error` says
+    how far off the values may be).
+    """
     rows = np.arange(undetermined.size)
-    iterations, converged = 0, False
+    values = fixed.copy()
+    inside = np.zeros(fixed.size)  # the weight vector, 0 outside the undetermined states
+
+    def bellman(into: np.ndarray, vector: np.ndarray) -> np.ndarray:
+        into[undetermined] = vector
+        return np.einsum("sak,sak->sa", weights, into[successors])
+
+    x = np.ones(undetermined.size)
+    weight: np.ndarray | None = None
+    slack = np.zeros(undetermined.size)
+    error = np.inf
+    iterations = 0
+    smallest, stalled = np.inf, 0
     while iterations < MAX_ITERATIONS:
         iterations += 1
-        q = np.einsum("sak,sak->sa", weights, pmin[successors])
+        q = bellman(values, x)
         q[blocked] = np.inf
         policy = q.argmin(axis=1)
-        new = q[rows, policy]
-        change = float(np.max(np.abs(new - pmin[undetermined])))
-        pmin[undetermined] = new
-        if change < CONVERGENCE:
-            converged = True
-            break
+        swept = q[rows, policy]
+        # The residual, plus what rounding may hide in it (values are at most 1).
+        residual = np.abs(swept - x) + ROUNDING
+        largest = float(residual.max())
+        if largest < CONVERGENCE:
+            weight, slack = _improve_weight(weight, slack, residual, lambda w: _max_sweep(bellman(inside, w), blocked))
+            if (slack > 0).all():
+                error = min(error, float((residual / slack).max() * weight.max()))
+                if error <= CONVERGENCE:
+                    return x, iterations, error
+            if largest < smallest:
+                smallest, stalled = largest, 0
+            else:
+                stalled += 1
+                if stalled > STALLED_SWEEPS:  # the rounding floor: the bound cannot shrink further
+                    return x, iterations, error
+        x = swept
         chosen_successors, chosen_weights = successors[rows, policy], weights[rows, policy]
         for _ in range(EVALUATION_SWEEPS):
-            pmin[undetermined] = np.einsum("sk,sk->s", chosen_weights, pmin[chosen_successors])
-    return pmin, zero, one, iterations, converged
+            values[undetermined] = x
+            x = np.einsum("sk,sk->s", chosen_weights, values[chosen_successors])
+    return x, iterations, error
+
+
+def _max_sweep(q: np.ndarray, blocked: np.ndarray) -> np.ndarray:
+    q[blocked] = -np.inf
+    return q.max(axis=1)
+
+
+#: Sweeps of the weight vector per attempt at a bound (more only while they help).
+WEIGHT_SWEEPS = 8
+
+
+def _improve_weight(
+    weight: np.ndarray | None, slack: np.ndarray, residual: np.ndarray, sweep: Callable[[np.ndarray], np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """A few more sweeps of `w <- 1 + max_a P_a w`, kept while the bound factor
+    `max(residual / c) max(w)` falls by a tenth or more (or `c` is not yet positive)."""
+    if weight is None:
+        weight = np.ones(residual.size)
+        slack = weight - sweep(weight)
+    best = np.inf if not (slack > 0).all() else float((residual / slack).max() * weight.max())
+    for _ in range(WEIGHT_SWEEPS):
+        grown = 1.0 + (weight - slack)  # 1 + max_a P_a w, from the last sweep
+        grown_slack = grown - sweep(grown)
+        factor = np.inf if not (grown_slack > 0).all() else float((residual / grown_slack).max() * grown.max())
+        if factor > 0.9 * best and best < np.inf:
+            break
+        weight, slack, best = grown, grown_slack, factor
+    return weight, slack
 
 
 def probabilistic_shield(world: WorldModel, bad: np.ndarray, allowed: np.ndarray, threshold: float) -> ProbabilisticResult:
@@ -170,7 +261,7 @@ def probabilistic_shield(world: WorldModel, bad: np.ndarray, allowed: np.ndarray
     if not 0.0 <= threshold <= 1.0:
         raise ValueError(f"threshold must be a probability in [0, 1], not {threshold}")
     bad, allowed = _check_inputs(world, bad, allowed)
-    pmin, zero, one, iterations, converged = _min_reach(world, bad, allowed)
+    pmin, zero, one, iterations, error = _min_reach_bounded(world, bad, allowed)
 
     risk = np.einsum("sak,sak->sa", world.probability, pmin[world.next_state])
     if threshold == 0.0:
@@ -195,7 +286,8 @@ def probabilistic_shield(world: WorldModel, bad: np.ndarray, allowed: np.ndarray
         zero=zero,
         one=one,
         iterations=iterations,
-        converged=converged,
+        converged=error <= CONVERGENCE,
+        error=error,
     )
 
 
@@ -223,12 +315,8 @@ def reach_probability(world: WorldModel, bad: np.ndarray, policy: np.ndarray) ->
     live = np.flatnonzero(reach & ~bad & ~terminal)
     if live.size == 0:
         return value
-    weights = matrix[live][:, :, None] * world.probability[live]
-    successors = world.next_state[live].astype(np.intp)
-    for _ in range(MAX_ITERATIONS):
-        new = np.einsum("sak,sak->s", weights, value[successors])
-        change = float(np.max(np.abs(new - value[live])))
-        value[live] = new
-        if change < CONVERGENCE:
-            break
+    # One action per state: the policy's mixture of the slots of every action.
+    weights = (matrix[live][:, :, None] * world.probability[live]).reshape(live.size, 1, -1)
+    successors = world.next_state[live].astype(np.intp).reshape(live.size, 1, -1)
+    value[live], _, _ = _bounded_iteration(successors, weights, np.zeros((live.size, 1), dtype=bool), value, live)
     return value
