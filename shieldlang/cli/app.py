@@ -23,6 +23,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("run", "train a shielded agent and watch it explain itself"),
     ("experiment", "compare preferences by accumulated reward (the paper's figure)"),
     ("verify", "run property-based checks on a spec's shield"),
+    ("explain", "why (or why not) each move of one state, with the witness of an unsafe one"),
     ("export", "write a spec's world and property for Storm (DRN) and PRISM"),
     ("sweep", "run a sweep file's specs x conditions x agents x parameters x seeds, locally or on Ray"),
     ("report", "aggregate a sweep's results: bootstrap intervals, IQM, learning curves, plots"),

@@ -224,10 +224,11 @@ _OUTSIDE = (0.97, 0.72, 0.72)
 _PALETTE = ("#e69f00", "#56b4e9", "#cc79a7", "#009e73", "#d55e00", "#0072b2", "#f0e442")
 
 
-def png_bytes(tables: CompiledTables, *, title: str | None = None) -> bytes:
+def png_bytes(tables: CompiledTables, *, title: str | None = None, paths: Sequence[Sequence[int]] = ()) -> bytes:
     """The picture of a grid world's tables, as PNG bytes: cell kinds, labelled cells tinted
     and named, regions outlined, outside-winning cells, preferred arrows and a red tick on each
-    side of a cell whose move is unsafe (arrows, ticks and names up to 60 x 60)."""
+    side of a cell whose move is unsafe (arrows, ticks and names up to 60 x 60). `paths` are
+    explanations' witnesses (states), drawn as numbered lines from their first cell."""
     plt = _pyplot()
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
@@ -299,6 +300,8 @@ def png_bytes(tables: CompiledTables, *, title: str | None = None) -> bytes:
             ax.set_yticks(np.arange(-0.5, rows, 1), minor=True)
             ax.grid(which="minor", color="#bbbbbb", linewidth=0.5)
             ax.tick_params(which="minor", length=0)
+        if paths:
+            handles.append(_draw_paths(ax, paths, cols, font))
         ax.set_title(title or tables.meta.name or "shield")
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
         buffer = io.BytesIO()
@@ -308,16 +311,39 @@ def png_bytes(tables: CompiledTables, *, title: str | None = None) -> bytes:
     return buffer.getvalue()
 
 
-def render_png(tables: CompiledTables, path: str | os.PathLike[str], *, title: str | None = None) -> None:
+def render_png(
+    tables: CompiledTables, path: str | os.PathLike[str], *, title: str | None = None, paths: Sequence[Sequence[int]] = ()
+) -> None:
     """Draw the tables (`png_bytes`) and write the picture to `path`, reporting a failed write
     (a full disk, `/dev/full`, a missing folder) as a DataError."""
-    data = png_bytes(tables, title=title)
+    data = png_bytes(tables, title=title, paths=paths)
     where = os.fspath(path)
     try:
         with open(where, "wb") as handle:
             handle.write(data)
     except OSError as error:
         raise DataError(f"cannot write the picture: {error.strerror or error}", where=where) from None
+
+
+def _draw_paths(ax: Any, paths: Sequence[Sequence[int]], cols: int, font: float) -> Any:
+    """Witness paths: a line through the cell centres, a dot where each starts, the number of
+    each move beside the cell it reaches, a cross where it ends (the violation); a move that
+    stays in place (a bump, a forbidden move) is a ring. Returns the legend entry."""
+    from matplotlib.lines import Line2D
+
+    colour = "#7b2cbf"
+    for path in paths:
+        ys, xs = np.divmod(np.asarray(path, dtype=np.int64), cols)
+        ax.plot(xs, ys, color=colour, linewidth=2.4, alpha=0.85, solid_capstyle="round", zorder=5)
+        ax.plot(xs[0], ys[0], "o", color=colour, markersize=7, zorder=6)
+        ax.plot(xs[-1], ys[-1], "X", color=colour, markersize=10, markeredgecolor="white", zorder=6)
+        for step in range(1, len(path)):
+            stays = path[step] == path[step - 1]
+            if stays:
+                ax.plot(xs[step], ys[step], "o", markersize=16, markerfacecolor="none", markeredgecolor=colour, zorder=6)
+            dx = -0.28 if stays else 0.28
+            ax.text(xs[step] + dx, ys[step] - 0.28, str(step), fontsize=font, color=colour, ha="center", va="center", zorder=7)
+    return Line2D([], [], color=colour, linewidth=2.4, marker="X", label="witness: the forced run, its moves numbered")
 
 
 def _rgb(colour: str) -> tuple[float, float, float]:
