@@ -549,6 +549,27 @@ def verify(
             pairs,
         )
     )
+    if hasattr(under_test, "why"):
+        from shieldlang.runtime.faithful import Unfaithful, check_why
+
+        def explanations(state: int, action: int, q: np.ndarray, rng_seed: int) -> None:
+            try:
+                check_why(under_test.why(state, action, q), ref.tables, ref.world, spec.safety_rules)
+            except Unfaithful as error:
+                _fail(str(error))
+
+        report.results.append(
+            _run_property(
+                "explanations",
+                "every why-answer is faithful: verdicts match the tables, witnesses follow possible moves and end in "
+                "a violation of the rule they name, forced_in moves after the first",
+                inputs,
+                explanations,
+                examples,
+                seed,
+                pairs,
+            )
+        )
     report.results.append(_goal_property(under_test, ref))
     description = "printing the spec and parsing it again gives the same spec"
     try:

@@ -164,7 +164,7 @@ def test_verify_command_prints_the_counterexample_and_exits_1(monkeypatch: pytes
 def test_verify_command_on_a_good_spec() -> None:
     result = run_shieldlang("verify", "specs/paper_north.shield", "--examples", "100")
     assert result.returncode == 0, result.stderr
-    assert "all 5 properties hold" in result.stdout
+    assert "all 6 properties hold" in result.stdout
 
 
 def test_verify_command_on_a_broken_spec_is_a_spec_error() -> None:

@@ -173,3 +173,24 @@ def test_an_artifact_without_witnesses_still_loads_and_explains(tmp_path: Path) 
     assert again.why(7, 2) == why
     shieldlang.Shield(result.tables).save(tmp_path / "new.npz")
     assert shieldlang.Shield.load(tmp_path / "new.npz").why(7, 2).path == (7, 12, 17, 17)
+
+
+class _ShortWitnessShield(shieldlang.Shield):
+    """A test double whose explanations stop one move before the violation."""
+
+    def why(self, state, action, q_values=None):  # type: ignore[no-untyped-def]
+        answer = super().why(state, action, q_values)
+        if len(answer.actions) > 1:
+            return dataclasses.replace(answer, path=answer.path[:-1], actions=answer.actions[:-1])
+        return answer
+
+
+def test_verify_reports_an_unfaithful_explanation() -> None:
+    from shieldlang.testing import verify
+
+    spec = loads(LANE, "lane.shield")
+    assert verify(spec, examples=30).ok
+    report = verify(spec, shield=_ShortWitnessShield(compile_tables(spec).tables), examples=30)
+    failed = [r for r in report.results if not r.ok]
+    assert [r.name for r in failed] == ["explanations"]
+    assert "the last move is not one `never go north in lane` forbids" in (failed[0].message or "")

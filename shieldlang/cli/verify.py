@@ -14,6 +14,9 @@ Compile the spec and check, with hypothesis, the properties every shield must ha
   runtime    the preferred action is executed exactly when it is safe and its Q-value is at least
              the current choice's; an explanation is given exactly when due, fully rendered,
              naming both actions it contrasts (the report says which templates name none)
+  explanations  every answer of `shield.why` is faithful (docs/explanations.md): its verdict
+             matches the tables, its witness follows possible moves and ends in a violation of
+             the rule it names, within forced_in moves
   goal       the goal stays reachable under the shield wherever it was reachable safely; fails
              when no goal is reachable from the start at all, skipped without goal cells
   roundtrip  printing the spec and parsing it again gives the same spec

@@ -19,14 +19,18 @@ In a world without rows and columns (a gym world whose meta has none) `{state}` 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 from shieldlang.errors import DataError
 from shieldlang.lang.spec import DEFAULT_TEMPLATES as SPEC_DEFAULT_TEMPLATES
 from shieldlang.lang.templates import PLACEHOLDERS as PLACEHOLDERS  # re-exported: the renderer's placeholders
 from shieldlang.lang.templates import TemplateProblem, parse_template
-from shieldlang.tables.compiled import CompiledTables
+from shieldlang.tables.compiled import LEAVES_WINNING, CompiledTables
 from shieldlang.tables.render import FALLBACK_WINNING_CONSEQUENCE, consequence_phrase
 from shieldlang.worlds.model import describe_state
+
+if TYPE_CHECKING:
+    from shieldlang.runtime.why import WhyExplainer
 
 #: The three explanation kinds, in the order of their codes in `BatchDecision` (code 0 is none).
 EXPLANATION_KINDS: tuple[str, ...] = ("unsafe", "preferred", "blocked")
@@ -89,6 +93,8 @@ class Explainer:
         self._violation: list[list[int]] = tables.violation.tolist()
         self._violation_state: list[list[int]] = tables.violation_state.tolist()
         self._preference_rule: list[int] = tables.preference_rule.tolist()
+        self._tables = tables
+        self._witnesses: WhyExplainer | None = None
 
     # ------------------------------------------------------------------ pieces
 
@@ -105,7 +111,16 @@ class Explainer:
         return int(self._violation[state][action])
 
     def consequence(self, state: int, action: int) -> str:
-        """What taking `action` in `state` would do, as a phrase after "would"."""
+        """What taking `action` in `state` would do, as a phrase after "would". A move that
+        only leaves the winning region names its witness when the tables carry one ("lead to
+        (2, 2), from where every way on would, within 2 moves, enter an obstacle ...")."""
+        if self._violation[state][action] == LEAVES_WINNING and self._tables.has_witnesses:
+            witnesses = self._witnesses
+            if witnesses is None:
+                from shieldlang.runtime.why import WhyExplainer
+
+                witnesses = self._witnesses = WhyExplainer(self._tables, self, self._tables.preferred)
+            return witnesses.consequence(state, action)
         where = self._violation_state[state][action]
         place = self.state_name(where if where >= 0 else state)
         return consequence_phrase(self._violation[state][action], place, self.consequences, self.winning_consequence)

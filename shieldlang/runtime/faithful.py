@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from shieldlang.lang.printer import format_safety_rule
 from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, SafetyRule
 from shieldlang.runtime.why import Why
 from shieldlang.synthesis.safety import bad_states, forbidden_pairs
@@ -90,9 +91,9 @@ def _check_witness(why: Why, tables: CompiledTables, world: WorldModel, rules: S
         return  # a risk, not a forced event: the tables' violation is checked by `verify`'s runtime property
     if isinstance(rule, (NeverEnter, NeverComeWithin)):
         if there not in successors or not bad_states(world, rule)[there]:
-            _fail(why, world, f"the last move does not enter a state `{rule}` forbids")
+            _fail(why, world, f"the last move does not enter a state `{format_safety_rule(rule)}` forbids")
     elif not forbidden_pairs(world, rule)[here, move]:
-        _fail(why, world, f"the last move is not one `{rule}` forbids")
+        _fail(why, world, f"the last move is not one `{format_safety_rule(rule)}` forbids")
     if tables.has_witnesses and len(why.actions) > 1:
         forced_in = int(tables.forced_in[why.path[1]])  # type: ignore[index]
         if len(why.actions) != 1 + forced_in:

@@ -118,6 +118,11 @@ class WhyExplainer:
                 break
         return tuple(path), tuple(actions), rule
 
+    def consequence(self, state: int, action: int) -> str:
+        """The phrase after "would" for an unsafe pair, naming its witness."""
+        path, actions, rule = self.witness(state, action)
+        return self._consequence(path, actions, rule, self._violation[state][action])
+
     # ------------------------------------------------------------ the answer
 
     def why(self, state: int, action: int, q_values: np.ndarray | None) -> Why:
