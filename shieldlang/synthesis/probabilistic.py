@@ -125,8 +125,10 @@ def _zero_set(world: WorldModel, bad: np.ndarray, allowed: np.ndarray) -> np.nda
 
 def _can_reach(world: WorldModel, targets: np.ndarray, blocked: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """States that reach `targets` with positive probability along allowed actions, never
-    moving on from a `blocked` state (bad or terminal)."""
-    step = world.possible & (allowed & ~blocked[:, None])[:, :, None]
+    moving on from a `blocked` state (bad or terminal). The slots out of `targets` are left
+    out of the index: no search needs them, and where the targets are most states (the zero
+    set of a world with few bad states) the index shrinks to the few others."""
+    step = world.possible & (allowed & ~(blocked | targets)[:, None])[:, :, None]
     return backward_reachable(world.next_state, step, targets)
 
 
@@ -179,18 +181,24 @@ def _bounded_iteration(
     `w` amplifies where mass drains very slowly: then `converged` is False and `error` says
     how far off the values may be).
     """
-    rows = np.arange(undetermined.size)
-    values = fixed.copy()
-    inside = np.zeros(fixed.size)  # the weight vector, 0 outside the undetermined states
+    n = undetermined.size
+    rows = np.arange(n)
+    # Compact indices: undetermined state i is slot i, any other state s is slot n + s, so a
+    # sweep reads one contiguous vector (its head the iterate) and never scatters.
+    slot = np.arange(n, n + fixed.size)
+    slot[undetermined] = rows
+    successors = slot[successors]
+    values = np.concatenate([np.ones(n), fixed])
+    inside = np.zeros(n + fixed.size)  # the weight vector, 0 outside the undetermined states
 
     def bellman(into: np.ndarray, vector: np.ndarray) -> np.ndarray:
-        into[undetermined] = vector
+        into[:n] = vector
         return np.einsum("sak,sak->sa", weights, into[successors])
 
-    x = np.ones(undetermined.size)
+    x = values[:n].copy()
     weight: np.ndarray | None = None
-    slack = np.zeros(undetermined.size)
-    error = np.inf
+    slack = np.zeros(n)
+    best, error = x, np.inf
     iterations = 0
     smallest, stalled = np.inf, 0
     while iterations < MAX_ITERATIONS:
@@ -205,21 +213,25 @@ def _bounded_iteration(
         if largest < CONVERGENCE:
             weight, slack = _improve_weight(weight, slack, residual, lambda w: _max_sweep(bellman(inside, w), blocked))
             if (slack > 0).all():
-                error = min(error, float((residual / slack).max() * weight.max()))
+                bound = float((residual / slack).max() * weight.max())
+                if bound < error:
+                    best, error = x, bound
                 if error <= CONVERGENCE:
-                    return x, iterations, error
+                    break
             if largest < smallest:
                 smallest, stalled = largest, 0
             else:
                 stalled += 1
                 if stalled > STALLED_SWEEPS:  # the rounding floor: the bound cannot shrink further
-                    return x, iterations, error
+                    break
         x = swept
-        chosen_successors, chosen_weights = successors[rows, policy], weights[rows, policy]
+        chosen_successors, chosen_weights = successors[rows, policy].T.copy(), weights[rows, policy].T.copy()
         for _ in range(EVALUATION_SWEEPS):
-            values[undetermined] = x
-            x = np.einsum("sk,sk->s", chosen_weights, values[chosen_successors])
-    return x, iterations, error
+            values[:n] = x
+            x = chosen_weights[0] * values.take(chosen_successors[0])
+            for k in range(1, chosen_weights.shape[0]):
+                x += chosen_weights[k] * values.take(chosen_successors[k])
+    return best, iterations, error
 
 
 def _max_sweep(q: np.ndarray, blocked: np.ndarray) -> np.ndarray:

@@ -70,8 +70,9 @@ class PredecessorIndex:
                 pair[fill[targets]] = sources * n_actions + a
                 fill[targets] += 1
                 continue
-            # Several sources into one target: rank them by a (stable) sort of the block.
-            order = np.argsort(targets, kind="stable")
+            # Several sources into one target: rank them by a sort of the block (unstable:
+            # every user reads the slots into a target as a set, and it is 5x faster).
+            order = np.argsort(targets)
             sources, targets = sources[order], targets[order]
             first = np.flatnonzero(np.r_[True, targets[1:] != targets[:-1]])
             run = np.repeat(first, np.diff(np.r_[first, targets.size]))
