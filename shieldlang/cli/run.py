@@ -87,7 +87,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--explain",
         choices=("first", "episode", "off"),
         default="first",
-        help=f"which explanations to print during training: each distinct one the first time in the run, "
+        help="which explanations to print during training: each distinct one the first time in the run, "
         f"at most {EXPLANATION_CAP} (default), each distinct one once per episode, or none",
     )
     parser.add_argument("--summary-json", metavar="PATH", help="also write the summary as JSON to PATH")
