@@ -86,6 +86,17 @@ class EpisodeStats:
     def n_explanations(self) -> int:
         return len(self.explanations)
 
+    def summary(self) -> dict[str, Any]:
+        """The episode as `run --summary-json` reports its final one (the studio's page too)."""
+        return {
+            "reward": self.reward,
+            "steps": self.steps,
+            "reached_terminal": self.terminated,
+            "violations": self.violations,
+            "overrides": sum(self.overrides[k] for k in ("unsafe", "preferred")),
+            "explanations": self.n_explanations,
+        }
+
 
 @dataclass
 class TrainResult:

@@ -211,14 +211,7 @@ def run(args: argparse.Namespace) -> int:
     learning = str(getattr(getattr(agent, "params", None), "learning", "safe"))
     summary.update({"condition": condition.name, "agent": args.agent, "learning": learning, "seed": args.seed, "spec": spec.name})
     if final is not None:
-        summary["final"] = {
-            "reward": final.reward,
-            "steps": final.steps,
-            "reached_terminal": final.terminated,
-            "violations": final.violations,
-            "overrides": sum(final.overrides[k] for k in ("unsafe", "preferred")),
-            "explanations": final.n_explanations,
-        }
+        summary["final"] = final.summary()
     print(format_summary(summary, condition.description, result.rewards.tolist()))
     if args.summary_json:
         try:

@@ -153,14 +153,7 @@ def run_training(request: TrainingRequest, emit: Any, stop: threading.Event | No
     summary = result.summary()
     learning = str(getattr(getattr(agent, "params", None), "learning", "safe"))
     summary.update({"condition": condition.name, "agent": request.agent, "learning": learning, "seed": request.seed, "spec": spec.name})
-    summary["final"] = {
-        "reward": final.reward,
-        "steps": final.steps,
-        "reached_terminal": final.terminated,
-        "violations": final.violations,
-        "overrides": sum(final.overrides[k] for k in ("unsafe", "preferred")),
-        "explanations": final.n_explanations,
-    }
+    summary["final"] = final.summary()
     return summary
 
 
