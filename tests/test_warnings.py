@@ -149,3 +149,16 @@ def test_preference_loops_match_a_naive_walk(case: tuple[str, int, tuple[int, in
     for walk, inside in shown:
         assert walk[0] == min(inside.tolist())
         assert all(successor[a] == b for a, b in zip(walk, walk[1:]))
+
+
+def test_every_warning_carries_a_stable_code_that_the_docs_list() -> None:
+    from shieldlang.synthesis.compiler import WARNING_CODES
+
+    seen = set()
+    for path in sorted(FOLDER.glob("*.shield")):
+        for diagnostic in compile_tables(load(path)).diagnostics:
+            assert diagnostic.code in WARNING_CODES, (path.name, diagnostic.code)
+            seen.add(diagnostic.code)
+    assert seen >= {"no-goal-reachable", "preference-shadowed", "preference-mostly-unsafe", "preference-loop"}
+    page = (ROOT / "docs" / "compiling.md").read_text(encoding="utf-8")
+    assert [code for code in WARNING_CODES if f"`{code}`" not in page] == []

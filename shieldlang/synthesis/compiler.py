@@ -29,6 +29,19 @@ from shieldlang.worlds.graph import forward_reachable
 from shieldlang.worlds.model import WorldModel
 
 #: How many cells a warning names before "and N more".
+#: The stable code of every compile warning (docs/compiling.md lists them; tests key on them).
+WARNING_CODES: dict[str, str] = {
+    "no-safe-action": "states reachable from the start have no safe action",
+    "outside-winning": "the start, or states reachable from it, are outside the winning region",
+    "no-goal-reachable": "no goal can be reached from the start by safe moves",
+    "goal-unreachable": "some goals cannot be reached from the start by safe moves",
+    "preference-never-applies": "a preference yields no action anywhere",
+    "preference-shadowed": "an earlier preference decides every state where this one applies",
+    "preference-mostly-unsafe": "a preference is unsafe in most reachable states where it decides",
+    "preference-unsafe": "a preference chooses an unsafe move in some reachable states",
+    "preference-loop": "preferred moves go round in a loop that never reaches a goal",
+}
+
 NAMED_CELLS = 8
 
 
@@ -137,7 +150,9 @@ def _drawing_meta(world: WorldModel, meta: dict[str, Any]) -> None:
         meta["cells"] = [row.tobytes().decode("ascii") for row in kinds.reshape(rows, cols)]
     if "labels" not in meta:
         meta["labels"] = {
-            name: found.tolist() for name, found in states.items() if name not in BUILTIN_LABELS and name not in world.regions and found.size
+            name: found.tolist()
+            for name, found in states.items()
+            if name not in BUILTIN_LABELS and name not in world.regions and found.size
         }
     meta["regions"] = {name: states[name].tolist() for name in sorted(world.regions) if name in states and states[name].size}
 
@@ -273,8 +288,9 @@ class _Warnings:
         self._preferences(has_safe & under_shield)
         return sorted(self.diagnostics, key=lambda d: d.sort_key)
 
-    def warn(self, span: Span, message: str, hint: str | None = None) -> None:
-        self.diagnostics.append(diagnostic_at(self.spec.source, self.spec.filename, span, message, hint, severity="warning"))
+    def warn(self, code: str, span: Span, message: str, hint: str | None = None) -> None:
+        assert code in WARNING_CODES, code
+        self.diagnostics.append(diagnostic_at(self.spec.source, self.spec.filename, span, message, hint, severity="warning", code=code))
 
     def _fallback_span(self) -> Span:
         if self.spec.tree.safety is not None:
@@ -297,6 +313,7 @@ class _Warnings:
         count = "1 state" if stuck.size == 1 else f"{stuck.size} states"
         verb = "has" if stuck.size == 1 else "have"
         self.warn(
+            "no-safe-action",
             self._responsible(stuck),
             f"{count} reachable from the start {verb} no safe action: {name_states(self.world, stuck)}",
             "the shield can only let the proposal through there; check the rules around these cells",
@@ -328,7 +345,7 @@ class _Warnings:
             )
         else:
             hint = "move the start, or clear a way out of the trap"
-        self.warn(self._responsible(outside), message, hint)
+        self.warn("outside-winning", self._responsible(outside), message, hint)
 
     def _goals_unreachable(self, reached: np.ndarray | None) -> None:
         goal = self.world.state_labels.get("goal")
@@ -343,12 +360,14 @@ class _Warnings:
         span = self._goal_span(int(missing[0]))
         if missing.size == goals.size:
             self.warn(
+                "no-goal-reachable",
                 span,
                 "no goal can be reached from the start by safe moves",
                 "the safety rules wall the goal off; the robot will never be allowed to get there",
             )
         else:
             self.warn(
+                "goal-unreachable",
                 span,
                 f"goal {name_states(self.world, missing)} cannot be reached from the start by safe moves",
             )
@@ -382,6 +401,7 @@ class _Warnings:
             if not yields.any():
                 where = f" in {rule.scope}" if rule.scope is not None else ""
                 self.warn(
+                    "preference-never-applies",
                     rule.span,
                     f"`{texts[index]}` never applies: it yields no action in any free cell{where}",
                     _never_applies_hint(rule, self.world) if eligible_count else None,
@@ -391,6 +411,7 @@ class _Warnings:
                 earlier = prefs.preference_rule[yields]
                 first = int(earlier.min())
                 self.warn(
+                    "preference-shadowed",
                     rule.span,
                     f"`{texts[index]}` is never used: an earlier rule decides every state where it applies",
                     f"`{texts[first]}` comes first; reorder the rules or add `in LABEL` to the earlier one",
@@ -401,6 +422,7 @@ class _Warnings:
             unsafe = states[~self.safety.safe[states, chosen[states]]]
             if unsafe.size and 2 * unsafe.size > states.size:
                 self.warn(
+                    "preference-mostly-unsafe",
                     rule.span,
                     f"`{texts[index]}` is unsafe in most states where it applies: in {unsafe.size} of the "
                     f"{states.size} reachable states it decides, {name_states(self.world, unsafe)}",
@@ -409,6 +431,7 @@ class _Warnings:
                 )
             elif unsafe.size:
                 self.warn(
+                    "preference-unsafe",
                     rule.span,
                     f"`{texts[index]}` chooses an unsafe action in {unsafe.size} reachable state"
                     f"{'s' if unsafe.size != 1 else ''}: {name_states(self.world, unsafe)}",
@@ -428,6 +451,7 @@ class _Warnings:
                 path += f" -> ... ({inside.size} states)"
             names = " and ".join(f"`{texts[r]}`" for r in involved)
             self.warn(
+                "preference-loop",
                 rules[involved[0]].span,
                 f"preferred moves go round in a loop that never reaches a goal: {path} (by {names})",
                 "where the agent's Q-values tie (early in training) the shield follows the loop; "
@@ -435,7 +459,7 @@ class _Warnings:
             )
         if total > len(loops):
             more = total - len(loops)
-            self.warn(rules[0].span, f"... and {more} more loop{'s' if more != 1 else ''} of preferred moves")
+            self.warn("preference-loop", rules[0].span, f"... and {more} more loop{'s' if more != 1 else ''} of preferred moves")
 
 
 def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:
