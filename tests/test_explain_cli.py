@@ -21,9 +21,9 @@ def lane(tmp_path: Path) -> str:
 def test_every_move_of_a_state(lane: str) -> None:
     result = run_shieldlang("explain", lane, "--at", "(1, 2)")
     assert result.returncode == 0, result.stderr
-    assert "(1, 2), down: unsafe (`never go north in lane`)" in result.stdout
+    assert "down at (1, 2): unsafe (`never go north in lane`)" in result.stdout
     assert "  witness: (1, 2) -down-> (2, 2) -down-> (3, 2) -up-> (3, 2)" in result.stdout
-    assert result.stdout.count("(1, 2), ") == 4
+    assert result.stdout.count(" at (1, 2): ") == 4
 
 
 def test_one_move_as_json_with_q_values(lane: str) -> None:

@@ -194,3 +194,16 @@ def test_verify_reports_an_unfaithful_explanation() -> None:
     failed = [r for r in report.results if not r.ok]
     assert [r.name for r in failed] == ["explanations"]
     assert "the last move is not one `never go north in lane` forbids" in (failed[0].message or "")
+
+
+def test_taxi_explains_itself_in_words() -> None:
+    pytest.importorskip("gymnasium")
+    shield = shieldlang.compile(load(ROOT / "specs" / "taxi.shield"))
+    why = shield.why(314, 5)  # dropoff
+    assert why.text == (
+        "dropping off the passenger is unsafe: it would risk an illegal transition at row 3, column 0, passenger at B, destination Y"
+    )
+    decision = shield.decide(314, 5)
+    assert decision.explanation is not None
+    assert "dropping off the passenger would risk" in decision.explanation and "state 314" not in decision.explanation
+    assert "going dropoff" not in decision.explanation

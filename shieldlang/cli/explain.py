@@ -135,7 +135,7 @@ def _record(why: Any, shield: Any) -> dict[str, Any]:
 
 def _lines(why: Any, shield: Any) -> str:
     name = shield.explainer.state_name
-    head = f"{name(why.state)}, {shield.action_names[why.action]}: {why.verdict}"
+    head = f"{shield.action_names[why.action]} at {name(why.state)}: {why.verdict}"
     if why.rule_text:
         head += f" (`{why.rule_text}`)"
     lines = [head, f"  {why.text}"]

@@ -95,6 +95,9 @@ class Explainer:
         self._preference_rule: list[int] = tables.preference_rule.tolist()
         self._tables = tables
         self._witnesses: WhyExplainer | None = None
+        # Phrases a world gives its actions and states (Taxi's), when the meta holds them.
+        self._action_phrases = _phrases(meta.extra.get("action_phrases"), tables.n_actions)
+        self._state_phrases = _phrases(meta.extra.get("state_phrases"), tables.n_states)
 
     # ------------------------------------------------------------------ pieces
 
@@ -104,7 +107,16 @@ class Explainer:
         return str(action)
 
     def state_name(self, state: int) -> str:
+        if self._state_phrases is not None and 0 <= state < len(self._state_phrases):
+            return self._state_phrases[state]
         return describe_state(int(state), self.shape)
+
+    def action_phrase(self, action: int) -> str:
+        """How a sentence says taking `action`: the world's phrase ("dropping off the
+        passenger"), else "going NAME"."""
+        if self._action_phrases is not None and 0 <= action < len(self._action_phrases):
+            return self._action_phrases[action]
+        return f"going {self.action_name(action)}"
 
     def consequence_rule(self, state: int, action: int) -> int:
         """The safety rule index behind `(state, action)`: >= 0, -2 (leaves winning), -1 none."""
@@ -171,7 +183,32 @@ class Explainer:
         template = self._compiled.get(kind)
         if template is None:
             raise DataError(f"no explanation kind {kind!r}", hint="kinds: unsafe, preferred, blocked")
-        return render_compiled(template, self.values(kind, state, chosen, proposed, preferred))
+        values = self.values(kind, state, chosen, proposed, preferred)
+        if self._action_phrases is None:
+            return render_compiled(template, values)
+        return self._render_phrased(template, values, {"chosen": chosen, "proposed": proposed, "preferred": preferred})
+
+    def _render_phrased(self, template: Compiled, values: Mapping[str, str], actions: Mapping[str, int]) -> str:
+        """Render with the world's action phrases: "going {proposed}" says "dropping off the
+        passenger" where the world has a phrase for it, not "going dropoff"."""
+        literals, names = template
+        parts = [literals[0]]
+        for name, literal in zip(names, literals[1:]):
+            action = actions.get(name, -1)
+            if action >= 0 and parts[-1].endswith("going "):
+                parts[-1] = parts[-1][: -len("going ")]
+                parts.append(self.action_phrase(action))
+            else:
+                parts.append(values[name])
+            parts.append(literal)
+        return "".join(parts)
+
+
+def _phrases(value: object, count: int) -> tuple[str, ...] | None:
+    """A meta phrase list, used only when it is one string per action (or state)."""
+    if isinstance(value, list) and len(value) == count and all(isinstance(v, str) for v in value):
+        return tuple(value)
+    return None
 
 
 def _names(actions: tuple[str, ...] | None, n_actions: int) -> tuple[str, ...]:

@@ -129,7 +129,7 @@ class WhyExplainer:
         names = self._explainer
         safe = self._safe[state]
         preferred = self._preferred[state]
-        going = f"going {names.action_name(action)}"
+        going = names.action_phrase(action)
         if not safe[action]:
             path, actions, rule = self.witness(state, action)
             consequence = self._consequence(path, actions, rule, self._violation[state][action])

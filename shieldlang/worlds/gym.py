@@ -60,6 +60,29 @@ ACTION_NAMES: Mapping[str, tuple[str, ...]] = {
     "TaxiEnv": ("south", "north", "east", "west", "pickup", "dropoff"),
 }
 
+#: How explanations say each action ("dropping off the passenger"), by environment class, where
+#: the action's name alone would read badly in a sentence ("going dropoff").
+ACTION_PHRASES: Mapping[str, tuple[str, ...]] = {
+    "TaxiEnv": ("going south", "going north", "going east", "going west", "picking up the passenger", "dropping off the passenger"),
+}
+
+#: Taxi's four stands, in the order of its passenger-location and destination codes.
+_TAXI_STANDS = ("R", "G", "Y", "B")
+
+
+def _taxi_state_phrases(n_states: int) -> list[str]:
+    """Taxi's states in words: "row 3, column 1, passenger in the taxi, destination B"
+    (its own encoding: ((row * 5 + col) * 5 + passenger) * 4 + destination)."""
+    phrases = []
+    for state in range(n_states):
+        rest, destination = divmod(state, 4)
+        rest, passenger = divmod(rest, 5)
+        row, col = divmod(rest, 5)
+        where = "passenger in the taxi" if passenger == 4 else f"passenger at {_TAXI_STANDS[passenger]}"
+        phrases.append(f"row {row}, column {col}, {where}, destination {_TAXI_STANDS[destination]}")
+    return phrases
+
+
 #: Options whose effect the transition table does not show: a shield built from `P` would be
 #: silently wrong for them, so they are refused (name -> value that is refused, reason).
 UNMODELLED_OPTIONS: Mapping[tuple[str, str], tuple[OptionValue, str]] = {
@@ -761,7 +784,20 @@ def gym_world_model(spec: Any, *, allow_import: bool = False) -> WorldModel:
         bump=np.zeros((n_states, n_actions), dtype=bool),
         shape=table.shape,
         description=_description(node, table.shape),
+        display=_phrases(table),
     )
+
+
+def _phrases(table: GymTable) -> dict[str, Any]:
+    """`action_phrases` and `state_phrases` for the artifact's meta, for worlds we know
+    (explanations then say "dropping off the passenger at row 3, column 1, ...")."""
+    phrases: dict[str, Any] = {}
+    known = next((ACTION_PHRASES[c] for c in table.class_names if c in ACTION_PHRASES), None)
+    if known is not None and len(known) == table.next_state.shape[1]:
+        phrases["action_phrases"] = list(known)
+    if "TaxiEnv" in table.class_names and table.n_states == 500:
+        phrases["state_phrases"] = _taxi_state_phrases(table.n_states)
+    return phrases
 
 
 def _description(node: GymWorld, shape: tuple[int, int] | None) -> dict[str, Any]:
