@@ -136,20 +136,24 @@ def backward_reachable(next_state: np.ndarray, step: np.ndarray, targets: np.nda
 
 
 def forward_reachable(next_state: np.ndarray, step: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """bool [S]: states reachable from `start` through the slots where `step` holds."""
+    """bool [S]: states reachable from `start` through the slots where `step` holds.
+
+    A slot that does not step leads to a sentinel state `S`, seen from the start, so a level
+    is one gather, one filter and the dedupe (a grid has a level per step of its diameter,
+    thousands of them: the number of numpy calls per level is what it costs)."""
     n_states = next_state.shape[0]
-    successors = np.where(step, next_state, -1).reshape(n_states, -1)
-    seen = np.zeros(n_states, dtype=bool)
+    successors = np.where(step, next_state, n_states).reshape(n_states, -1)
+    seen = np.zeros(n_states + 1, dtype=bool)
+    seen[n_states] = True
     frontier = np.unique(np.asarray(start, dtype=np.int64))
     seen[frontier] = True
-    dedupe = Deduper(n_states)
+    dedupe = Deduper(n_states + 1)
     while frontier.size:
-        found = successors[frontier].reshape(-1)
-        found = found[found >= 0]
-        found = dedupe(found[~seen[found]])
+        found = successors.take(frontier, axis=0).ravel()
+        found = dedupe(found[~seen.take(found)])
         seen[found] = True
         frontier = found
-    return seen
+    return seen[:n_states]
 
 
 #: `forced_in` of a state in the winning region: no violation can be forced from it.
