@@ -172,3 +172,26 @@ def test_compile_accepts_a_path() -> None:
     shield = compile(ROOT / "specs" / "paper_clockwise.shield")
     assert shield.n_states == 30
     assert shield.meta["name"] == "paper-clockwise"
+
+
+@given(st.integers(1, 12), st.integers(1, 3), st.integers(1, 3), st.data())
+def test_forward_reachable_matches_a_plain_search(n: int, n_actions: int, k: int, data: st.DataObject) -> None:
+    """The warnings' forward search (a sentinel state for slots that do not step) against a
+    plain worklist over Python lists."""
+    from shieldlang.worlds.graph import forward_reachable
+
+    nxt = np.array(data.draw(st.lists(st.integers(0, n - 1), min_size=n * n_actions * k, max_size=n * n_actions * k)), dtype=np.int32)
+    nxt = nxt.reshape(n, n_actions, k)
+    step = np.array(data.draw(st.lists(st.booleans(), min_size=nxt.size, max_size=nxt.size))).reshape(nxt.shape)
+    start = np.array(data.draw(st.lists(st.integers(0, n - 1), min_size=1, max_size=3)))
+    seen = set(start.tolist())
+    todo = list(seen)
+    while todo:
+        s = todo.pop()
+        for a in range(n_actions):
+            for j in range(k):
+                t = int(nxt[s, a, j])
+                if step[s, a, j] and t not in seen:
+                    seen.add(t)
+                    todo.append(t)
+    assert forward_reachable(nxt, step, start).tolist() == [s in seen for s in range(n)]
