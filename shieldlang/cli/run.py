@@ -29,7 +29,8 @@ conditions (the safety shield is on in L1..L4):
 
 Explanations are throttled so a person can read them: by default each distinct explanation
 is printed once, the first time it is given, up to 20 of them, then "... and N more"
-(--explain episode: each distinct one once per episode, without a cap; --explain off: none);
+(--explain episode: each distinct one once per episode, without a cap; every: all of them;
+surprise: only where the executed action is not what the preference alone predicts; off: none);
 the final greedy episode (no exploration, no learning) prints each distinct one once too.
 
 --learning safe (the default) lets the agent's greedy choice and its learning targets range
@@ -85,10 +86,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=arguments.seed, default=0, metavar="N", help="seed of agent, shield and world (default: 0)")
     parser.add_argument(
         "--explain",
-        choices=("first", "episode", "off"),
+        choices=("first", "episode", "every", "surprise", "off"),  # runtime.policy.POLICIES
         default="first",
         help="which explanations to print during training: each distinct one the first time in the run, "
-        f"at most {EXPLANATION_CAP} (default), each distinct one once per episode, or none",
+        f"at most {EXPLANATION_CAP} (default), each distinct one once per episode, every one, only surprising ones "
+        "(the executed action is not what the preference alone predicts), or none",
     )
     parser.add_argument("--summary-json", metavar="PATH", help="also write the summary as JSON to PATH")
     parser.add_argument("--no-final", action="store_true", help="skip the final greedy episode")
@@ -135,26 +137,16 @@ def run(args: argparse.Namespace) -> int:
         dynamic_ncols=True,
         leave=False,
     )
-    seen: set[str] = set()
-    current = [-1]
-    capped = args.explain == "first"
-    held_back: set[str] = set()  # distinct texts past the cap, counted for "... and N more"
+    from shieldlang.runtime.policy import ExplanationPolicy
+
+    policy = ExplanationPolicy(args.explain, cap=EXPLANATION_CAP if args.explain == "first" else None)
 
     def say(line: str) -> None:
         bar.write(line, file=sys.stdout)
 
     def on_training_explanation(decision: Any, episode: int, step: int) -> None:
-        if episode != current[0] and args.explain == "episode":
-            seen.clear()
-        current[0] = episode
-        text = decision.explanation
-        if text is None or text in seen or text in held_back:
-            return
-        if capped and len(seen) >= EXPLANATION_CAP:
-            held_back.add(text)
-            return
-        seen.add(text)
-        say(f"episode {episode + 1:>4}, step {step + 1:>3}: {text}")
+        if policy.admit(decision, episode):
+            say(f"episode {episode + 1:>4}, step {step + 1:>3}: {decision.explanation}")
 
     def on_episode(stats: Any) -> None:
         bar.update(1)
@@ -174,8 +166,8 @@ def run(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
-    if held_back:
-        say(f"... and {len(held_back)} more distinct explanation{'s' * (len(held_back) != 1)} (--explain episode prints them all)")
+    if policy.held_back:
+        say(f"... and {policy.held_back} more distinct explanation{'s' * (policy.held_back != 1)} (--explain episode prints them all)")
 
     final = None
     if not args.no_final:

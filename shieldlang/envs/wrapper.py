@@ -31,6 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from shieldlang.errors import DataError
+from shieldlang.runtime.policy import ExplanationPolicy
 from shieldlang.runtime.shield import Decision, Shield
 
 QValues = Callable[[int], Any]
@@ -47,6 +48,9 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
               it the full algorithm runs, preferred actions included; without it only the
               safety part runs, since there are no Q-values to compare a preferred action with
     seed      seed of the wrapper's replacement generator (default: the shield's own seed)
+    explain   an explanation policy (`"every"`, `"episode"`, `"first"`, `"surprise"`, `"off"`, or
+              an `ExplanationPolicy`): then `info["explanation"]` is the explanation to show
+              this step, or None (docs/runtime.md, "When to explain")
 
     Every step's `info["shield"]` is the `Decision`. `action_masks()` is the int8 mask of the
     current state's safe actions, for maskable agents; where a state has no safe action at all
@@ -60,6 +64,7 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         shield: Shield,
         q_values: QValues | None = None,
         seed: int | None = None,
+        explain: str | ExplanationPolicy | None = None,
     ) -> None:
         super().__init__(env)
         if not isinstance(shield, Shield):
@@ -76,6 +81,7 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         self.q_values = q_values
         self.last_decision: Decision | None = None
         self._state: int | None = None
+        self.explain = explain if isinstance(explain, ExplanationPolicy) or explain is None else ExplanationPolicy(explain)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         observation, info = self.env.reset(seed=seed, options=options)
@@ -83,6 +89,8 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
             self.shield.reseed(seed)
         self._state = self._observed(observation, "reset()")
         self.last_decision = None
+        if self.explain is not None:
+            self.explain.new_episode()
         return observation, info
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
@@ -95,6 +103,8 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         observation, reward, terminated, truncated, info = self.env.step(decision.action)
         info = dict(info)
         info["shield"] = decision
+        if self.explain is not None:
+            info["explanation"] = decision.explanation if self.explain.admit(decision) else None
         self.last_decision = decision
         self._state = self._observed(observation, "step()")
         return observation, reward, terminated, truncated, info
