@@ -11,12 +11,13 @@ makes). Everything here is whole-array numpy: no Python loop over cells; the geo
 from __future__ import annotations
 
 from collections.abc import Set as AbstractSet
+from typing import cast
 
 import numpy as np
 
 from shieldlang.lang.spec import ACTION_NAMES, BUILTIN_LABELS, DEFAULT_REWARDS, MOVES, GridLayout
 from shieldlang.worlds.geometry import grid_moves
-from shieldlang.worlds.model import WorldModel
+from shieldlang.worlds.model import LazyReward, WorldModel
 
 
 def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()) -> WorldModel:
@@ -42,22 +43,26 @@ def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()
     labels.setdefault("goal", goals.copy())
 
     rewards = {**DEFAULT_REWARDS, **dict(layout.rewards)}
-    cell_reward = np.zeros(n, dtype=np.float64)
-    for name, value in rewards.items():
-        if name == "step":
-            continue
-        where = labels.get(name)
-        if where is not None and value:
-            cell_reward += np.where(where, float(value), 0.0)
-    reward = cell_reward[dest]
-    reward += float(rewards.get("step", 0.0))
-    reward[terminal] = 0.0
+
+    def reward_table() -> np.ndarray:
+        cell_reward = np.zeros(n, dtype=np.float64)
+        for name, value in rewards.items():
+            if name == "step":
+                continue
+            where = labels.get(name)
+            if where is not None and value:
+                cell_reward += np.where(where, float(value), 0.0)
+        reward = cell_reward[dest]
+        reward += float(rewards.get("step", 0.0))
+        reward[terminal] = 0.0
+        return reward[:, :, None]
 
     return WorldModel(
         next_state=dest[:, :, None],
         # Every move is certain: a read-only broadcast of 1.0 instead of S * A floats.
         probability=np.broadcast_to(np.float64(1.0), (n, len(MOVES), 1)),
-        reward=reward[:, :, None],
+        # Built on first read (environments, exports): compile never reads rewards.
+        reward=cast(np.ndarray, LazyReward(reward_table)),
         terminal=terminal,
         start=np.array([layout.state(layout.start)], dtype=np.int64),
         action_names=ACTION_NAMES,

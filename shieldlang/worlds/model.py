@@ -9,7 +9,7 @@ describe it in an artifact), so nothing after this step asks which kind of world
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -65,6 +65,29 @@ class WorldModel:
     def __post_init__(self) -> None:
         if self.moves is None and self.shape is not None:
             object.__setattr__(self, "moves", tuple(action_moves(self.action_names)))
+        if isinstance(self.reward, LazyReward):
+            # Built on first read (`__getattr__`): the compiler never reads rewards, and a
+            # grid's float64 table is 8 bytes per pair (80 MB at 10 million cells).
+            object.__setattr__(self, "_reward_source", self.reward)
+            object.__delattr__(self, "reward")
+
+    def __getattr__(self, name: str) -> Any:
+        # Only reached for attributes that are not set: a lazy reward not yet built.
+        source = self.__dict__.get("_reward_source") if name == "reward" else None
+        if source is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        value = source()
+        object.__setattr__(self, "reward", value)
+        return value
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["reward"] = self.reward  # a pickled world carries its rewards, built
+        state.pop("_reward_source", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
 
     @property
     def n_states(self) -> int:
@@ -140,6 +163,17 @@ class WorldModel:
     def state_name(self, state: int) -> str:
         """`(row, col)` in a grid, `state N` elsewhere: how explanations name a place."""
         return describe_state(int(state), self.shape)
+
+
+class LazyReward:
+    """A world's reward table `[S, A, K]`, built when first read: pass one as `reward` to
+    `WorldModel`. `build` is called once; a pickled world carries the built table."""
+
+    def __init__(self, build: Callable[[], np.ndarray]) -> None:
+        self._build = build
+
+    def __call__(self) -> np.ndarray:
+        return self._build()
 
 
 def describe_state(state: int, shape: tuple[int, int] | None) -> str:
