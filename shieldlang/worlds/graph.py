@@ -182,6 +182,18 @@ def forcing_levels(
     return winning, forced_in
 
 
+def _row_counts(mask: np.ndarray) -> np.ndarray:
+    """int64 [S]: how many entries of each row of a bool [S, A] hold. A sum of its A
+    columns: `np.count_nonzero(axis=1)` is about ten times slower on rows this short."""
+    n_rows, n_columns = mask.shape
+    if n_columns > 127:
+        return np.count_nonzero(mask, axis=1)
+    counts = np.zeros(n_rows, dtype=np.int8)
+    for column in range(n_columns):
+        counts += mask[:, column].view(np.int8)
+    return counts.astype(np.int64)
+
+
 def winning_region(
     next_state: np.ndarray,
     possible: np.ndarray,
@@ -219,7 +231,7 @@ def _worklist(
     n_states, n_actions, _ = next_state.shape
     winning = ~np.asarray(bad, dtype=bool)
     pair_good = ~forbidden & (~possible | winning[next_state]).all(axis=2)
-    good_count = np.count_nonzero(pair_good, axis=1)
+    good_count = _row_counts(pair_good)
     removable = winning & ~terminal
     frontier = np.flatnonzero(removable & (good_count == 0))
     if frontier.size == 0:
@@ -233,7 +245,7 @@ def _worklist(
     into[frontier] = True
     hit = pair_good & (possible & into[next_state]).any(axis=2)
     pair_good &= ~hit
-    good_count -= np.count_nonzero(hit, axis=1)
+    good_count -= _row_counts(hit)
     frontier = np.flatnonzero(winning & removable & (good_count == 0))
     if frontier.size == 0:
         return winning
