@@ -64,9 +64,9 @@ STALLED_SWEEPS = 100
 MAX_ITERATIONS = 1_000_000
 
 #: Sweeps along the current greedy policy between two full sweeps (modified policy iteration):
-#: a quarter of the work each with four actions, and about a third of the total time of plain
-#: value iteration on the benchmark MDP.
-EVALUATION_SWEEPS = 12
+#: a quarter of the work of a full sweep each with four actions. 32 is near the best on the
+#: benchmark MDPs (0.60 s uniform, 2.3 s on the ring, against 0.65 s and 3.2 s with 12).
+EVALUATION_SWEEPS = 32
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,6 +201,7 @@ def _bounded_iteration(
     best, error = x, np.inf
     iterations = 0
     smallest, stalled = np.inf, 0
+    weighed = 0
     while iterations < MAX_ITERATIONS:
         iterations += 1
         q = bellman(values, x)
@@ -211,8 +212,11 @@ def _bounded_iteration(
         residual = np.abs(swept - x) + ROUNDING
         largest = float(residual.max())
         if largest < CONVERGENCE:
-            weight, slack = _improve_weight(weight, slack, residual, lambda w: _max_sweep(bellman(inside, w), blocked))
-            if (slack > 0).all():
+            # The weight vector costs full sweeps: grow it only every few sweeps of the values.
+            if weight is None or iterations - weighed >= WEIGHT_EVERY:
+                weight, slack = _improve_weight(weight, slack, residual, lambda w: _max_sweep(bellman(inside, w), blocked))
+                weighed = iterations
+            if weight is not None and (slack > 0).all():
                 bound = float((residual / slack).max() * weight.max())
                 if bound < error:
                     best, error = x, bound
@@ -241,6 +245,9 @@ def _max_sweep(q: np.ndarray, blocked: np.ndarray) -> np.ndarray:
 
 #: Sweeps of the weight vector per attempt at a bound (more only while they help).
 WEIGHT_SWEEPS = 8
+
+#: Full value sweeps between two attempts at a better weight vector.
+WEIGHT_EVERY = 8
 
 
 def _improve_weight(
