@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from shieldlang.envs.grid_env import ENV_ID, GridWorldEnv, make_env  # noqa: E402
 from shieldlang.envs.violations import violation_table  # noqa: E402
 from shieldlang.errors import DataError  # noqa: E402
 from shieldlang.lang import loading as frontend
+from tests.strategies import grid_specs
 
 MOVES = ((-1, 0), (0, 1), (1, 0), (0, -1))
 DIRECTIONS = ("up", "right", "down", "left")
@@ -40,44 +40,6 @@ safety {
 """
 
 # ---------------------------------------------------------------- random grid specs
-
-RULES = (
-    "never enter obstacle",
-    "never leave grid",
-    "never come within 1 of human",
-    "never go up in human",
-    "never enter zone",
-    "never go left in zone",
-    "never come within 2 of goal",
-)
-
-
-@st.composite
-def grid_specs(draw: st.DrawFn) -> tuple[str, list[list[str]], list[str], tuple[int, int, int, int]]:
-    """(spec text, the map as rows of letters, the safety rules, the zone rectangle)."""
-    rows = draw(st.integers(1, 4))
-    cols = draw(st.integers(2, 5))
-    cells = [[draw(st.sampled_from(".....#H")) for _ in range(cols)] for _ in range(rows)]
-    positions = [(r, c) for r in range(rows) for c in range(cols)]
-    start, goal = draw(st.lists(st.sampled_from(positions), min_size=2, max_size=2, unique=True))
-    cells[start[0]][start[1]] = "S"
-    cells[goal[0]][goal[1]] = "G"
-    rules = draw(st.lists(st.sampled_from(RULES), unique=True, max_size=len(RULES)))
-    r0 = draw(st.integers(0, rows - 1))
-    r1 = draw(st.integers(r0, rows - 1))
-    c0 = draw(st.integers(0, cols - 1))
-    c1 = draw(st.integers(c0, cols - 1))
-    lookahead = draw(st.booleans())
-    lines = ['shield "random"', "world grid {", '  map """']
-    lines += ["    " + " ".join(row) for row in cells]
-    lines += ['  """', "  legend H = human", f"  region zone rows {r0}..{r1} cols {c0}..{c1}", "  reward human -3", "}"]
-    if rules or lookahead:
-        lines.append("safety {")
-        if lookahead:
-            lines.append("  lookahead 1")
-        lines += [f"  {rule}" for rule in rules]
-        lines.append("}")
-    return "\n".join(lines) + "\n", cells, rules, (r0, r1, c0, c1)
 
 
 def reference_violations(cells: list[list[str]], rules: list[str], zone: tuple[int, int, int, int]) -> np.ndarray:

@@ -36,6 +36,7 @@ from shieldlang.lang.loading import load, loads
 from shieldlang.synthesis.compiler import compile_tables, world_model
 from shieldlang.testing import specs
 from tests.conftest import ROOT
+from tests.strategies import safety_only_specs
 
 BUILTIN = files("shieldlang").joinpath("scenarios/paper.shield").read_text(encoding="utf-8")
 
@@ -323,13 +324,8 @@ def test_settled_is_the_start_of_the_last_unbroken_run_of_successes() -> None:
     assert _run([True, True, True], steps=[9, 12, 9], budget=9).settled == 15
 
 
-@st.composite
-def grid_specs(draw: st.DrawFn):  # type: ignore[no-untyped-def]
-    return draw(specs(max_safety=3, max_preferences=0))
-
-
 @settings(max_examples=60, deadline=None)
-@given(spec=grid_specs())
+@given(spec=safety_only_specs())
 def test_shortest_safe_path_matches_a_breadth_first_walk_of_the_environment(spec) -> None:  # type: ignore[no-untyped-def]
     """Reference: breadth-first search with a plain queue, one `env.step` per move, a move
     allowed when its `info["violation"]` is false."""

@@ -32,12 +32,11 @@ from shieldlang.errors import DataError, SpecError
 from shieldlang.lang.loading import load, loads
 from shieldlang.lang.parser import comments, grammar_text, keyword_terminals, parse
 from shieldlang.lang.printer import format_spec
+from tests.strategies import mutated_bytes, mutated_specs
 
 pytestmark = pytest.mark.fuzz
 
 ROOT = Path(__file__).resolve().parent.parent
-SEED_FILES = sorted((ROOT / "specs").glob("*.shield"))
-SEEDS = [p.read_text() for p in SEED_FILES]
 #: Keep the fuzzed worlds small: a mutation that makes a 10,000 x 10,000 grid must be refused.
 MAX_STATES = 40_000
 #: What loading one input may allocate at its peak, besides a few bytes per input byte (traced
@@ -103,59 +102,6 @@ def _fmt_round_trips(text: str) -> None:
     assert parse(canonical) == tree, canonical
     # Every comment kept (in another order when fmt moves a block, its comments move with it).
     assert sorted(c.text for c in comments(canonical)) == sorted(c.text for c in kept)
-
-
-_PIECES = [
-    '"', '"""', "{", "}", "(", ")", "\n", ";", "#", "..", "-", "1.5", "never", "prefer", "\x00", "é", "\t", "\r",
-    "world grid {", "=", ",", "1e309", "9" * 400, "100000 by 100000", "\x1b[2J", "\u202e", "\ufeff", "{chosen}",
-    "\\{", "{ chosen }", "legend", "map", "label x (0, 0)", "region r rows 0..9 cols 0..9", "with probability above",
-]  # fmt: skip
-
-
-def _mutate(draw: st.DrawFn, text: str) -> str:
-    for _ in range(draw(st.integers(1, 4))):
-        position = draw(st.integers(0, len(text)))
-        action = draw(st.sampled_from(["delete", "insert", "duplicate", "swap"]))
-        if action == "delete":
-            end = min(len(text), position + draw(st.integers(1, 12)))
-            text = text[:position] + text[end:]
-        elif action == "insert":
-            text = text[:position] + draw(st.sampled_from(_PIECES)) + text[position:]
-        elif action == "duplicate":
-            end = min(len(text), position + draw(st.integers(1, 40)))
-            text = text[:end] + text[position:end] + text[end:]
-        else:
-            lines = text.split("\n")
-            i, j = draw(st.integers(0, len(lines) - 1)), draw(st.integers(0, len(lines) - 1))
-            lines[i], lines[j] = lines[j], lines[i]
-            text = "\n".join(lines)
-    return text
-
-
-@st.composite
-def mutated_specs(draw: st.DrawFn) -> str:
-    return _mutate(draw, draw(st.sampled_from(SEEDS)))
-
-
-@st.composite
-def mutated_bytes(draw: st.DrawFn) -> bytes:
-    data = bytearray(draw(st.sampled_from(SEEDS)).encode("utf-8"))
-    for _ in range(draw(st.integers(1, 6))):
-        position = draw(st.integers(0, len(data)))
-        action = draw(st.sampled_from(["flip", "insert", "truncate", "prefix", "encode"]))
-        if action == "flip" and position < len(data):
-            data[position] ^= 1 << draw(st.integers(0, 7))
-        elif action == "insert":
-            data[position:position] = draw(st.binary(min_size=1, max_size=8))
-        elif action == "truncate":
-            del data[position:]
-        elif action == "prefix":
-            data[0:0] = draw(st.sampled_from([b"\xef\xbb\xbf", b"\xff\xfe", b"PK\x03\x04", b"\x00", b"\xfe\xff"]))
-        else:
-            data = bytearray(
-                bytes(data).decode("utf-8", "replace").encode(draw(st.sampled_from(["utf-16", "latin-1", "utf-8"])), "replace")
-            )
-    return bytes(data)
 
 
 _SETTINGS = settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large])

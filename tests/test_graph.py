@@ -7,24 +7,12 @@ import networkx as nx
 import numpy as np
 import pytest
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from shieldlang.errors import DataError
 from shieldlang.lang.syntax import Direction
 from shieldlang.worlds.graph import UNREACHED, PredecessorIndex, backward_levels, backward_reachable, witness_path
 from shieldlang.worlds.model import WorldModel
-
-
-@st.composite
-def worlds(draw: st.DrawFn, max_states: int = 9, max_actions: int = 3, max_slots: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Successors `[S, A, K]`, a step mask over them, and a target set."""
-    n = draw(st.integers(1, max_states))
-    a = draw(st.integers(1, max_actions))
-    k = draw(st.integers(1, max_slots))
-    nxt = np.array(draw(st.lists(st.integers(0, n - 1), min_size=n * a * k, max_size=n * a * k)), dtype=np.int32).reshape(n, a, k)
-    step = np.array(draw(st.lists(st.booleans(), min_size=n * a * k, max_size=n * a * k))).reshape(n, a, k)
-    targets = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
-    return nxt, step, targets
+from tests.strategies import worlds
 
 
 def _reachable_by_loops(nxt: np.ndarray, step: np.ndarray, targets: np.ndarray) -> list[bool]:

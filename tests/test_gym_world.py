@@ -35,6 +35,7 @@ from shieldlang.lang.syntax import (
 from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.worlds.gym import gym_table, gym_world_model, table_from_env, validate_gym_world
 from tests.mdp_reference import pmin_value_iteration_naive, small_mdp_from_gym_table
+from tests.strategies import frozen_lakes
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -96,17 +97,6 @@ def test_world_model_is_the_transition_table(env_id: str, options: dict[str, Any
     entered = np.zeros(world.n_states, dtype=bool)
     entered[world.next_state[terminated & (world.probability > 0)]] = True
     assert (world.terminal == entered).all()
-
-
-@st.composite
-def frozen_lakes(draw: st.DrawFn) -> FrozenLakeEnv:
-    """A FrozenLake on a random map (any letters of S, F, H, G; exactly one S), maybe slippery."""
-    rows, cols = draw(st.integers(1, 5)), draw(st.integers(2, 5))
-    letters = draw(st.lists(st.sampled_from("FFFHG"), min_size=rows * cols, max_size=rows * cols))
-    letters[draw(st.integers(0, rows * cols - 1))] = "S"
-    desc = ["".join(letters[r * cols : (r + 1) * cols]) for r in range(rows)]
-    rate = draw(st.sampled_from([1 / 3, 0.5, 0.8, 1.0]))
-    return FrozenLakeEnv(desc=desc, is_slippery=draw(st.booleans()), success_rate=rate)
 
 
 @settings(max_examples=40, deadline=None)

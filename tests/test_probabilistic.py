@@ -31,37 +31,7 @@ from tests.mdp_reference import (
     risk_naive,
     zero_set_naive,
 )
-
-
-@st.composite
-def mdps(draw: st.DrawFn, max_states: int = 6, max_actions: int = 3, max_slots: int = 3) -> tuple[WorldModel, np.ndarray, np.ndarray]:
-    """A random world model, a bad set and an allowed table.
-
-    Probabilities are integer weights 0..4 normalised: the reference's exact solves then meet
-    value iteration's 1e-10 without near-1 self-loops that no table in practice has.
-    Unused slots follow the world-model convention: probability 0, pointing back at s.
-    """
-    n = draw(st.integers(1, max_states))
-    a = draw(st.integers(1, max_actions))
-    k = draw(st.integers(1, max_slots))
-    nxt = np.array(draw(st.lists(st.integers(0, n - 1), min_size=n * a * k, max_size=n * a * k)), dtype=np.int32).reshape(n, a, k)
-    weights = np.array(draw(st.lists(st.integers(0, 4), min_size=n * a * k, max_size=n * a * k)), dtype=np.float64).reshape(n, a, k)
-    weights[..., 0] = np.where(weights.sum(-1) == 0, 1.0, weights[..., 0])
-    prob = weights / weights.sum(-1, keepdims=True)
-    here = np.broadcast_to(np.arange(n, dtype=np.int32)[:, None, None], nxt.shape)
-    nxt = np.where(prob > 0, nxt, here).astype(np.int32)
-    terminal = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
-    bad = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
-    allowed = np.array(draw(st.lists(st.sampled_from([True, True, True, False]), min_size=n * a, max_size=n * a))).reshape(n, a)
-    world = WorldModel(
-        next_state=nxt,
-        probability=prob,
-        reward=np.zeros_like(prob),
-        terminal=terminal,
-        start=np.array([0]),
-        action_names=tuple(f"a{i}" for i in range(a)),
-    )
-    return world, bad, allowed
+from tests.strategies import mdps
 
 
 def small(world: WorldModel) -> SmallMDP:

@@ -11,7 +11,7 @@ from shieldlang.lang import syntax as ast
 from shieldlang.lang.loading import load, loads
 from shieldlang.lang.parser import parse
 from shieldlang.lang.printer import format_spec
-from tests.syntax_strategies import spec_files
+from tests.strategies import spec_files
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = sorted((ROOT / "specs").glob("*.shield")) + [ROOT / "shieldlang" / "scenarios" / "paper.shield"]

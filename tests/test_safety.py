@@ -15,6 +15,7 @@ from shieldlang.worlds.grid import grid_world_model
 from shieldlang.worlds.model import WorldModel
 from tests import reference as ref
 from tests.reference import grid_from_rows, make_spec, strategies
+from tests.strategies import safety_mdps
 
 GRIDS, SAFETY_RULES, _ = strategies()
 LOOKAHEAD = st.sampled_from([None, 1])
@@ -125,36 +126,6 @@ def test_deep_corridor_cascade() -> None:
 # ---------------------------------------------------------------- any world (random MDPs)
 
 
-@st.composite
-def mdps(draw):  # type: ignore[no-untyped-def]
-    n = draw(st.integers(1, 7))
-    n_actions = draw(st.integers(1, 3))
-    k = draw(st.integers(1, 3))
-    next_state = np.array(draw(st.lists(st.integers(0, n - 1), min_size=n * n_actions * k, max_size=n * n_actions * k)))
-    next_state = next_state.reshape(n, n_actions, k).astype(np.int32)
-    weights = np.array(draw(st.lists(st.integers(0, 3), min_size=n * n_actions * k, max_size=n * n_actions * k)))
-    weights = weights.reshape(n, n_actions, k).astype(float)
-    weights[:, :, 0] += weights.sum(axis=2) == 0
-    probability = weights / weights.sum(axis=2, keepdims=True)
-    next_state = np.where(probability > 0, next_state, np.arange(n)[:, None, None]).astype(np.int32)
-    terminal = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
-    labels = {name: np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n))) for name in ("hole", "zone")}
-    cliff = np.array(draw(st.lists(st.booleans(), min_size=n * n_actions * k, max_size=n * n_actions * k)))
-    cliff = cliff.reshape(n, n_actions, k) & (probability > 0)
-    world = WorldModel(
-        next_state=next_state,
-        probability=probability,
-        reward=np.zeros_like(probability),
-        terminal=terminal,
-        start=np.array([0]),
-        action_names=("up", "right", "down")[:n_actions],
-        state_labels=labels,
-        transition_labels={"cliff": cliff},
-        bump=np.zeros((n, n_actions), dtype=bool),
-    )
-    return world
-
-
 def plain(world: WorldModel) -> ref.RefWorld:
     n, n_actions, k = world.next_state.shape
     succ = []
@@ -184,7 +155,7 @@ MDP_RULES = st.lists(
 ).map(tuple)
 
 
-@given(mdps(), MDP_RULES, LOOKAHEAD)
+@given(safety_mdps(), MDP_RULES, LOOKAHEAD)
 def test_any_world_matches_reference(world, rules, lookahead) -> None:  # type: ignore[no-untyped-def]
     got = compile_safety(world, rules, lookahead)
     want = ref.safety(plain(world), rules, lookahead)
@@ -195,7 +166,7 @@ def test_any_world_matches_reference(world, rules, lookahead) -> None:  # type: 
     assert got.forced_in is not None and got.forced_in.tolist() == want.forced_in
 
 
-@given(mdps())
+@given(safety_mdps())
 def test_predecessor_index_lists_every_slot(world) -> None:  # type: ignore[no-untyped-def]
     mask = world.probability > 0
     index = PredecessorIndex.build(world.next_state, mask)
@@ -258,7 +229,7 @@ def test_probabilistic_rule_on_a_deterministic_grid_is_the_qualitative_one() -> 
     assert 0 in probabilistic.pmin
 
 
-@given(mdps(), st.sampled_from([0.0, 0.2, 0.5, 1.0]))
+@given(safety_mdps(), st.sampled_from([0.0, 0.2, 0.5, 1.0]))
 def test_probabilistic_rules_only_narrow_the_qualitative_shield(world, threshold) -> None:  # type: ignore[no-untyped-def]
     base = (ast.NeverTake("cliff"),)
     qualitative = compile_safety(world, base)

@@ -20,84 +20,9 @@ from hypothesis import strategies as st
 from shieldlang.errors import DataError
 from shieldlang.runtime.shield import EXPLANATION_KINDS, KINDS, Decision, Shield
 from shieldlang.tables.compiled import CompiledTables
-
-ACTIONS = ("up", "right", "down", "left", "stay", "jump")
+from tests.strategies import decision_cases, q_rows, random_tables
 
 # ---------------------------------------------------------------- strategies
-
-
-@st.composite
-def random_tables(draw: st.DrawFn, max_states: int = 12, max_actions: int = 6) -> CompiledTables:
-    """Arbitrary, mutually consistent-in-shape tables (no safety logic assumed)."""
-    n_states = draw(st.integers(1, max_states))
-    n_actions = draw(st.integers(1, max_actions))
-    n_rules = draw(st.integers(1, 3))
-    n_prefs = draw(st.integers(1, 3))
-    flat = st.lists(st.booleans(), min_size=n_states * n_actions, max_size=n_states * n_actions)
-    safe = np.array(draw(flat), dtype=bool).reshape(n_states, n_actions)
-    preferred = np.array(draw(st.lists(st.integers(-1, n_actions - 1), min_size=n_states, max_size=n_states)), dtype=np.int16)
-    preference_rule = np.where(
-        preferred >= 0,
-        np.array(draw(st.lists(st.integers(0, n_prefs - 1), min_size=n_states, max_size=n_states))),
-        -1,
-    ).astype(np.int16)
-    violation = np.array(
-        draw(st.lists(st.integers(-2, n_rules - 1), min_size=n_states * n_actions, max_size=n_states * n_actions)),
-        dtype=np.int16,
-    ).reshape(n_states, n_actions)
-    violation_state = np.array(
-        draw(st.lists(st.integers(-1, n_states - 1), min_size=n_states * n_actions, max_size=n_states * n_actions)),
-        dtype=np.int32,
-    ).reshape(n_states, n_actions)
-    grid = draw(st.booleans())
-    world: dict[str, Any]
-    if grid:
-        cols = draw(st.sampled_from([d for d in range(1, n_states + 1) if n_states % d == 0]))
-        world = {"kind": "grid", "rows": n_states // cols, "cols": cols}
-    else:
-        world = {"kind": "gym", "id": "Test-v0", "options": {}}
-    meta = {
-        "format": "shieldlang/1",
-        "name": "random",
-        "world": world,
-        "actions": list(ACTIONS[:n_actions]),
-        "safety_rules": [f"never rule {i}" for i in range(n_rules)],
-        "consequences": [f"break rule {i} at {{cell}}" if i % 2 == 0 else f"break rule {i}" for i in range(n_rules)],
-        "winning_consequence": "lead to a place where rules can no longer be kept",
-        "preference_rules": [f"prefer thing {i}" for i in range(n_prefs)],
-        "preference_phrases": [f"thing {i}" for i in range(n_prefs)],
-        "templates": {
-            "unsafe": "I went {chosen} instead of {proposed}, because going {proposed} would {consequence}.",
-            "preferred": "I went {chosen} instead of {proposed}, because you prefer {preference}.",
-            "blocked": "I could not go {preferred} as you prefer, because it would {consequence}.",
-        },
-    }
-    return CompiledTables(
-        safe=safe,
-        winning=np.array(draw(st.lists(st.booleans(), min_size=n_states, max_size=n_states)), dtype=bool),
-        preferred=preferred,
-        preference_rule=preference_rule,
-        violation=violation,
-        violation_state=violation_state,
-        terminal=np.array(draw(st.lists(st.booleans(), min_size=n_states, max_size=n_states)), dtype=bool),
-        meta=meta,
-    )
-
-
-def q_rows(n_actions: int) -> st.SearchStrategy[list[float]]:
-    """Q-values with many ties (small integers), sometimes arbitrary floats."""
-    small = st.lists(st.integers(-2, 2).map(float), min_size=n_actions, max_size=n_actions)
-    wide = st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=n_actions, max_size=n_actions)
-    return st.one_of(small, wide)
-
-
-@st.composite
-def decision_cases(draw: st.DrawFn) -> tuple[CompiledTables, int, int, list[float]]:
-    tables = draw(random_tables())
-    state = draw(st.integers(0, tables.n_states - 1))
-    proposed = draw(st.integers(0, tables.n_actions - 1))
-    q = draw(q_rows(tables.n_actions))
-    return tables, state, proposed, q
 
 
 # ---------------------------------------------------------------- the reference

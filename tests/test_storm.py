@@ -15,17 +15,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from shieldlang.cli.app import main
 from shieldlang.interop import storm as storm_module
 from shieldlang.interop.export import export_model, prism_bytes, properties_text, spec_model
 from shieldlang.interop.storm import cross_check, cross_check_spec, stormpy_available
 from shieldlang.lang.loading import load
-from shieldlang.lang.syntax import NeverEnter, NeverTake
+from shieldlang.lang.syntax import NeverEnter
 from shieldlang.synthesis.safety import compile_safety
 from shieldlang.testing import specs
 from shieldlang.worlds.model import WorldModel
+from tests.strategies import rule_worlds
 
 SPECS = sorted(Path(__file__).resolve().parent.parent.joinpath("specs").glob("*.shield"))
 
@@ -49,49 +49,6 @@ def test_storm_agrees_on_every_spec(path: Path) -> None:
 def test_storm_agrees_on_random_grid_specs(spec: object) -> None:
     report = cross_check_spec(spec)
     assert report.ok, report.format()
-
-
-@st.composite
-def rule_worlds(draw: st.DrawFn) -> tuple[WorldModel, tuple[object, ...], int | None]:
-    """A random MDP (S <= 8, A <= 3, K <= 3) with labels `hole`, `lava` and a transition label
-    `slip`, and a safety block over them: qualitative, probabilistic, or both."""
-    n = draw(st.integers(1, 8))
-    a = draw(st.integers(1, 3))
-    k = draw(st.integers(1, 3))
-    size = n * a * k
-    nxt = np.array(draw(st.lists(st.integers(0, n - 1), min_size=size, max_size=size)), dtype=np.int32).reshape(n, a, k)
-    # Weights are mostly positive and labels rare, so that many states have a Pmin strictly
-    # between 0 and 1 (hypothesis would otherwise favour worlds where every value is 0 or 1).
-    weights = np.array(draw(st.lists(st.sampled_from([1, 2, 3, 0, 4]), min_size=size, max_size=size)), dtype=np.float64).reshape(n, a, k)
-    weights[..., 0] = np.where(weights.sum(-1) == 0, 1.0, weights[..., 0])
-    prob = weights / weights.sum(-1, keepdims=True)
-    here = np.broadcast_to(np.arange(n, dtype=np.int32)[:, None, None], nxt.shape)
-    nxt = np.where(prob > 0, nxt, here).astype(np.int32)
-
-    def flags() -> np.ndarray:
-        return np.array(draw(st.lists(st.sampled_from([False, False, True]), min_size=n, max_size=n)))
-
-    terminal, hole, lava = flags(), flags(), flags()
-    slip = np.array(draw(st.lists(st.sampled_from([False, False, False, True]), min_size=size, max_size=size))).reshape(n, a, k)
-    world = WorldModel(
-        next_state=nxt,
-        probability=prob,
-        reward=np.zeros_like(prob),
-        terminal=terminal,
-        start=np.array([0]),
-        action_names=tuple(f"a{i}" for i in range(a)),
-        state_labels={"hole": hole, "lava": lava},
-        transition_labels={"slip": slip},
-    )
-    pool = [
-        NeverEnter("lava"),
-        NeverTake("slip"),
-        NeverEnter("hole", probability=draw(st.sampled_from([0.0, 0.1, 0.25, 0.5, 0.9]))),
-        NeverEnter("lava", probability=draw(st.sampled_from([0.05, 0.3]))),
-    ]
-    rules = tuple(draw(st.lists(st.sampled_from(pool), min_size=1, max_size=3, unique=True)))
-    lookahead = draw(st.sampled_from([None, None, 1]))
-    return world, rules, lookahead
 
 
 def _check_world(world: WorldModel, rules: tuple[object, ...], lookahead: int | None) -> storm_module.StormReport:

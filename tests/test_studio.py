@@ -23,6 +23,7 @@ from shieldlang.studio.server import MAX_BODY, create_app
 from shieldlang.studio.store import CSV_COLUMNS, Store
 from shieldlang.studio.study import load_study, parse_study
 from tests.conftest import ROOT, assert_no_traceback, run_shieldlang
+from tests.strategies import drawings
 from tests.studio_helpers import PAPER_DRAWING, Client, complete_session, quick_study, served
 
 # -- the drawing as a spec ------------------------------------------------------------------------
@@ -37,23 +38,6 @@ def test_the_papers_drawing_is_the_papers_spec() -> None:
     assert np.array_equal(spec.world.goals, paper.world.goals)
     assert spec.world.start == paper.world.start
     assert spec.preference_rules == paper.preference_rules
-
-
-@st.composite
-def drawings(draw: st.DrawFn) -> dict[str, object]:
-    rows, cols = draw(st.integers(2, 8)), draw(st.integers(2, 8))
-    cells = [(r, c) for r in range(rows) for c in range(cols)]
-    start, goal = draw(st.lists(st.sampled_from(cells), min_size=2, max_size=2, unique=True))
-    obstacles = draw(st.lists(st.sampled_from(cells), max_size=len(cells)))
-    preference = draw(st.sampled_from([*grids.PAPER_PREFERENCES, "head east", "go towards the goal"]))
-    return {
-        "rows": rows,
-        "cols": cols,
-        "start": list(start),
-        "goal": list(goal),
-        "obstacles": [list(c) for c in obstacles],
-        "preference": preference,
-    }
 
 
 @given(drawings())

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from shieldlang.lang.loading import load, loads
 from shieldlang.synthesis.compiler import compile_tables, preference_loops, world_model
 from tests.conftest import ROOT, assert_no_traceback, run_shieldlang
+from tests.strategies import warning_grids
 
 FOLDER = ROOT / "tests" / "warnings"
 CASES = sorted(FOLDER.glob("*.shield"))
@@ -96,18 +96,6 @@ def _naive_loops(successor: list[int]) -> set[frozenset[int]]:
     return found
 
 
-@st.composite
-def _grids(draw: st.DrawFn) -> tuple[str, int]:
-    rows, cols = draw(st.integers(2, 6)), draw(st.integers(2, 6))
-    cells = [[draw(st.sampled_from(".....#")) for _ in range(cols)] for _ in range(rows)]
-    cells[0][0], cells[rows - 1][cols - 1] = "S", "G"
-    body = "\n".join("    " + " ".join(row) for row in cells)
-    text = f'world grid {{\n  map """\n{body}\n  """\n}}\nsafety {{\n  never enter obstacle\n  never leave grid\n}}\n'
-    r0, r1 = sorted((draw(st.integers(0, rows - 1)), draw(st.integers(0, rows - 1))))
-    c0, c1 = sorted((draw(st.integers(0, cols - 1)), draw(st.integers(0, cols - 1))))
-    return text, draw(st.integers(0, 2**32 - 1)), (r0, c0, r1, c1)
-
-
 def _ring(preferred: np.ndarray, cols: int, names: tuple[str, ...], box: tuple[int, int, int, int]) -> None:
     """Preferred moves clockwise around the border of `box` (a loop, unless a wall cuts it),
     so that long loops are common, not only the two-state ones random moves make."""
@@ -124,7 +112,7 @@ def _ring(preferred: np.ndarray, cols: int, names: tuple[str, ...], box: tuple[i
 
 
 @settings(max_examples=200, deadline=None)
-@given(_grids())
+@given(warning_grids())
 def test_preference_loops_match_a_naive_walk(case: tuple[str, int, tuple[int, int, int, int]]) -> None:
     text, seed, box = case
     spec = loads(text)

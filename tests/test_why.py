@@ -16,7 +16,8 @@ from shieldlang.lang.loading import load, loads
 from shieldlang.runtime.faithful import Unfaithful, check_why
 from shieldlang.runtime.why import Why
 from shieldlang.synthesis.compiler import compile_tables
-from shieldlang.testing import DIRECTION_WORDS, grid_maps, safety_rules, specs
+from shieldlang.testing import specs
+from tests.strategies import trap_specs
 
 ROOT = Path(__file__).resolve().parent.parent
 SPECS = sorted((ROOT / "specs").glob("*.shield"))
@@ -121,17 +122,6 @@ def test_random_specs_answer_faithfully(spec, data) -> None:  # type: ignore[no-
         check_why(shield.why(state, action), result.tables, result.world, spec.safety_rules)
     for why, _ in every_answer(spec):
         check_why(why, result.tables, result.world, spec.safety_rules)
-
-
-@st.composite
-def trap_specs(draw):  # type: ignore[no-untyped-def]
-    """Specs with one-way floors (`never go D in free`, in one or two directions, with
-    `never leave grid`): dead ends, so long forced runs are common."""
-    world = draw(grid_maps(max_side=6, obstacle_probability=0.15))
-    directions = draw(st.lists(st.sampled_from(DIRECTION_WORDS), min_size=1, max_size=2, unique=True))
-    extra = draw(st.lists(safety_rules(), max_size=2, unique=True))
-    rules = ["never enter obstacle", "never leave grid", *(f"never go {d} in free" for d in directions), *extra]
-    return loads(world + "\nsafety {\n" + "".join(f"  {r}\n" for r in dict.fromkeys(rules)) + "}\n", "<hypothesis>")
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])

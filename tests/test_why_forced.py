@@ -5,24 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from shieldlang.worlds.graph import forcing_levels, winning_region
-
-
-@st.composite
-def games(draw):  # type: ignore[no-untyped-def]
-    n = draw(st.integers(1, 14))
-    n_actions = draw(st.integers(1, 3))
-    k = draw(st.integers(1, 2))
-    size = n * n_actions * k
-    next_state = np.array(draw(st.lists(st.integers(0, n - 1), min_size=size, max_size=size)), dtype=np.int32).reshape(n, n_actions, k)
-    possible = np.array(draw(st.lists(st.booleans(), min_size=size, max_size=size))).reshape(n, n_actions, k)
-    possible[:, :, 0] = True
-    terminal = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n))) & (np.arange(n) % 5 == 0)
-    bad = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
-    forbidden = np.array(draw(st.lists(st.booleans(), min_size=n * n_actions, max_size=n * n_actions))).reshape(n, n_actions)
-    return next_state, possible, terminal, bad, forbidden
+from tests.strategies import games
 
 
 def chain(n: int) -> tuple[np.ndarray, ...]:
