@@ -35,6 +35,7 @@ from hypothesis import strategies as st
 from hypothesis.errors import NoSuchExample
 
 from shieldlang.lang.spec import PLACEHOLDERS
+from shieldlang.lang.syntax import Direction
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION
 
 if TYPE_CHECKING:
@@ -87,7 +88,7 @@ def grid_maps(
     return 'world grid {\n  map """\n' + "\n".join("    " + line for line in lines) + '\n  """\n' + "\n".join(legend) + "\n}\n"
 
 
-DIRECTION_WORDS = ("north", "east", "south", "west")
+DIRECTION_WORDS = tuple(d.compass for d in Direction)
 
 
 def safety_rules(labels: Sequence[str] = DEFAULT_LABELS) -> st.SearchStrategy[str]:

@@ -17,12 +17,14 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError
+from shieldlang.lang.syntax import Direction
 from shieldlang.tables.compiled import LEAVES_WINNING, CompiledTables
 from shieldlang.worlds.model import describe_state
 
-ARROWS = {"up": "↑", "right": "→", "down": "↓", "left": "←", "north": "↑", "east": "→", "south": "↓", "west": "←"}
-OFFSETS = {"up": (-1, 0), "right": (0, 1), "down": (1, 0), "left": (0, -1)}
-OFFSETS.update({"north": (-1, 0), "east": (0, 1), "south": (1, 0), "west": (0, -1)})
+_ARROW = {Direction.UP: "↑", Direction.RIGHT: "→", Direction.DOWN: "↓", Direction.LEFT: "←"}
+#: Every word a world may call a grid move by (`Direction.words`), -> its arrow and its offset.
+ARROWS = {word: _ARROW[d] for d in Direction for word in d.words}
+OFFSETS = {word: d.offset for d in Direction for word in d.words}
 
 #: Largest grid drawn in a terminal; larger ones ask for --png.
 TERMINAL_LIMIT = 80
