@@ -106,7 +106,7 @@ def _from_database(path: Path) -> Responses:
     try:
         db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
         try:
-            rows = db.execute("SELECT code, condition, factor, item, value FROM answers").fetchall()
+            rows = db.execute("SELECT code, condition, factor, item, value FROM answers ORDER BY rowid").fetchall()
             meta = dict(db.execute("SELECT key, value FROM meta").fetchall())
         finally:
             db.close()

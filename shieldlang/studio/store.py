@@ -266,7 +266,7 @@ class Store:
         in the participant's order, empty for questionnaires given outside a condition."""
         with self._lock:
             rows = self._db.execute(
-                "SELECT a.*, p.conditions FROM answers a JOIN participants p ON p.code = a.code ORDER BY p.position, a.answered, a.item"
+                "SELECT a.*, p.conditions FROM answers a JOIN participants p ON p.code = a.code ORDER BY p.position, a.rowid"
             ).fetchall()
         out = []
         for row in rows:
