@@ -82,7 +82,11 @@ def test_draw_pick_train_and_see_explanations(page: Any, tmp_path: Path) -> None
         page.click(cell(2, 4))
         page.check("input[name=tool][value=goal]")
         page.click(cell(0, 4))
-        page.wait_for_function("document.getElementById('source').value.includes('. . # . # .\\n    . . # . . .')")
+        # The spec text follows the drawing asynchronously: wait for all three edits to show.
+        page.wait_for_function(
+            "(() => { const v = document.getElementById('source').value;"
+            " return v.includes('. . # . # .\\n    . . # . . .') && v.includes('. . . . G .'); })()"
+        )
         assert ". . . . G ." in source.input_value()
         # A sentence the parser does not know is an inline error; a known one becomes the rule.
         page.fill("#sentence", "dance around")
