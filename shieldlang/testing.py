@@ -88,7 +88,7 @@ def grid_maps(
     return 'world grid {\n  map """\n' + "\n".join("    " + line for line in lines) + '\n  """\n' + "\n".join(legend) + "\n}\n"
 
 
-DIRECTION_WORDS = tuple(d.compass for d in Direction)
+DIRECTION_WORDS = tuple(d.compass for d in Direction.cardinal())
 
 
 def safety_rules(labels: Sequence[str] = DEFAULT_LABELS) -> st.SearchStrategy[str]:

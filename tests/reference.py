@@ -498,7 +498,7 @@ def strategies():  # type: ignore[no-untyped-def]
 
     state_labels = st.sampled_from(("obstacle", "human", "kitchen", "zone", "goal"))
     free_labels = st.sampled_from(("human", "kitchen", "zone", "free", "start"))
-    directions = st.sampled_from(list(ast.Direction))
+    directions = st.sampled_from(ast.Direction.cardinal())
     safety_rule = st.one_of(
         st.builds(ast.NeverEnter, state_labels),
         st.just(ast.NeverLeaveGrid()),

@@ -76,7 +76,7 @@ gym_items = st.one_of(
 )
 gym_worlds = st.builds(ast.GymWorld, text, st.lists(gym_items, max_size=4).map(tuple))
 
-directions = st.sampled_from(list(ast.Direction))
+directions = st.sampled_from(ast.Direction.cardinal())
 scopes = st.one_of(st.none(), label_words)
 safety_rules = st.one_of(
     st.builds(ast.NeverEnter, label_words, st.one_of(st.none(), numbers)),

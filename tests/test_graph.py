@@ -92,7 +92,7 @@ def test_distance_is_manhattan_on_a_grid_and_moves_elsewhere() -> None:
     assert line.distance_to(ahead).tolist() == [5, 4, 3, 2, 1, 0]
     grid = _chain(6, shape=(2, 3))  # the same states as a 2 x 3 grid: distance ignores the moves
     assert grid.distance_to(target).tolist() == [0, 1, 2, 1, 2, 3]
-    assert grid.moves == ((0, 1), None) and grid.has_geometry
+    assert grid.moves == ((0, 1), (0, 0)) and grid.has_geometry  # `stay` is the move (0, 0)
     assert not line.has_geometry and line.move_ends() is None
     assert grid.action_of(Direction.RIGHT) == 0 and grid.action_of(Direction.UP) is None
 

@@ -13,13 +13,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shieldlang.errors import Diagnostic
-from shieldlang.lang.syntax import Cell, Direction, GymWorld, PreferenceRule, SafetyRule, SpecFile, TemplateKind
+from shieldlang.lang.syntax import (
+    Cell,
+    Direction,
+    GymWorld,
+    MinigridWorld,
+    PreferenceRule,
+    PrismWorld,
+    SafetyRule,
+    SpecFile,
+    TemplateKind,
+    TemporalRule,
+)
 
 #: A grid world's action names, in action index order (`Direction` owns the words).
-ACTION_NAMES: tuple[str, ...] = tuple(d.word for d in Direction)
+ACTION_NAMES: tuple[str, ...] = tuple(d.word for d in Direction.cardinal())
 
 #: Row and column offset of each grid action, in action index order.
-MOVES: tuple[Cell, ...] = tuple(d.offset for d in Direction)
+MOVES: tuple[Cell, ...] = tuple(d.offset for d in Direction.cardinal())
 
 #: The map letters every grid has, and the labels they define.
 BUILTIN_LETTERS: Mapping[str, str] = {".": "free", "#": "obstacle", "S": "start", "G": "goal"}
@@ -40,6 +51,21 @@ DEFAULT_TEMPLATES: Mapping[TemplateKind, str] = {
 }
 
 
+@dataclass(frozen=True)
+class AgentSpec:
+    """A checked `agent` line: another body on the grid (v2).
+
+    `route` is the closed walk (cells in order, starting at the start cell) of an agent that
+    `walks`; `region` the cells (bool [rows, cols]) an agent that `wanders in LABEL` may occupy.
+    """
+
+    name: str
+    start: Cell
+    route: tuple[Cell, ...] | None = None
+    region: np.ndarray | None = field(default=None, compare=False)
+    region_label: str | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class GridLayout:
     """The cells of a grid world. Masks are bool arrays of shape (rows, cols).
@@ -55,6 +81,17 @@ class GridLayout:
     goals: np.ndarray
     labels: Mapping[str, np.ndarray]
     rewards: Mapping[str, float]
+    #: v2: `moves 4|8`, `with stay`, `slip P`, the agents, and the labels whose reward is `once`.
+    moves: int = 4
+    stay: bool = False
+    slip: float = 0.0
+    agents: tuple[AgentSpec, ...] = ()
+    once_rewards: frozenset[str] = frozenset()
+
+    @property
+    def directions(self) -> tuple[Direction, ...]:
+        """The robot's actions in index order."""
+        return Direction.moves(self.moves, self.stay)
 
     @property
     def n_states(self) -> int:
@@ -75,7 +112,7 @@ class Spec:
     name: str
     filename: str
     source: str
-    world: GridLayout | GymWorld
+    world: GridLayout | GymWorld | MinigridWorld | PrismWorld
     templates: Mapping[TemplateKind, str] = field(default_factory=lambda: dict(DEFAULT_TEMPLATES))
     #: What the checker warns about without refusing the spec (a bidirectional-text mark).
     warnings: tuple[Diagnostic, ...] = ()
@@ -91,6 +128,14 @@ class Spec:
     @property
     def lookahead(self) -> int | None:
         return self.tree.safety.lookahead if self.tree.safety else None
+
+    @property
+    def temporal_rules(self) -> tuple[TemporalRule, ...]:
+        """The safety rules that need a monitor (v2 "safety over time")."""
+        from shieldlang.lang.syntax import Always, NeverEnterMoreThan, NeverEnterVisiting, NeverStayFor, ReachWithin
+
+        kinds = (NeverEnterVisiting, NeverEnterMoreThan, NeverStayFor, ReachWithin, Always)
+        return tuple(r for r in self.safety_rules if isinstance(r, kinds))
 
     @property
     def preference_rules(self) -> tuple[PreferenceRule, ...]:

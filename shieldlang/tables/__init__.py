@@ -1,6 +1,6 @@
 """The compiled tables: what a runtime shield needs, and nothing of the spec text.
 
-`CompiledTables` (`compiled`), the `.npz` artifact that stores them (`artifact`), and
+`CompiledTables` (`compiled`), the `ProductMap` of shields with history (`product_map`), the `.npz` artifact that stores them (`artifact`), and
 their pictures for the terminal and PNG (`render`).
 """
 
@@ -13,10 +13,12 @@ from shieldlang._lazy import lazy_exports
 if TYPE_CHECKING:
     from shieldlang.tables.artifact import load_tables, save_tables
     from shieldlang.tables.compiled import CompiledTables
+    from shieldlang.tables.product_map import ProductMap
     from shieldlang.tables.render import render_png, render_text
 
 __all__ = [
     "CompiledTables",
+    "ProductMap",
     "load_tables",
     "render_png",
     "render_text",
@@ -27,6 +29,7 @@ __getattr__ = lazy_exports(
     __name__,
     {
         "CompiledTables": "compiled",
+        "ProductMap": "product_map",
         "load_tables": "artifact",
         "render_png": "render",
         "render_text": "render",

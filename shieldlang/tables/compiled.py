@@ -21,6 +21,7 @@ import numpy as np
 
 from shieldlang.errors import DataError
 from shieldlang.worlds.graph import FORCED_NEVER as FORCED_NEVER  # -1: winning, nothing forced
+from shieldlang.tables.product_map import ProductMap
 
 FORMAT = "shieldlang/1"
 
@@ -354,6 +355,9 @@ class CompiledTables:
                                    longest; -1 elsewhere
     witness_next     int32 [S]     the successor of that move the world picks (where the
                                    violation happens when forced_in is 1); -1 elsewhere
+
+    product          ProductMap    for a spec with history, S is the number of product states and
+                                   this maps them to world and monitor states (product_map.py)
     """
 
     safe: np.ndarray
@@ -367,6 +371,9 @@ class CompiledTables:
     forced_in: np.ndarray | None = None
     witness_action: np.ndarray | None = None
     witness_next: np.ndarray | None = None
+    #: Specs with history (v2): the product states' world and monitor states; None otherwise,
+    #: and then the states are the world's own.
+    product: ProductMap | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.meta, Meta):

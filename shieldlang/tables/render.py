@@ -21,7 +21,17 @@ from shieldlang.lang.syntax import Direction
 from shieldlang.tables.compiled import LEAVES_WINNING, CompiledTables
 from shieldlang.worlds.model import describe_state
 
-_ARROW = {Direction.UP: "↑", Direction.RIGHT: "→", Direction.DOWN: "↓", Direction.LEFT: "←"}
+_ARROW = {
+    Direction.UP: "↑",
+    Direction.RIGHT: "→",
+    Direction.DOWN: "↓",
+    Direction.LEFT: "←",
+    Direction.UP_RIGHT: "↗",
+    Direction.DOWN_RIGHT: "↘",
+    Direction.DOWN_LEFT: "↙",
+    Direction.UP_LEFT: "↖",
+    Direction.STAY: "∘",
+}
 #: Every word a world may call a grid move by (`Direction.words`), -> its arrow and its offset.
 ARROWS = {word: _ARROW[d] for d in Direction for word in d.words}
 OFFSETS = {word: d.offset for d in Direction for word in d.words}
