@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError
-from shieldlang.worlds.graph import FORCED_NEVER as FORCED_NEVER  # -1: winning, nothing forced
 from shieldlang.tables.product_map import ProductMap
+from shieldlang.worlds.graph import FORCED_NEVER as FORCED_NEVER  # -1: winning, nothing forced
 
 FORMAT = "shieldlang/1"
 
