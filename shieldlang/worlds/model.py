@@ -44,6 +44,10 @@ class WorldModel:
                 `{"kind": "gym", "id", "options"}` (plus rows and cols when it has a shape)
     display     further `meta` entries a drawing of the world needs (a grid's `cells` and
                 `labels`); empty for worlds `show` draws from the tables alone
+    cell_of     int64 [S], or None: the grid cell (`row * cols + col`) the robot stands in, for
+                worlds whose states are more than a cell (v2: a world with moving agents, the
+                product with monitors). None when the states are the cells themselves (or there
+                is no grid). Passes that reason about cells go through `cells()`.
     """
 
     next_state: np.ndarray
@@ -61,6 +65,7 @@ class WorldModel:
     regions: frozenset[str] = frozenset()
     description: Mapping[str, Any] = field(default_factory=dict)
     display: Mapping[str, Any] = field(default_factory=dict)
+    cell_of: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.moves is None and self.shape is not None:
@@ -120,6 +125,23 @@ class WorldModel:
         return np.asarray(label, dtype=bool)
 
     @property
+    def n_cells(self) -> int | None:
+        """rows * cols of the grid the states stand on; None without a shape."""
+        return None if self.shape is None else self.shape[0] * self.shape[1]
+
+    def cells(self) -> np.ndarray:
+        """int64 [S]: the grid cell of each state (the state itself when states are cells)."""
+        if self.cell_of is not None:
+            return np.asarray(self.cell_of, dtype=np.int64)
+        return np.arange(self.n_states, dtype=np.int64)
+
+    def lift(self, per_cell: np.ndarray) -> np.ndarray:
+        """A per-cell array (first axis rows * cols) read at each state's cell: [S, ...]."""
+        if self.cell_of is None:
+            return per_cell
+        return np.asarray(per_cell)[self.cells()]
+
+    @property
     def has_geometry(self) -> bool:
         """Whether the states are cells of a grid and the actions moves on it."""
         return self.shape is not None and self.moves is not None
@@ -161,7 +183,9 @@ class WorldModel:
         return padded[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols].reshape(-1)
 
     def state_name(self, state: int) -> str:
-        """`(row, col)` in a grid, `state N` elsewhere: how explanations name a place."""
+        """`(row, col)` in a grid (the robot's cell), `state N` elsewhere: how explanations name a place."""
+        if self.cell_of is not None and self.shape is not None:
+            return describe_state(int(self.cell_of[int(state)]), self.shape)
         return describe_state(int(state), self.shape)
 
 
