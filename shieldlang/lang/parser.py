@@ -139,7 +139,7 @@ def unquote(raw: str) -> str:
 
 
 #: The direction words the grammar accepts (action and compass words; `ast.Direction` owns them).
-DIRECTION_WORDS: dict[str, ast.Direction] = {word: d for d in ast.Direction for word in (d.word, d.compass)}
+DIRECTION_WORDS: dict[str, ast.Direction] = {word: d for d in ast.Direction for word in d.words}
 
 
 @dataclass(frozen=True)
@@ -241,6 +241,19 @@ class _Builder(Transformer[Token, Any]):
         token = _tokens(children)[0]
         return _Word(DIRECTION_WORDS[token.value], _token_span(token))
 
+    def any_direction(self, meta: Any, children: list[Any]) -> _Word:
+        words = _nodes(children, _Word)
+        if words:
+            return words[0]
+        return _Word(ast.Direction.STAY, _token_span(_tokens(children)[0]))
+
+    def visit_scope(self, meta: Any, children: list[Any]) -> ast.VisitScope:
+        word = _nodes(children, _Word)[0]
+        return ast.VisitScope(word.value, _tokens(children)[0].type == "AFTER", _span(meta), word.span)
+
+    def entry_word(self, meta: Any, children: list[Any]) -> Token:
+        return _tokens(children)[0]
+
     def rotation(self, meta: Any, children: list[Any]) -> _Word:
         token = _tokens(children)[0]
         rotation = ast.Rotation.CLOCKWISE if token.type == "CLOCKWISE" else ast.Rotation.ANTICLOCKWISE
@@ -313,7 +326,56 @@ class _Builder(Transformer[Token, Any]):
 
     def reward_decl(self, meta: Any, children: list[Any]) -> ast.RewardDecl:
         target, value = _nodes(children, _Word)
-        return ast.RewardDecl(target.value, float(value.value), _span(meta), target.span)
+        once = bool(_tokens(children, "ONCE"))
+        return ast.RewardDecl(target.value, float(value.value), _span(meta), target.span, once)
+
+    # ---- v2 grid items
+    def moves_decl(self, meta: Any, children: list[Any]) -> ast.MovesDecl:
+        count = _tokens(children, "INT")[0]
+        return ast.MovesDecl(self._whole(count), bool(_tokens(children, "STAY")), _span(meta), _token_span(count))
+
+    def slip_decl(self, meta: Any, children: list[Any]) -> ast.SlipDecl:
+        value = _nodes(children, _Word)[0]
+        return ast.SlipDecl(float(value.value), _span(meta), value.span)
+
+    def agent_walks(self, meta: Any, children: list[Any]) -> ast.AgentDecl:
+        name = _nodes(children, _Word)[0]
+        start = _nodes(children, ast.CellRef)[0]
+        route = _nodes(children, tuple)[0]
+        return ast.AgentDecl(name.value, start, route, None, _span(meta), name.span)
+
+    def agent_wanders(self, meta: Any, children: list[Any]) -> ast.AgentDecl:
+        name, region = _nodes(children, _Word)
+        start = _nodes(children, ast.CellRef)[0]
+        return ast.AgentDecl(name.value, start, None, region.value, _span(meta), name.span, region.span)
+
+    # ---- region algebra
+    def region_algebra(self, meta: Any, children: list[Any]) -> ast.RegionAlgebra:
+        name = _nodes(children, _Word)[0]
+        expr = [c for c in children if isinstance(c, ast.RegionExpr.__args__)][0]  # type: ignore[attr-defined]
+        return ast.RegionAlgebra(name.value, expr, _span(meta), name.span)
+
+    def region_name(self, meta: Any, children: list[Any]) -> ast.RegionName:
+        word = _nodes(children, _Word)[0]
+        return ast.RegionName(word.value, word.span)
+
+    @staticmethod
+    def _region_operands(children: list[Any]) -> list[Any]:
+        return [c for c in children if isinstance(c, ast.RegionExpr.__args__)]  # type: ignore[attr-defined]
+
+    def region_or(self, meta: Any, children: list[Any]) -> ast.RegionOr:
+        left, right = self._region_operands(children)
+        return ast.RegionOr(left, right, _span(meta))
+
+    def region_and(self, meta: Any, children: list[Any]) -> ast.RegionAnd:
+        left, right = self._region_operands(children)
+        return ast.RegionAnd(left, right, _span(meta))
+
+    def region_not(self, meta: Any, children: list[Any]) -> ast.RegionNot:
+        return ast.RegionNot(self._region_operands(children)[0], _span(meta))
+
+    def region_group(self, meta: Any, children: list[Any]) -> Any:
+        return self._region_operands(children)[0]
 
     # ---- world gym
     def gym_world(self, meta: Any, children: list[Any]) -> ast.GymWorld:
@@ -346,6 +408,36 @@ class _Builder(Transformer[Token, Any]):
     def reward_below_label(self, meta: Any, children: list[Any]) -> ast.RewardBelowLabel:
         name, threshold = _nodes(children, _Word)
         return ast.RewardBelowLabel(name.value, float(threshold.value), _span(meta), name.span)
+
+    # ---- world minigrid, world prism
+    def minigrid_world(self, meta: Any, children: list[Any]) -> ast.MinigridWorld:
+        token = _tokens(children, "ESCAPED_STRING")[0]
+        items = tuple(c for c in children if isinstance(c, ast.MinigridItem.__args__))  # type: ignore[attr-defined]
+        return ast.MinigridWorld(unquote(token.value), items, _span(meta), _token_span(token))
+
+    def object_kind(self, meta: Any, children: list[Any]) -> Token:
+        return _tokens(children)[0]
+
+    def object_label(self, meta: Any, children: list[Any]) -> ast.ObjectLabel:
+        name = _nodes(children, _Word)[0]
+        kind = _tokens(children, "TILE", "FACING", "CARRYING")[0]
+        token = _tokens(children, "ESCAPED_STRING")[0]
+        return ast.ObjectLabel(name.value, kind.value, unquote(token.value), _span(meta), name.span, _token_span(token))
+
+    def prism_world(self, meta: Any, children: list[Any]) -> ast.PrismWorld:
+        token = _tokens(children, "ESCAPED_STRING")[0]
+        items = tuple(c for c in children if isinstance(c, ast.PrismItem.__args__))  # type: ignore[attr-defined]
+        return ast.PrismWorld(unquote(token.value), items, _span(meta), _token_span(token))
+
+    def constant_decl(self, meta: Any, children: list[Any]) -> ast.ConstantDecl:
+        name = _tokens(children, "NAME")[0]
+        value = _nodes(children, _Word)[0].value
+        return ast.ConstantDecl(name.value, value, _span(meta), _token_span(name))
+
+    def prism_label(self, meta: Any, children: list[Any]) -> ast.PrismLabel:
+        name = _nodes(children, _Word)[0]
+        token = _tokens(children, "ESCAPED_STRING")[0]
+        return ast.PrismLabel(name.value, unquote(token.value), _span(meta), name.span, _token_span(token))
 
     # ---- safety
     def safety(self, meta: Any, children: list[Any]) -> ast.Safety:
@@ -381,7 +473,96 @@ class _Builder(Transformer[Token, Any]):
     def never_come_within(self, meta: Any, children: list[Any]) -> ast.NeverComeWithin:
         distance = self._whole(_tokens(children, "INT")[0])
         label = _nodes(children, _Word)[0]
-        return ast.NeverComeWithin(distance, label.value, _span(meta), label.span)
+        walking = bool(_tokens(children, "MOVES", "MOVE"))
+        return ast.NeverComeWithin(distance, label.value, _span(meta), label.span, walking)
+
+    # ---- safety over time, entry direction (v2)
+    def never_enter_going(self, meta: Any, children: list[Any], exception: bool = False) -> ast.NeverEnterGoing:
+        label, direction = _nodes(children, _Word)
+        return ast.NeverEnterGoing(label.value, direction.value, exception, _span(meta), label.span, direction.span)
+
+    def never_enter_except(self, meta: Any, children: list[Any]) -> ast.NeverEnterGoing:
+        return self.never_enter_going(meta, children, exception=True)
+
+    def never_enter_before(self, meta: Any, children: list[Any], after: bool = False) -> ast.NeverEnterVisiting:
+        label, visited = _nodes(children, _Word)
+        return ast.NeverEnterVisiting(label.value, visited.value, after, _span(meta), label.span, visited.span)
+
+    def never_enter_after(self, meta: Any, children: list[Any]) -> ast.NeverEnterVisiting:
+        return self.never_enter_before(meta, children, after=True)
+
+    def never_enter_more_than(self, meta: Any, children: list[Any]) -> ast.NeverEnterMoreThan:
+        label = _nodes(children, _Word)[0]
+        times = _tokens(children, "INT")[0]
+        return ast.NeverEnterMoreThan(label.value, self._whole(times), _span(meta), label.span, _token_span(times))
+
+    def never_stay_for(self, meta: Any, children: list[Any]) -> ast.NeverStayFor:
+        label = _nodes(children, _Word)[0]
+        steps = _tokens(children, "INT")[0]
+        return ast.NeverStayFor(label.value, self._whole(steps), _span(meta), label.span, _token_span(steps))
+
+    def reach_within(self, meta: Any, children: list[Any]) -> ast.ReachWithin:
+        trigger, target = _nodes(children, _Word)
+        steps = _tokens(children, "INT")[0]
+        return ast.ReachWithin(trigger.value, target.value, self._whole(steps), _span(meta), trigger.span, target.span, _token_span(steps))
+
+    def always(self, meta: Any, children: list[Any]) -> ast.Always:
+        return ast.Always(self._formulas(children)[0], _span(meta))
+
+    # ---- formulas
+    @staticmethod
+    def _formulas(children: list[Any]) -> list[Any]:
+        return [c for c in children if isinstance(c, ast.Formula.__args__)]  # type: ignore[attr-defined]
+
+    def _binary(self, op: str, meta: Any, children: list[Any]) -> ast.FormulaBinary:
+        left, right = self._formulas(children)
+        return ast.FormulaBinary(op, left, right, _span(meta))
+
+    def formula_implies(self, meta: Any, children: list[Any]) -> ast.FormulaBinary:
+        return self._binary("implies", meta, children)
+
+    def formula_or(self, meta: Any, children: list[Any]) -> ast.FormulaBinary:
+        return self._binary("or", meta, children)
+
+    def formula_and(self, meta: Any, children: list[Any]) -> ast.FormulaBinary:
+        return self._binary("and", meta, children)
+
+    def formula_since(self, meta: Any, children: list[Any]) -> ast.FormulaBinary:
+        return self._binary("since", meta, children)
+
+    def formula_not(self, meta: Any, children: list[Any]) -> ast.FormulaNot:
+        return ast.FormulaNot(self._formulas(children)[0], _span(meta))
+
+    def _unary(self, op: str, meta: Any, children: list[Any]) -> ast.FormulaUnary:
+        bound = _tokens(children, "INT")
+        within = self._whole(bound[0]) if bound else None
+        return ast.FormulaUnary(op, self._formulas(children)[0], within, _span(meta))
+
+    def formula_previously(self, meta: Any, children: list[Any]) -> ast.FormulaUnary:
+        return self._unary("previously", meta, children)
+
+    def formula_once(self, meta: Any, children: list[Any]) -> ast.FormulaUnary:
+        return self._unary("once", meta, children)
+
+    def formula_historically(self, meta: Any, children: list[Any]) -> ast.FormulaUnary:
+        return self._unary("historically", meta, children)
+
+    def formula_in(self, meta: Any, children: list[Any]) -> ast.FormulaIn:
+        word = _nodes(children, _Word)[0]
+        return ast.FormulaIn(word.value, word.span)
+
+    def formula_did(self, meta: Any, children: list[Any]) -> ast.FormulaDid:
+        word = _nodes(children, _Word)[0]
+        return ast.FormulaDid(word.value, _span(meta))
+
+    def formula_true(self, meta: Any, children: list[Any]) -> ast.FormulaConst:
+        return ast.FormulaConst(True, _span(meta))
+
+    def formula_false(self, meta: Any, children: list[Any]) -> ast.FormulaConst:
+        return ast.FormulaConst(False, _span(meta))
+
+    def formula_group(self, meta: Any, children: list[Any]) -> Any:
+        return self._formulas(children)[0]
 
     def never_take(self, meta: Any, children: list[Any]) -> ast.NeverTake:
         label = _nodes(children, _Word)[0]
@@ -397,28 +578,38 @@ class _Builder(Transformer[Token, Any]):
 
     @staticmethod
     def _scope(children: list[Any]) -> _Scope:
-        """`[scope]` is the last slot of every preference form (an empty scope when absent)."""
-        last = children[-1] if children else None
+        """`[scope]` is the slot before the last of every preference form (empty when absent)."""
+        last = children[-2] if len(children) > 1 else None
         return last if isinstance(last, _Scope) else _Scope(None, ast.NO_SPAN)
+
+    @staticmethod
+    def _visit(children: list[Any]) -> ast.VisitScope | None:
+        """`[visit_scope]` is the last slot of every preference form (v2)."""
+        last = children[-1] if children else None
+        return last if isinstance(last, ast.VisitScope) else None
 
     def prefer_direction(self, meta: Any, children: list[Any]) -> ast.PreferDirection:
         direction = [w for w in _nodes(children, _Word) if isinstance(w.value, ast.Direction)][0]
         scope = self._scope(children)
-        return ast.PreferDirection(direction.value, scope.name, _span(meta), scope.span)
+        return ast.PreferDirection(direction.value, scope.name, _span(meta), scope.span, self._visit(children))
 
     def prefer_avoiding(self, meta: Any, children: list[Any]) -> ast.PreferAvoiding:
         rotation = [w for w in _nodes(children, _Word) if isinstance(w.value, ast.Rotation)][0]
         scope = self._scope(children)
-        return ast.PreferAvoiding(rotation.value, scope.name, _span(meta), scope.span)
+        return ast.PreferAvoiding(rotation.value, scope.name, _span(meta), scope.span, self._visit(children))
 
-    def prefer_goal(self, meta: Any, children: list[Any]) -> ast.PreferTowardsGoal:
+    def prefer_towards(self, meta: Any, children: list[Any]) -> ast.PreferTowardsGoal | ast.PreferTowards:
+        """`goal` keeps v1's node (`PreferTowardsGoal`); any other label is `PreferTowards`."""
+        label = [w for w in _nodes(children, _Word) if isinstance(w.value, str)][0]
         scope = self._scope(children)
-        return ast.PreferTowardsGoal(scope.name, _span(meta), scope.span)
+        if label.value == "goal":
+            return ast.PreferTowardsGoal(scope.name, _span(meta), scope.span, self._visit(children))
+        return ast.PreferTowards(label.value, scope.name, _span(meta), label.span, scope.span, self._visit(children))
 
     def prefer_away(self, meta: Any, children: list[Any]) -> ast.PreferAwayFrom:
         label = _nodes(children, _Word)[0]
         scope = self._scope(children)
-        return ast.PreferAwayFrom(label.value, scope.name, _span(meta), label.span, scope.span)
+        return ast.PreferAwayFrom(label.value, scope.name, _span(meta), label.span, scope.span, self._visit(children))
 
     # ---- explanations
     def explanations(self, meta: Any, children: list[Any]) -> ast.Explanations:
@@ -486,6 +677,8 @@ def _parse_tree(text: str, filename: str, start: str) -> Tree[Token]:
 _BLOCK_NAMES = {
     ast.GridWorld: "world",
     ast.GymWorld: "world",
+    ast.MinigridWorld: "world",
+    ast.PrismWorld: "world",
     ast.Safety: "safety",
     ast.Preferences: "preferences",
     ast.Explanations: "explanations",
@@ -592,8 +785,12 @@ def _end_position(text: str) -> tuple[int, int]:
 
 
 #: Keywords that may stand where a label name does; listed as "a name" when a name is expected.
-_LABEL_KEYWORDS = {"GOAL", "OBSTACLE", "OBSTACLES", "START", "A", "AN", "THE"}
-_DIRECTIONS = {"UP", "NORTH", "RIGHT", "EAST", "DOWN", "SOUTH", "LEFT", "WEST"}
+_LABEL_KEYWORDS = {"GOAL", "OBSTACLE", "OBSTACLES", "START", "STEP", "TIME", "A", "AN", "THE"}
+_DIRECTIONS = (
+    {"UP", "NORTH", "RIGHT", "EAST", "DOWN", "SOUTH", "LEFT", "WEST"}
+    | {f"{a}_{b}" for a, b in (("UP", "RIGHT"), ("DOWN", "RIGHT"), ("DOWN", "LEFT"), ("UP", "LEFT"))}
+    | {"NORTH_EAST", "SOUTH_EAST", "SOUTH_WEST", "NORTH_WEST", "NE", "SE", "SW", "NW", "STAY"}
+)
 
 
 def _expected_list(expected: Iterable[str]) -> str:
