@@ -37,7 +37,9 @@ from tests.test_artifact import paper_spec
 KEYWORDS = set(keyword_terminals().values())
 
 names = st.from_regex(r"[a-z_][a-z0-9_]{0,8}", fullmatch=True).filter(lambda n: n not in KEYWORDS)
-label_words = st.one_of(names, st.sampled_from(["goal", "obstacle", "obstacles", "start"]))
+label_words = st.one_of(names, st.sampled_from(["goal", "obstacle", "obstacles", "start", "step", "time"]))
+#: Labels of `prefer going towards LABEL` other than `goal` (that one is `PreferTowardsGoal`).
+towards_labels = label_words.filter(lambda n: n != "goal")
 small = st.integers(min_value=0, max_value=200)
 numbers = st.one_of(
     st.integers(min_value=-(10**6), max_value=10**6).map(float),
@@ -61,6 +63,27 @@ grid_items = st.one_of(
     st.builds(ast.RegionCells, label_words, cell_lists),
     st.builds(ast.RewardDecl, st.one_of(label_words, st.just("step")), numbers),
 )
+
+# v2 world items: region algebra, moves, slip, agents, `once` rewards.
+region_exprs = st.recursive(
+    st.builds(ast.RegionName, label_words),
+    lambda inner: st.one_of(
+        st.builds(ast.RegionNot, inner),
+        st.builds(ast.RegionAnd, inner, inner),
+        st.builds(ast.RegionOr, inner, inner),
+    ),
+    max_leaves=6,
+)
+region_algebras = st.builds(ast.RegionAlgebra, label_words, region_exprs)
+grid_items_v2 = st.one_of(
+    region_algebras,
+    st.builds(ast.MovesDecl, small, st.booleans()),
+    st.builds(ast.SlipDecl, numbers),
+    st.builds(ast.AgentDecl, label_words, cell_refs, cell_lists),
+    st.builds(ast.AgentDecl, label_words, cell_refs, st.none(), label_words),
+    st.builds(ast.RewardDecl, st.one_of(label_words, st.just("step")), numbers, once=st.booleans()),
+)
+grid_items = st.one_of(grid_items, grid_items_v2)
 grid_worlds = st.builds(
     ast.GridWorld,
     st.one_of(st.none(), st.tuples(small, small)),
@@ -73,30 +96,69 @@ gym_items = st.one_of(
     st.builds(ast.GymOption, names, option_values),
     st.builds(ast.TileLabel, label_words, text),
     st.builds(ast.RewardBelowLabel, label_words, numbers),
+    region_algebras,
 )
 gym_worlds = st.builds(ast.GymWorld, text, st.lists(gym_items, max_size=4).map(tuple))
+minigrid_items = st.one_of(
+    st.builds(ast.GymOption, names, option_values),
+    st.builds(ast.ObjectLabel, label_words, st.sampled_from(["tile", "facing", "carrying"]), text),
+    region_algebras,
+)
+minigrid_worlds = st.builds(ast.MinigridWorld, text, st.lists(minigrid_items, max_size=4).map(tuple))
+prism_items = st.one_of(
+    st.builds(ast.ConstantDecl, names, option_values),
+    st.builds(ast.PrismLabel, label_words, text),
+    region_algebras,
+)
+prism_worlds = st.builds(ast.PrismWorld, text, st.lists(prism_items, max_size=4).map(tuple))
 
 directions = st.sampled_from(ast.Direction.cardinal())
+#: Every direction word a rule may name: the eight moves (and `stay` where a move may be one).
+all_directions = st.sampled_from([d for d in ast.Direction if d is not ast.Direction.STAY])
+any_directions = st.sampled_from(list(ast.Direction))
 scopes = st.one_of(st.none(), label_words)
+visit_scopes = st.one_of(st.none(), st.builds(ast.VisitScope, label_words, st.booleans()))
+#: Past-time formulas of `always`, at most 8 atoms deep.
+formulas = st.recursive(
+    st.one_of(
+        st.builds(ast.FormulaConst, st.booleans()),
+        st.builds(ast.FormulaIn, label_words),
+        st.builds(ast.FormulaDid, any_directions),
+    ),
+    lambda inner: st.one_of(
+        st.builds(ast.FormulaNot, inner),
+        st.builds(ast.FormulaUnary, st.sampled_from(["previously", "once", "historically"]), inner),
+        st.builds(ast.FormulaUnary, st.sampled_from(["once", "historically"]), inner, small),
+        st.builds(ast.FormulaBinary, st.sampled_from(["and", "or", "implies", "since"]), inner, inner),
+    ),
+    max_leaves=8,
+)
 safety_rules = st.one_of(
     st.builds(ast.NeverEnter, label_words, st.one_of(st.none(), numbers)),
     st.builds(ast.NeverLeaveGrid),
-    st.builds(ast.NeverGo, directions, label_words),
-    st.builds(ast.NeverComeWithin, small, label_words),
+    st.builds(ast.NeverGo, all_directions, label_words),
+    st.builds(ast.NeverComeWithin, small, label_words, walking=st.booleans()),
     st.builds(ast.NeverTake, label_words),
+    st.builds(ast.NeverEnterGoing, label_words, any_directions, st.booleans()),
+    st.builds(ast.NeverEnterVisiting, label_words, label_words, st.booleans()),
+    st.builds(ast.NeverEnterMoreThan, label_words, small),
+    st.builds(ast.NeverStayFor, label_words, small),
+    st.builds(ast.ReachWithin, label_words, label_words, small),
+    st.builds(ast.Always, formulas),
 )
 preference_rules = st.one_of(
-    st.builds(ast.PreferDirection, directions, scopes),
-    st.builds(ast.PreferAvoiding, st.sampled_from(list(ast.Rotation)), scopes),
-    st.builds(ast.PreferTowardsGoal, scopes),
-    st.builds(ast.PreferAwayFrom, label_words, scopes),
+    st.builds(ast.PreferDirection, all_directions, scopes, visit=visit_scopes),
+    st.builds(ast.PreferAvoiding, st.sampled_from(list(ast.Rotation)), scopes, visit=visit_scopes),
+    st.builds(ast.PreferTowardsGoal, scopes, visit=visit_scopes),
+    st.builds(ast.PreferAwayFrom, label_words, scopes, visit=visit_scopes),
+    st.builds(ast.PreferTowards, towards_labels, scopes, visit=visit_scopes),
 )
 templates = st.builds(ast.Template, st.sampled_from(list(ast.TemplateKind)), text)
 
 spec_files = st.builds(
     ast.SpecFile,
     st.one_of(st.none(), text),
-    st.one_of(grid_worlds, gym_worlds),
+    st.one_of(grid_worlds, gym_worlds, minigrid_worlds, prism_worlds),
     st.one_of(st.none(), st.builds(ast.Safety, st.lists(safety_rules, max_size=5).map(tuple), st.one_of(st.none(), small))),
     st.one_of(st.none(), st.builds(ast.Preferences, st.lists(preference_rules, max_size=5).map(tuple))),
     st.one_of(st.none(), st.builds(ast.Explanations, st.lists(templates, max_size=4).map(tuple))),

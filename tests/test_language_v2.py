@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given
 
 from shieldlang.errors import SpecError
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.parser import parse
+from shieldlang.lang.printer import format_formula, format_preference_rule, format_region_expr, format_safety_rule
 from shieldlang.lang.syntax import Direction as D
+from tests.strategies import formulas, region_exprs
 
 MAP = 'world grid {\n  map """\n    S . . K\n    . # . C\n    . . . G\n  """\n  legend K = kitchen\n  legend C = charger\n'
 
@@ -255,3 +258,55 @@ def test_visit_scopes() -> None:
         ast.Rotation.CLOCKWISE, visit=after
     )
     assert preference("prefer staying away from kitchen until visiting charger") == ast.PreferAwayFrom("kitchen", visit=until)
+
+
+# ------------------------------------------------------------------ printing
+
+
+@given(formulas)
+def test_any_formula_prints_and_parses_back(tree: ast.Formula) -> None:
+    text = format_formula(tree)
+    assert formula(text) == tree, text
+
+
+@given(region_exprs)
+def test_any_region_expression_prints_and_parses_back(expr: ast.RegionExpr) -> None:
+    text = format_region_expr(expr)
+    (item,) = grid_items(f"region r = {text}")
+    assert item == ast.RegionAlgebra("r", expr), text
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        "never enter kitchen going north-east",
+        "never enter kitchen except going south",
+        "never come within 2 moves of kitchen",
+        "never come within 1 move of kitchen",
+        "never enter kitchen before visiting charger",
+        "never enter kitchen after visiting charger",
+        "never enter kitchen more than 1 time",
+        "never enter kitchen more than 3 times",
+        "never stay in kitchen for more than 1 step",
+        "never stay in kitchen for more than 4 steps",
+        "after visiting charger, reach goal within 5 steps",
+        "always in kitchen implies once in charger",
+        "always (in kitchen implies in charger) implies did stay",
+        "always not (in kitchen or in charger) since once within 3 did north",
+    ],
+)
+def test_canonical_safety_text_is_a_fixed_point(line: str) -> None:
+    assert format_safety_rule(rule(line)) == line
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        "prefer going towards charger",
+        "prefer going towards goal in kitchen until visiting charger",
+        "prefer going north-west after visiting charger",
+        "prefer staying away from kitchen in charger after visiting goal",
+    ],
+)
+def test_canonical_preference_text_is_a_fixed_point(line: str) -> None:
+    assert format_preference_rule(preference(line)) == line

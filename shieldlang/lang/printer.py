@@ -59,8 +59,74 @@ def format_grid_item(item: ast.GridItem) -> list[str]:
     if isinstance(item, ast.RegionCells):
         return [f"region {item.name} cells {_cells(item.cells)}"]
     if isinstance(item, ast.RewardDecl):
-        return [f"reward {item.target} {format_number(item.value)}"]
+        return [f"reward {item.target} {format_number(item.value)}" + (" once" if item.once else "")]
+    if isinstance(item, ast.RegionAlgebra):
+        return [format_region_algebra(item)]
+    if isinstance(item, ast.MovesDecl):
+        return [f"moves {item.count}" + (" with stay" if item.stay else "")]
+    if isinstance(item, ast.SlipDecl):
+        return [f"slip {format_number(item.probability)}"]
+    if isinstance(item, ast.AgentDecl):
+        head = f"agent {item.name} starts ({item.start.row}, {item.start.col})"
+        if item.route is not None:
+            return [f"{head} walks {_cells(item.route)}"]
+        return [f"{head} wanders in {item.wanders_in}"]
     raise TypeError(f"not a grid item: {item!r}")
+
+
+#: Binding strength of region operators: `not` binds tightest, then `and`, then `or`.
+_REGION_LEVEL = {ast.RegionOr: 1, ast.RegionAnd: 2, ast.RegionNot: 3, ast.RegionName: 4}
+
+
+def format_region_expr(expr: ast.RegionExpr, level: int = 0) -> str:
+    """A region expression with the fewest parentheses that parse back to the same tree
+    (`and`/`or` group to the left, so a right operand of the same operator is parenthesized)."""
+    own = _REGION_LEVEL[type(expr)]
+    if isinstance(expr, ast.RegionName):
+        text = expr.name
+    elif isinstance(expr, ast.RegionNot):
+        text = "not " + format_region_expr(expr.operand, own)
+    else:
+        word = "or" if isinstance(expr, ast.RegionOr) else "and"
+        text = f"{format_region_expr(expr.left, own)} {word} {format_region_expr(expr.right, own + 1)}"
+    return f"({text})" if own < level else text
+
+
+def format_region_algebra(item: ast.RegionAlgebra) -> str:
+    return f"region {item.name} = {format_region_expr(item.expr)}"
+
+
+#: Binding strength of formula operators, loosest first (`implies` groups to the right, `or`,
+#: `and`, `since` to the left), then the unary operators and the atoms.
+_FORMULA_LEVEL = {"implies": 1, "or": 2, "and": 3, "since": 4}
+_UNARY_LEVEL = 5
+_ATOM_LEVEL = 6
+
+
+def format_formula(formula: ast.Formula, level: int = 0) -> str:
+    """A past-time formula in canonical text, parenthesized only where the tree needs it."""
+    if isinstance(formula, ast.FormulaConst):
+        return "true" if formula.value else "false"
+    if isinstance(formula, ast.FormulaIn):
+        return f"in {formula.label}"
+    if isinstance(formula, ast.FormulaDid):
+        return f"did {COMPASS[formula.direction]}"
+    if isinstance(formula, ast.FormulaBinary):
+        own = _FORMULA_LEVEL[formula.op]
+        right_assoc = formula.op == "implies"
+        left = format_formula(formula.left, own + 1 if right_assoc else own)
+        right = format_formula(formula.right, own if right_assoc else own + 1)
+        text = f"{left} {formula.op} {right}"
+    elif isinstance(formula, ast.FormulaNot):
+        own = _UNARY_LEVEL
+        text = "not " + format_formula(formula.operand, own)
+    elif isinstance(formula, ast.FormulaUnary):
+        own = _UNARY_LEVEL
+        bound = f" within {formula.within}" if formula.within is not None else ""
+        text = f"{formula.op}{bound} {format_formula(formula.operand, own)}"
+    else:
+        raise TypeError(f"not a formula: {formula!r}")
+    return f"({text})" if own < level else text
 
 
 def _format_option_value(value: ast.OptionValue) -> str:
@@ -73,14 +139,28 @@ def _format_option_value(value: ast.OptionValue) -> str:
     return repr(float(value))
 
 
-def format_gym_item(item: ast.GymItem) -> str:
+def format_gym_item(item: ast.GymItem | ast.MinigridItem | ast.PrismItem) -> str:
+    """One item of a gym, minigrid or prism world."""
     if isinstance(item, ast.GymOption):
         return f"option {item.name} {_format_option_value(item.value)}"
     if isinstance(item, ast.TileLabel):
         return f"label {item.name} = tile {quote(item.tile)}"
     if isinstance(item, ast.RewardBelowLabel):
         return f"label {item.name} = reward below {format_number(item.threshold)}"
-    raise TypeError(f"not a gym item: {item!r}")
+    if isinstance(item, ast.RegionAlgebra):
+        return format_region_algebra(item)
+    if isinstance(item, ast.ObjectLabel):
+        return f"label {item.name} = {item.kind} {quote(item.object_type)}"
+    if isinstance(item, ast.ConstantDecl):
+        return f"constant {item.name} {_format_option_value(item.value)}"
+    if isinstance(item, ast.PrismLabel):
+        return f"label {item.name} = {quote(item.expression)}"
+    raise TypeError(f"not a world item: {item!r}")
+
+
+def _steps(count: int, word: str) -> str:
+    """`1 step`, `3 steps`: both parse to the same rule."""
+    return f"{count} {word}" if count == 1 else f"{count} {word}s"
 
 
 def format_safety_rule(rule: ast.SafetyRule) -> str:
@@ -95,9 +175,23 @@ def format_safety_rule(rule: ast.SafetyRule) -> str:
     if isinstance(rule, ast.NeverGo):
         return f"never go {COMPASS[rule.direction]} in {rule.label}"
     if isinstance(rule, ast.NeverComeWithin):
+        if rule.walking:
+            return f"never come within {_steps(rule.distance, 'move')} of {rule.label}"
         return f"never come within {rule.distance} of {rule.label}"
     if isinstance(rule, ast.NeverTake):
         return f"never take {rule.label}"
+    if isinstance(rule, ast.NeverEnterGoing):
+        return f"never enter {rule.label} {'except going' if rule.exception else 'going'} {COMPASS[rule.direction]}"
+    if isinstance(rule, ast.NeverEnterVisiting):
+        return f"never enter {rule.label} {'after' if rule.after else 'before'} visiting {rule.visited}"
+    if isinstance(rule, ast.NeverEnterMoreThan):
+        return f"never enter {rule.label} more than {_steps(rule.times, 'time')}"
+    if isinstance(rule, ast.NeverStayFor):
+        return f"never stay in {rule.label} for more than {_steps(rule.steps, 'step')}"
+    if isinstance(rule, ast.ReachWithin):
+        return f"after visiting {rule.trigger}, reach {rule.target} within {_steps(rule.steps, 'step')}"
+    if isinstance(rule, ast.Always):
+        return f"always {format_formula(rule.formula)}"
     raise TypeError(f"not a safety rule: {rule!r}")
 
 
@@ -111,17 +205,25 @@ def preference_phrase(rule: ast.PreferenceRule) -> str:
         text = "going towards the goal"
     elif isinstance(rule, ast.PreferAwayFrom):
         text = f"staying away from {rule.label}"
+    elif isinstance(rule, ast.PreferTowards):
+        text = f"going towards {rule.label}"
     else:
         raise TypeError(f"not a preference rule: {rule!r}")
-    if rule.scope is not None:
-        text += f" in {rule.scope}"
+    return text + _preference_scopes(rule)
+
+
+def _preference_scopes(rule: ast.PreferenceRule) -> str:
+    """` in LABEL` and then ` until visiting L` / ` after visiting L`, as far as given."""
+    text = f" in {rule.scope}" if rule.scope is not None else ""
+    if rule.visit is not None:
+        text += f" {'after' if rule.visit.after else 'until'} visiting {rule.visit.label}"
     return text
 
 
 def format_preference_rule(rule: ast.PreferenceRule) -> str:
     """Canonical text of one preference rule: "prefer avoiding obstacles clockwise", ..."""
     if isinstance(rule, ast.PreferTowardsGoal):
-        return "prefer going towards goal" + (f" in {rule.scope}" if rule.scope is not None else "")
+        return "prefer going towards goal" + _preference_scopes(rule)
     return "prefer " + preference_phrase(rule)
 
 
@@ -149,7 +251,13 @@ def _world_lines(world: ast.World) -> list[_Line]:
             else:
                 lines.extend(_Line(item.span.line, 2, text) for text in format_grid_item(item))
     else:
-        lines = [_Line(world.span.line, 0, f"world gym {quote(world.env_id)} {{")]
+        if isinstance(world, ast.GymWorld):
+            head = f"world gym {quote(world.env_id)} {{"
+        elif isinstance(world, ast.MinigridWorld):
+            head = f"world minigrid {quote(world.env_id)} {{"
+        else:
+            head = f"world prism {quote(world.path)} {{"
+        lines = [_Line(world.span.line, 0, head)]
         lines.extend(_Line(item.span.line, 2, format_gym_item(item)) for item in world.items)
     lines.append(_Line(world.span.end_line, 0, "}", closes=True))
     return lines
