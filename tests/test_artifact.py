@@ -72,7 +72,7 @@ def test_plain_numpy_reads_it(saved) -> None:  # type: ignore[no-untyped-def]
         assert data["safe"].dtype == bool and data["violation"].dtype == np.int16
         assert data["violation_state"].dtype == np.int32
         meta = json.loads(str(data["meta"]))
-    assert meta["format"] == "shieldlang/1"
+    assert meta["format"] == "shieldlang/2"
     assert zipfile.is_zipfile(path)
 
 
@@ -515,3 +515,144 @@ def test_a_negative_seed_is_a_clean_error() -> None:
 
     with pytest.raises(DataError, match="seed must be a whole number >= 0"):
         shieldlang.compile(paper_spec(), seed=-1)
+
+
+# ---------------------------------------------------------------- shieldlang/2: the product map
+
+
+def product_saved(tmp_path: Path) -> tuple[Path, CompiledTables]:
+    from tests.product_helpers import product_tables
+
+    tables, _, _ = product_tables()
+    path = tmp_path / "kitchen.npz"
+    save_tables(tables, path)
+    return path, tables
+
+
+def test_a_product_round_trips(tmp_path: Path) -> None:
+    from shieldlang.tables.artifact import PRODUCT_ARRAYS
+
+    path, tables = product_saved(tmp_path)
+    with np.load(path, allow_pickle=False) as data:
+        assert set(data.files) == {"meta", *ARRAYS, *WITNESS_ARRAYS, *PRODUCT_ARRAYS}
+        meta = json.loads(str(data["meta"]))
+    assert meta["format"] == "shieldlang/2" and meta["monitor_names"][1] == "charger visited"
+    loaded = load_tables(path)
+    assert loaded.product is not None and tables.product is not None
+    for name in PRODUCT_ARRAYS:
+        attr = name.removeprefix("product_")
+        assert np.array_equal(getattr(loaded.product, attr), getattr(tables.product, attr))
+    assert loaded.product.monitor_names == tables.product.monitor_names
+    assert "monitor_names" not in loaded.meta  # it lives in the product map, not the meta
+    assert loaded.world_shape == (3, 4) and loaded.shape is None
+
+
+def test_a_spec_without_history_writes_no_product_arrays(saved) -> None:  # type: ignore[no-untyped-def]
+    path, _ = saved
+    with np.load(path, allow_pickle=False) as data:
+        assert not [n for n in data.files if n.startswith("product_")]
+    assert load_tables(path).product is None
+
+
+def test_a_shieldlang_1_artifact_still_loads() -> None:
+    """tests/fixtures/paper_v1.npz was written by shieldlang before the product map."""
+    path = ROOT / "tests" / "fixtures" / "paper_v1.npz"
+    with np.load(path, allow_pickle=False) as data:
+        assert json.loads(str(data["meta"]))["format"] == "shieldlang/1"
+    loaded = load_tables(path)
+    fresh = compile_tables(paper_spec()).tables
+    assert loaded.product is None and loaded.meta.format == "shieldlang/1"
+    assert np.array_equal(loaded.safe, fresh.safe) and np.array_equal(loaded.preferred, fresh.preferred)
+    from shieldlang.runtime.shield import Shield
+
+    shield = Shield(loaded, seed=0)
+    assert shield.start(24).state == 24
+    assert str(shield.decide(24, 3).explanation).endswith("because going left would leave the grid.")
+
+
+def test_a_shieldlang_1_artifact_with_product_arrays_is_refused(tmp_path: Path) -> None:
+    from shieldlang.tables.artifact import tables_checksum
+
+    path, _ = product_saved(tmp_path)
+
+    def downgrade(arrays):  # type: ignore[no-untyped-def]
+        meta = json.loads(str(arrays["meta"]))
+        meta["format"] = "shieldlang/1"
+        meta.pop(CHECKSUM_KEY)
+        meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
+        arrays["meta"] = np.array(json.dumps(meta))
+
+    rewrite(path, downgrade)
+    assert "cannot hold a product map" in error_of(path).message
+
+
+def _resigned(path: Path, change) -> None:  # type: ignore[no-untyped-def]
+    """Edit the arrays and recompute the checksum: what a careful tamperer would do."""
+    from shieldlang.tables.artifact import tables_checksum
+
+    def edit(arrays):  # type: ignore[no-untyped-def]
+        change(arrays)
+        meta = json.loads(str(arrays["meta"]))
+        meta.pop(CHECKSUM_KEY)
+        meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
+        arrays["meta"] = np.array(json.dumps(meta))
+
+    rewrite(path, edit)
+
+
+def _set(name: str, index: tuple[int, ...], value: int):  # type: ignore[no-untyped-def]
+    def change(arrays):  # type: ignore[no-untyped-def]
+        array = arrays[name].copy()
+        array[index] = value
+        arrays[name] = array
+
+    return change
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        (_set("product_update", (0, 0, 0), 7), "`product_update` holds a monitor state index outside"),
+        (_set("product_world_state", (3,), 4), "disagree"),
+        (_set("product_index", (0, 2), 0), "disagree"),
+        (_set("product_monitor_state", (0,), -1), "outside"),
+        (_set("product_letter", (0,), 9), "a letter index outside"),
+        (_set("product_violated", (2,), 5), "a safety rule index outside"),
+        (_set("product_initial", (0,), 3), "outside"),
+        (lambda arrays: arrays.update(product_update=arrays["product_update"][:, :, :2].copy()), "shape"),
+        (lambda arrays: arrays.update(product_index=arrays["product_index"][:-1].copy()), "shape"),
+        (lambda arrays: arrays.update(product_letter=arrays["product_letter"].astype(np.int64)), "dtype"),
+        (lambda arrays: arrays.pop("product_index"), "lacks `product_index`"),
+        (
+            lambda arrays: arrays.update(meta=np.array(json.dumps({**json.loads(str(arrays["meta"])), "monitor_names": ["a"]}))),
+            "`monitor_names` has 1 names for 3",
+        ),
+    ],
+)
+def test_a_tampered_product_is_refused(tmp_path: Path, change, words: str) -> None:  # type: ignore[no-untyped-def]
+    path, _ = product_saved(tmp_path)
+    _resigned(path, change)
+    assert words in error_of(path).message
+
+
+def test_an_edited_product_is_caught_by_the_checksum(tmp_path: Path) -> None:
+    path, _ = product_saved(tmp_path)
+    rewrite(path, _set("product_update", (0, 1, 0), 0))
+    assert "checksum" in error_of(path).message
+
+
+def test_compare_tables_catches_a_consistent_product_edit(tmp_path: Path) -> None:
+    """A product edited so that it still checks out (monitor names swapped) is refused when the
+    artifact is compared with a fresh compile."""
+    import dataclasses
+
+    from shieldlang.tables.artifact import compare_tables
+    from tests.product_helpers import product_tables
+
+    tables, _, product = product_tables()
+    edited = dataclasses.replace(tables, product=dataclasses.replace(product, monitor_names=("a", "b", "c")))
+    with pytest.raises(DataError, match="monitor_names"):
+        compare_tables(edited, tables)
+    with pytest.raises(DataError, match="product map"):
+        compare_tables(dataclasses.replace(tables, product=None), tables)
+    compare_tables(tables, tables)

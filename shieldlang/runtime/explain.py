@@ -13,6 +13,9 @@ stays a table lookup. Everything it needs comes from the compiled tables and the
 
 In a world without rows and columns (a gym world whose meta has none) `{state}` renders
 "state N" and the world counts as a single column: `{row}` is N and `{col}` is 0.
+
+Tables over a product (a spec with history) index product states; every place name goes
+through the product's world state, so an explanation says "(1, 2)", never "state 17".
 `{{` and `}}` render a literal brace.
 """
 
@@ -81,7 +84,10 @@ class Explainer:
     def __init__(self, tables: CompiledTables) -> None:
         meta = tables.meta  # typed and checked once (`Meta.from_json`)
         self.action_names: tuple[str, ...] = _names(meta.actions, tables.n_actions)
-        self.shape: tuple[int, int] | None = tables.shape
+        #: (rows, cols) of the world's own states (the cells), also for tables over a product
+        self.shape: tuple[int, int] | None = tables.world_shape
+        product = tables.product
+        self._world_of: list[int] | None = None if product is None else product.world_state.tolist()
         self.templates: dict[str, str] = {**DEFAULT_TEMPLATES, **dict(meta.templates.items())}
         self._compiled: dict[str, Compiled] = {k: compile_template(t, k) for k, t in self.templates.items()}
         self.consequences: tuple[str, ...] = meta.consequences
@@ -97,7 +103,8 @@ class Explainer:
         self._witnesses: WhyExplainer | None = None
         # Phrases a world gives its actions and states (Taxi's), when the meta holds them.
         self._action_phrases = _phrases(meta.extra.get("action_phrases"), tables.n_actions)
-        self._state_phrases = _phrases(meta.extra.get("state_phrases"), tables.n_states)
+        n_world = tables.n_states if product is None else product.n_world_states
+        self._state_phrases = _phrases(meta.extra.get("state_phrases"), n_world)
 
     # ------------------------------------------------------------------ pieces
 
@@ -106,10 +113,22 @@ class Explainer:
             return self.action_names[action]
         return str(action)
 
+    def world_state(self, state: int) -> int:
+        """The world state of a table state (itself when the tables are over the world)."""
+        world_of = self._world_of
+        if world_of is None or not 0 <= state < len(world_of):
+            return int(state)
+        return world_of[state]
+
     def state_name(self, state: int) -> str:
-        if self._state_phrases is not None and 0 <= state < len(self._state_phrases):
-            return self._state_phrases[state]
-        return describe_state(int(state), self.shape)
+        """How sentences name table state `state`: its world state's cell or phrase."""
+        return self.world_state_name(self.world_state(state))
+
+    def world_state_name(self, world_state: int) -> str:
+        """How sentences name a world state: "(r, c)" in a grid, the world's phrase, "state N"."""
+        if self._state_phrases is not None and 0 <= world_state < len(self._state_phrases):
+            return self._state_phrases[world_state]
+        return describe_state(int(world_state), self.shape)
 
     def action_phrase(self, action: int) -> str:
         """How a sentence says taking `action`: the world's phrase ("dropping off the
@@ -158,9 +177,9 @@ class Explainer:
     def values(self, kind: str, state: int, chosen: int, proposed: int, preferred: int) -> dict[str, str]:
         """Every placeholder's value for one decision (all of them, whatever the template uses)."""
         if self.shape is not None:
-            row, col = divmod(int(state), self.shape[1])
+            row, col = divmod(self.world_state(int(state)), self.shape[1])
         else:
-            row, col = int(state), 0
+            row, col = self.world_state(int(state)), 0
         if kind == "unsafe":
             consequence = self.consequence(state, proposed)
         elif kind == "blocked" and preferred >= 0:

@@ -18,6 +18,10 @@ distinct outcome is built once and reused, so a step costs a few lookups and no 
 `Shield.decider` is the same call bound to an agent's Q-values, read only when a step compares
 them (what training loops use). Explanations are rendered only when `Decision.explanation` is
 read. `Shield.decide_batch` is the same algorithm over numpy vectors.
+
+For a spec with history the tables are over product states (world state x monitor state):
+`decide` and `decide_batch` take product states, and `Shield.start(world_state)` gives a `Run`
+(`shieldlang.runtime.run`) that follows the monitor as the world moves.
 """
 
 from __future__ import annotations
@@ -34,7 +38,9 @@ from shieldlang.runtime.explain import Explainer
 from shieldlang.tables.compiled import CompiledTables, Meta
 
 if TYPE_CHECKING:
+    from shieldlang.runtime.run import ProductLists, Run
     from shieldlang.runtime.why import Why, WhyExplainer
+    from shieldlang.tables.product_map import ProductMap
 
 #: `Decision.kind` values, in the order of their codes in `BatchDecision.kind`.
 KINDS: tuple[str, ...] = ("kept", "unsafe", "preferred", "no_safe_action")
@@ -217,6 +223,7 @@ class Shield:
         self._plans_without_q: list[list[Any] | None] = [None] * self._n_states
         self._decisions: dict[int, Decision] = {}
         self._why: WhyExplainer | None = None
+        self._lists: ProductLists | None = None
         # For decide_batch: per-pair tables packed into int32 words (see `_pair_tables`).
         act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
         self._batch_action_type = act
@@ -315,7 +322,51 @@ class Shield:
 
     @property
     def n_states(self) -> int:
+        """The tables' states: product states for a shield with history, else world states."""
         return self._n_states
+
+    @property
+    def product(self) -> ProductMap | None:
+        """The product map of a shield with history (tables/product_map.py), else None."""
+        return self._tables.product
+
+    @property
+    def n_world_states(self) -> int:
+        """The world's own states (`n_states` for a shield without history)."""
+        product = self._tables.product
+        return self._n_states if product is None else product.n_world_states
+
+    def start(self, world_state: int) -> Run:
+        """A run from `world_state`: `run.state` is its product state, `run.decide(proposed,
+        q_values)` decides there, `run.step(action, next_world_state)` follows the move
+        (docs/runtime.md, "Runs"). Without history `run.state` is the world state itself."""
+        from shieldlang.runtime.run import Run
+
+        return Run(self, world_state)
+
+    def world_state(self, state: int) -> int:
+        """The world state of table state `state` (itself for a shield without history)."""
+        s = self._state_index(state)
+        product = self._tables.product
+        return s if product is None else int(product.world_state[s])
+
+    def monitor_state(self, state: int) -> int:
+        """The monitor state of table state `state` (0 for a shield without history)."""
+        s = self._state_index(state)
+        product = self._tables.product
+        return 0 if product is None else int(product.monitor_state[s])
+
+    def _product_lists(self) -> ProductLists | None:
+        """The product map as plain lists, built on the first run and shared by all."""
+        product = self._tables.product
+        if product is None:
+            return None
+        lists = self._lists
+        if lists is None:
+            from shieldlang.runtime.run import ProductLists
+
+            lists = self._lists = ProductLists(product)
+        return lists
 
     @property
     def n_actions(self) -> int:
@@ -864,3 +915,7 @@ def _check_tables(tables: CompiledTables) -> None:
         raise DataError(f"tables.violation_state holds a state outside -1..{n_states - 1}")
     if not isinstance(tables.meta, Meta):
         raise DataError(f"tables.meta must be a Meta, got {type(tables.meta).__name__}")
+    if tables.product is not None:
+        from shieldlang.tables.artifact import check_product
+
+        check_product(tables.product, n_states, n_actions, len(tables.meta.safety_rules))

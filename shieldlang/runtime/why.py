@@ -83,7 +83,7 @@ class WhyExplainer:
         meta = tables.meta
         self._safety_rules = meta.safety_rules
         self._preference_rules = meta.preference_rules
-        self._geometry = _Geometry(meta.cells, tables.shape)
+        self._geometry = _Geometry(meta.cells, tables.world_shape)
 
     # ------------------------------------------------------------ the witness
 
@@ -146,7 +146,7 @@ class WhyExplainer:
         if action == preferred:
             rule = self._preference_rule[state]
             phrase = names.preference(state, preferred)
-            text = f"{going} is preferred: {phrase}" + self._geometry.around(state, phrase)
+            text = f"{going} is preferred: {phrase}" + self._geometry.around(names.world_state(state), phrase)
             return Why(state, action, "preferred", rule, self._preference_text(rule), text, (state,), ())
         text = f"{going} is safe"
         if preferred >= 0 and safe[preferred]:

@@ -5,6 +5,13 @@ witness arrays `forced_in, witness_action, witness_next` (absent in artifacts wr
 them: those still load, and explain without a witness), and `meta`, a 0-d unicode array holding JSON (`Meta`). Nothing is pickled: the file loads with
 `numpy.load(path, allow_pickle=False)`.
 
+Format `shieldlang/2` (what this version writes) adds, for a spec with history only, the
+product map (`PRODUCT_ARRAYS`, `product_*`, and meta `monitor_names`): the tables are then over
+product states, and the map is what a runtime needs to follow a run. A spec without history
+writes exactly the arrays of `shieldlang/1`, and `shieldlang/1` artifacts still load. A product
+map that does not fit its tables (a pair mapped twice, a monitor update out of range) is a
+`DataError`, never a shield that tracks the wrong monitor state.
+
 What the checks protect (docs/compiling.md says the same to users):
 - `meta["tables_sha256"]`, a plain SHA-256 over every array and the rest of the meta, catches
   damage and careless edits; anyone can recompute it, so it proves nothing about who wrote
@@ -37,11 +44,14 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError
-from shieldlang.tables.compiled import CHECKSUM_KEY, FORMAT, HMAC_KEY, LEAVES_WINNING, CompiledTables, Meta, WorldMeta
+from shieldlang.tables.compiled import CHECKSUM_KEY, FORMAT, HMAC_KEY, LEAVES_WINNING, READ_FORMATS, CompiledTables, Meta, WorldMeta
+from shieldlang.tables.product_map import ProductMap
 
 __all__ = [
     "ARRAYS",
     "WITNESS_ARRAYS",
+    "PRODUCT_ARRAYS",
+    "check_product",
     "CHECKSUM_KEY",
     "HMAC_KEY",
     "KEY_ENV",
@@ -73,6 +83,22 @@ WITNESS_ARRAYS: Mapping[str, tuple[np.dtype[Any], str]] = {
     "witness_next": (np.dtype(np.int32), "S"),
 }
 
+#: The product map of a spec with history (format `shieldlang/2`): all or none. Shapes in terms
+#: of S (the tables' states, here product states), A, W (world states), M (monitor states) and
+#: L (letters). The attribute of `ProductMap` each holds is the name without `product_`.
+PRODUCT_ARRAYS: Mapping[str, tuple[np.dtype[Any], str]] = {
+    "product_world_state": (np.dtype(np.int32), "S"),
+    "product_monitor_state": (np.dtype(np.int32), "S"),
+    "product_letter": (np.dtype(np.int32), "W"),
+    "product_update": (np.dtype(np.int32), "MLA"),
+    "product_initial": (np.dtype(np.int32), "L"),
+    "product_index": (np.dtype(np.int32), "WM"),
+    "product_violated": (np.dtype(np.int16), "M"),
+}
+
+#: The meta key holding the product's monitor state names (moved into `ProductMap` on load).
+MONITOR_NAMES_KEY = "monitor_names"
+
 #: The environment variable holding the key of signed artifacts.
 KEY_ENV = "SHIELDLANG_KEY"
 
@@ -92,9 +118,9 @@ _HEADER_LIMIT = 1 << 16
 
 def _digest_input(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Iterator[bytes]:
     """The bytes the checksum and the HMAC cover: every array (fixed order, with dtype and
-    shape) and the meta without the checksum and the HMAC. The witness arrays count when
-    present, so an artifact written before them keeps its checksum."""
-    for name in (*ARRAYS, *(n for n in WITNESS_ARRAYS if n in arrays)):
+    shape) and the meta without the checksum and the HMAC. The witness and product arrays count
+    when present, so an artifact written before them keeps its checksum."""
+    for name in (*ARRAYS, *(n for n in WITNESS_ARRAYS if n in arrays), *(n for n in PRODUCT_ARRAYS if n in arrays)):
         array = np.ascontiguousarray(arrays[name])
         yield f"{name}:{array.dtype.str}:{array.shape}\n".encode()
         yield array.tobytes()
@@ -200,6 +226,13 @@ def save_tables(tables: CompiledTables, path: str | os.PathLike[str], *, key: by
     meta.pop(CHECKSUM_KEY, None)
     meta.pop(HMAC_KEY, None)
     meta["format"] = FORMAT
+    meta.pop(MONITOR_NAMES_KEY, None)
+    product = tables.product
+    if product is not None:
+        check_product(product, tables.n_states, tables.n_actions, len(tables.meta.safety_rules), os.fspath(path))
+        for name, (dtype, _) in PRODUCT_ARRAYS.items():
+            arrays[name] = np.ascontiguousarray(np.asarray(getattr(product, name.removeprefix("product_"))).astype(dtype, copy=False))
+        meta[MONITOR_NAMES_KEY] = list(product.monitor_names)
     where = os.fspath(path)
     try:
         meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
@@ -340,7 +373,7 @@ def load_tables(
         infos = _members(archive, where, max_bytes)
         meta_array = _read_member(archive, infos["meta"], np.dtype("U"), 0, where)
         arrays = {name: _read_member(archive, infos[name], dtype, len(dims), where) for name, (dtype, dims) in ARRAYS.items()}
-        for name, (dtype, dims) in WITNESS_ARRAYS.items():
+        for name, (dtype, dims) in (*WITNESS_ARRAYS.items(), *PRODUCT_ARRAYS.items()):
             if name in infos:
                 arrays[name] = _read_member(archive, infos[name], dtype, len(dims), where)
     raw = _parse_meta(meta_array, where)
@@ -364,11 +397,27 @@ def load_tables(
                 "compile and sign it again with the right key (--key-file KEY)",
                 where,
             )
+    product = _product_of(arrays, raw, where)
     meta = Meta.from_json(raw, where, complete=True)
     n_states, n_actions = arrays["safe"].shape
-    meta.check_sizes(n_states, n_actions, where)
+    meta.check_sizes(n_states, n_actions, where, n_world_states=None if product is None else product.n_world_states)
     _check_values(arrays, meta, where)
-    tables = CompiledTables(meta=meta, **arrays)
+    if product is not None:
+        check_product(product, n_states, n_actions, len(meta.safety_rules), where)
+    tables = CompiledTables(
+        meta=meta,
+        safe=arrays["safe"],
+        winning=arrays["winning"],
+        preferred=arrays["preferred"],
+        preference_rule=arrays["preference_rule"],
+        violation=arrays["violation"],
+        violation_state=arrays["violation_state"],
+        terminal=arrays["terminal"],
+        forced_in=arrays.get("forced_in"),
+        witness_action=arrays.get("witness_action"),
+        witness_next=arrays.get("witness_next"),
+        product=product,
+    )
     if spec is not None:
         check_matches(tables, spec, where)
     return tables
@@ -447,7 +496,11 @@ def _members(archive: zipfile.ZipFile, where: str, max_bytes: int) -> dict[str, 
     if witnesses and len(witnesses) != len(WITNESS_ARRAYS):
         lacking = ", ".join(f"`{n}`" for n in WITNESS_ARRAYS if n not in infos)
         raise DataError(f"the artifact has some of the witness arrays but lacks {lacking}", _RECOMPILE, where)
-    names = ("meta", *ARRAYS, *witnesses)
+    product = [n for n in PRODUCT_ARRAYS if n in infos]
+    if product and len(product) != len(PRODUCT_ARRAYS):
+        lacking = ", ".join(f"`{n}`" for n in PRODUCT_ARRAYS if n not in infos)
+        raise DataError(f"the artifact has some of the product arrays but lacks {lacking}", _RECOMPILE, where)
+    names = ("meta", *ARRAYS, *witnesses, *product)
     wanted = [infos[n] for n in names]
     for info in wanted:
         if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
@@ -540,10 +593,10 @@ def _parse_meta(meta_array: np.ndarray, where: str) -> dict[str, Any]:
     if not isinstance(raw, dict):
         raise DataError("the artifact's `meta` is not a JSON object", _RECOMPILE, where)
     fmt = raw.get("format")
-    if fmt != FORMAT:
+    if fmt not in READ_FORMATS:
         found = f"`{fmt}`" if isinstance(fmt, str) else "none"
         raise DataError(
-            f"unsupported artifact format {found}; this shieldlang reads `{FORMAT}`",
+            f"unsupported artifact format {found}; this shieldlang reads " + " and ".join(f"`{f}`" for f in READ_FORMATS),
             "compile the spec again with this version of shieldlang",
             where,
         )
@@ -559,7 +612,11 @@ def _check_shapes(arrays: Mapping[str, np.ndarray], where: str) -> None:
     if n_states < 1 or n_actions < 1:
         raise DataError(f"`safe` has shape {arrays['safe'].shape}: a shield needs at least one state and one action", _RECOMPILE, where)
     sizes = {"S": n_states, "A": n_actions}
-    for name, (_, dims) in (*ARRAYS.items(), *((n, w) for n, w in WITNESS_ARRAYS.items() if n in arrays)):
+    if "product_update" in arrays:
+        update = arrays["product_update"]
+        sizes.update(M=int(update.shape[0]), L=int(update.shape[1]), W=int(arrays["product_letter"].shape[0]))
+    optional = (*WITNESS_ARRAYS.items(), *PRODUCT_ARRAYS.items())
+    for name, (_, dims) in (*ARRAYS.items(), *((n, w) for n, w in optional if n in arrays)):
         shape = tuple(sizes[d] for d in dims)
         if arrays[name].shape != shape:
             raise DataError(f"`{name}` has shape {arrays[name].shape}, expected {shape}", _RECOMPILE, where)
@@ -585,6 +642,73 @@ def _check_values(arrays: Mapping[str, np.ndarray], meta: Meta, where: str) -> N
             raise DataError(f"`{name}` holds {what} index outside {low}..{high}", _RECOMPILE, where)
 
 
+def _product_of(arrays: dict[str, np.ndarray], raw: dict[str, Any], where: str) -> ProductMap | None:
+    """The product map of a `shieldlang/2` artifact (popped from `arrays` and the meta), or None."""
+    names = raw.pop(MONITOR_NAMES_KEY, None)
+    if "product_update" not in arrays:
+        if names is not None:
+            raise DataError("the artifact's meta names monitor states but it has no product arrays", _RECOMPILE, where)
+        return None
+    if raw.get("format") == "shieldlang/1":
+        raise DataError("a `shieldlang/1` artifact cannot hold a product map (history came with `shieldlang/2`)", _RECOMPILE, where)
+    if names is None:
+        names = []
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise DataError("meta `monitor_names` must be a list of strings", _RECOMPILE, where)
+    parts = {name.removeprefix("product_"): arrays.pop(name) for name in PRODUCT_ARRAYS}
+    return ProductMap(**parts, monitor_names=tuple(names))
+
+
+def check_product(product: ProductMap, n_states: int, n_actions: int, n_rules: int, where: str | None = None) -> None:
+    """Refuse a product map that does not fit tables of `n_states` x `n_actions` (with
+    `n_rules` safety rules): wrong shapes, indices out of range, or a product state that is not
+    the one `index` gives for its (world state, monitor state) pair. Whole-array numpy."""
+    if not isinstance(product, ProductMap):
+        raise DataError(f"tables.product must be a ProductMap, got {type(product).__name__}", _RECOMPILE, where)
+    arrays = {name: np.asarray(getattr(product, name.removeprefix("product_"))) for name in PRODUCT_ARRAYS}
+    for name, array in arrays.items():
+        if not np.issubdtype(array.dtype, np.integer):
+            raise DataError(f"`{name}` must hold integers, not {array.dtype}", _RECOMPILE, where)
+    update = arrays["product_update"]
+    if update.ndim != 3 or update.shape[0] < 1 or update.shape[1] < 1 or update.shape[2] != n_actions:
+        raise DataError(f"`product_update` has shape {update.shape}, expected (M, L, {n_actions}) with M, L >= 1", _RECOMPILE, where)
+    n_monitors, n_letters = int(update.shape[0]), int(update.shape[1])
+    n_world = int(arrays["product_letter"].reshape(-1).shape[0])
+    sizes = {"S": n_states, "A": n_actions, "W": n_world, "M": n_monitors, "L": n_letters}
+    for name, (_, dims) in PRODUCT_ARRAYS.items():
+        shape = tuple(sizes[d] for d in dims)
+        if arrays[name].shape != shape:
+            raise DataError(f"`{name}` has shape {arrays[name].shape}, expected {shape}", _RECOMPILE, where)
+    if n_world < 1:
+        raise DataError("`product_letter` is empty: a product needs at least one world state", _RECOMPILE, where)
+    limits = {
+        "product_world_state": (0, n_world - 1, "a world state"),
+        "product_monitor_state": (0, n_monitors - 1, "a monitor state"),
+        "product_letter": (0, n_letters - 1, "a letter"),
+        "product_update": (0, n_monitors - 1, "a monitor state"),
+        "product_initial": (0, n_monitors - 1, "a monitor state"),
+        "product_index": (-1, n_states - 1, "a product state"),
+        "product_violated": (-1, n_rules - 1, "a safety rule"),
+    }
+    for name, (low, high, what) in limits.items():
+        array = arrays[name]
+        if array.size and (int(array.min()) < low or int(array.max()) > high):
+            raise DataError(f"`{name}` holds {what} index outside {low}..{high}", _RECOMPILE, where)
+    index = arrays["product_index"]
+    back = index[arrays["product_world_state"], arrays["product_monitor_state"]]
+    wrong = np.flatnonzero(back != np.arange(n_states))
+    if wrong.size or int(np.count_nonzero(index >= 0)) != n_states:
+        place = f" (first at product state {int(wrong[0])})" if wrong.size else ""
+        raise DataError(
+            f"`product_index` and `product_world_state`/`product_monitor_state` disagree{place}: "
+            "each product state must be the index of its own (world state, monitor state) pair, and only those",
+            _RECOMPILE,
+            where,
+        )
+    if product.monitor_names and len(product.monitor_names) != n_monitors:
+        raise DataError(f"meta `monitor_names` has {len(product.monitor_names)} names for {n_monitors} monitor states", _RECOMPILE, where)
+
+
 # ---------------------------------------------------------------- against a spec
 
 
@@ -593,12 +717,15 @@ def check_matches(tables: CompiledTables, spec: Any, where: str = "artifact") ->
     templates have changed since (`spec` a Spec, or a WorldModel when only the world is at
     hand). An edit the shield cannot depend on (a comment, a reward, the name) is no change."""
     from shieldlang.lang.spec import GridLayout, Spec
+    from shieldlang.lang.syntax import GymWorld
     from shieldlang.worlds.model import WorldModel
 
     meta = tables.meta
     world = meta.world or WorldMeta("unknown")
     if isinstance(spec, WorldModel):
         sizes = (spec.n_states, spec.n_actions)
+        if tables.product is not None and sizes == (tables.product.n_world_states, tables.n_actions):
+            sizes = (tables.n_states, tables.n_actions)  # the world of a product's tables
         if (tables.n_states, tables.n_actions) != sizes or (spec.shape is not None and meta.shape not in (None, spec.shape)):
             raise DataError(
                 f"the artifact has {tables.n_states} states and {tables.n_actions} actions, this world {sizes[0]} and {sizes[1]}",
@@ -617,8 +744,11 @@ def check_matches(tables: CompiledTables, spec: Any, where: str = "artifact") ->
                 where,
             )
     else:
-        env_id = spec.world.env_id
-        if world.kind != "gym" or world.id != env_id:
+        # gym (and the v2 worlds that name an environment: minigrid); a world without an id
+        # (prism) is told apart by its spec blocks below
+        env_id = getattr(spec.world, "env_id", None)
+        kind = "gym" if isinstance(spec.world, GymWorld) else world.kind
+        if world.kind != kind or world.id != env_id:
             raise DataError(f"the artifact was compiled for a {world.describe()} world, not this spec's `{env_id}`", _RECOMPILE, where)
     if meta.spec_blocks:
         fresh = spec_blocks(spec)
@@ -642,7 +772,24 @@ def _stale_message(meta: Meta, spec: Any, changed: list[str]) -> str:
 
 
 #: Meta entries that may differ between an artifact and a fresh compile of the same shield.
-_INCIDENTAL = frozenset({"name", "spec_sha256", CHECKSUM_KEY, HMAC_KEY})
+_INCIDENTAL = frozenset({"name", "spec_sha256", "format", CHECKSUM_KEY, HMAC_KEY})
+
+
+def _compare_products(mine: ProductMap | None, theirs: ProductMap | None, where: str, source: str) -> None:
+    edited = "the file was edited after compiling"
+    hint = "compile it again; to ship artifacts others cannot edit unnoticed, sign them (compile --key-file)"
+    if (mine is None) != (theirs is None):
+        has = "has a product map" if mine is not None else "has no product map"
+        raise DataError(f"the artifact {has}, but {source} compiles to {'none' if theirs is None else 'one'}", _RECOMPILE, where)
+    if mine is None or theirs is None:
+        return
+    for name in PRODUCT_ARRAYS:
+        attr = name.removeprefix("product_")
+        a, b = np.asarray(getattr(mine, attr)), np.asarray(getattr(theirs, attr))
+        if a.shape != b.shape or not np.array_equal(a, b):
+            raise DataError(f"the artifact's `{name}` differs from what {source} compiles to; {edited}", hint, where)
+    if tuple(mine.monitor_names) != tuple(theirs.monitor_names):
+        raise DataError(f"the artifact's meta `{MONITOR_NAMES_KEY}` differs from what {source} compiles to; {edited}", hint, where)
 
 
 def compare_tables(loaded: CompiledTables, fresh: CompiledTables, where: str = "artifact", source: str = "the spec") -> None:
@@ -668,6 +815,7 @@ def compare_tables(loaded: CompiledTables, fresh: CompiledTables, where: str = "
                 "compile it again; to ship artifacts others cannot edit unnoticed, sign them (compile --key-file)",
                 where,
             )
+    _compare_products(loaded.product, fresh.product, where, source)
     mine_meta, fresh_meta = loaded.meta.to_json(), fresh.meta.to_json()
     for key in sorted(set(mine_meta) | set(fresh_meta)):
         if key not in _INCIDENTAL and mine_meta.get(key) != fresh_meta.get(key):

@@ -23,7 +23,12 @@ from shieldlang.errors import DataError
 from shieldlang.tables.product_map import ProductMap
 from shieldlang.worlds.graph import FORCED_NEVER as FORCED_NEVER  # -1: winning, nothing forced
 
-FORMAT = "shieldlang/1"
+#: The format this version writes: `shieldlang/2` adds the product map of specs with history
+#: (absent for specs without: their artifact holds exactly the arrays of `shieldlang/1`).
+FORMAT = "shieldlang/2"
+
+#: The formats this version reads.
+READ_FORMATS: tuple[str, ...] = ("shieldlang/1", "shieldlang/2")
 
 #: `violation` value of a pair that breaks no rule itself but leaves the winning region.
 LEAVES_WINNING = -2
@@ -137,7 +142,7 @@ class Templates:
 class Meta(Mapping[str, Any]):
     """The typed `meta` of compiled tables (docs/compiling.md, "The artifact").
 
-    format              "shieldlang/1"
+    format              "shieldlang/2" (or "shieldlang/1" for an artifact written before history)
     name                the spec's `shield` name
     spec_sha256         SHA-256 of the spec's text (which text it came from)
     spec_blocks         per block ("world", "safety", "preferences", "explanations"), a SHA-256
@@ -231,10 +236,10 @@ class Meta(Mapping[str, Any]):
             return value
         reader = _Reader(value, None, where)
         fmt = reader.string("format")
-        if complete and fmt != FORMAT:
+        if complete and fmt not in READ_FORMATS:
             found = f"`{fmt}`" if fmt is not None else "none"
             raise DataError(
-                f"unsupported artifact format {found}; this shieldlang reads `{FORMAT}`",
+                f"unsupported artifact format {found}; this shieldlang reads {_formats()}",
                 "compile the spec again with this version of shieldlang",
                 where,
             )
@@ -283,14 +288,18 @@ class Meta(Mapping[str, Any]):
                 where,
             )
 
-    def check_sizes(self, n_states: int, n_actions: int, where: str | None = None) -> None:
-        """Refuse a meta that does not fit tables of `n_states` x `n_actions`."""
+    def check_sizes(self, n_states: int, n_actions: int, where: str | None = None, *, n_world_states: int | None = None) -> None:
+        """Refuse a meta that does not fit tables of `n_states` x `n_actions`; for tables over a
+        product (`n_world_states` given), the world's own states are what the grid must fit,
+        and the labels and regions name world states."""
         if self.actions is not None and len(self.actions) != n_actions:
             raise DataError(f"meta `actions` names {len(self.actions)} actions but the tables have {n_actions}", _RECOMPILE, where)
         shape = self.world.shape if self.world is not None else None
-        if shape is not None and shape[0] * shape[1] != n_states:
+        world_states = n_states if n_world_states is None else n_world_states
+        if shape is not None and shape[0] * shape[1] != world_states:
+            what = "tables have" if n_world_states is None else "product's world has"
             raise DataError(
-                f"meta `world` says {shape[0]} x {shape[1]} but the tables have {n_states} states",
+                f"meta `world` says {shape[0]} x {shape[1]} but the {what} {world_states} states",
                 _RECOMPILE,
                 where,
             )
@@ -299,10 +308,11 @@ class Meta(Mapping[str, Any]):
                 raise DataError("meta `cells` does not have one string per row of the world", _RECOMPILE, where)
             if any(set(row) - set(".#GS") for row in self.cells):
                 raise DataError("meta `cells` holds a letter other than . # G S", _RECOMPILE, where)
-        for name, states in (("start", self.start), *((f"labels.{k}", v) for k, v in self.labels.items())):
-            _check_states(name, states, n_states, where)
+        _check_states("start", self.start, max(n_states, world_states), where)
+        for name, states in self.labels.items():
+            _check_states(f"labels.{name}", states, world_states, where)
         for region, states in self.regions.items():
-            _check_states(f"regions.{region}", states, n_states, where)
+            _check_states(f"regions.{region}", states, world_states, where)
 
     # ------------------------------------------------------------ reading
 
@@ -403,6 +413,23 @@ class CompiledTables:
         return None
 
     @property
+    def world_shape(self) -> tuple[int, int] | None:
+        """(rows, cols) when the world's own states are the cells of a grid: `shape` for tables
+        over the world, the world's shape for tables over a product (whose states are not cells)."""
+        if self.product is None:
+            return self.shape
+        shape = self.meta.shape
+        if shape is not None and shape[0] * shape[1] == self.product.n_world_states:
+            return shape
+        return None
+
+    def world_state(self, state: int) -> int:
+        """The world state of table state `state`: itself, or its product state's world state."""
+        if self.product is None:
+            return int(state)
+        return int(self.product.world_state[int(state)])
+
+    @property
     def action_names(self) -> tuple[str, ...]:
         names = self.meta.actions
         if names:
@@ -413,6 +440,10 @@ class CompiledTables:
 # ---------------------------------------------------------------- checking JSON
 
 _RECOMPILE = "compile the spec again: shieldlang compile SPEC -o ARTIFACT"
+
+
+def _formats() -> str:
+    return " and ".join(f"`{f}`" for f in READ_FORMATS)
 
 
 def _type(value: Any) -> str:
