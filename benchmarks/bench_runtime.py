@@ -10,7 +10,8 @@ The shielded and unshielded training runs alternate, so both see the same condit
 The shielded run learns differently (its agent never executes unsafe actions, so it keeps
 proposing them and the shield keeps overriding): part of its cost is the agent's own. The last
 row isolates the shield: a shield that decides every step but never overrides one, so that the
-two runs learn exactly the same. Targets (docs/design.md, "Performance"): a kept decision <= 2 us, decide_batch
+two runs learn exactly the same. `run.step` + `run.decide` (a shield with history) is timed on
+its longest path. Targets (docs/design.md, "Performance"): a kept decision <= 2 us, a run's step and decision <= 2 us, decide_batch
 >= 20 M decisions/s, shielded Q-learning >= 0.85x the steps/s of the same loop unshielded.
 """
 
@@ -182,10 +183,64 @@ def bench_why(pairs: int = 20_000) -> list[dict[str, Any]]:
     return rows
 
 
+def _product_shield() -> tuple[Any, Any]:
+    """A shield with history and its product world: the kitchen rule's hand-built product
+    (tests/product_helpers.py: 3 monitor states over a 3 x 4 grid)."""
+    from tests.product_helpers import product_tables
+
+    tables, lifted, _ = product_tables()
+    return shieldlang.Shield(tables, seed=0), lifted
+
+
+def bench_run_step(number: int = 200_000) -> list[dict[str, Any]]:
+    """`run.step` + `run.decide` per step on the longest path: a product state whose safe
+    preferred action loses the Q-value comparison to a safe proposal, and a move that leads
+    back to the same product state (a bump), so the loop repeats one full step."""
+    shield, lifted = _product_shield()
+    safe = np.asarray(shield.safe)
+    preferred = np.asarray(shield.preferred)
+    product = shield.product
+    state, proposed, action = next(
+        (p, a, b)
+        for p in range(shield.n_states)
+        for a in range(shield.n_actions)
+        for b in range(shield.n_actions)
+        if preferred[p] >= 0 and a != preferred[p] and safe[p, a] and safe[p, preferred[p]] and int(lifted.next_state[p, b, 0]) == p
+    )
+    world = int(product.world_state[state])
+    run = shield.start(world)
+    if run.state != state:  # a product state that is no run's start: reach it by the move itself
+        run.step(action, world)
+    assert run.state == state
+    q = np.zeros(shield.n_actions)
+    q[proposed] = 1.0
+    assert run.decide(proposed, q).kind == "kept" and run.step(action, world) == state
+    step, decide = run.step, run.decide
+
+    def one() -> None:
+        step(action, world)
+        decide(proposed, q)
+
+    timer = timeit.Timer(one, timer=time.process_time)
+    best = min(timer.repeat(number=number, repeat=REPEATS)) / number
+    timer = timeit.Timer(lambda: step(action, world), timer=time.process_time)
+    alone = min(timer.repeat(number=number, repeat=REPEATS)) / number
+    return [
+        {
+            "benchmark": "runtime, product",
+            "figure": "run.step + run.decide (kept, Q compared), per step",
+            "value": round(best * 1e6, 3),
+            "unit": "us",
+            "target": "<= 2",
+        },
+        {"benchmark": "runtime, product", "figure": "run.step alone, per step", "value": round(alone * 1e6, 3), "unit": "us", "target": ""},
+    ]
+
+
 def run() -> list[dict[str, Any]]:
     spec = _spec()
     shield = shieldlang.compile(spec, seed=0)
-    return [*bench_decide(shield), bench_batch(shield), *bench_training(spec), *bench_why()]
+    return [*bench_decide(shield), *bench_run_step(), bench_batch(shield), *bench_training(spec), *bench_why()]
 
 
 if __name__ == "__main__":

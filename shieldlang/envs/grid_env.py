@@ -5,10 +5,14 @@
     obs, reward, terminated, truncated, info = env.step(1)
     info["violation"]                          # this move broke a safety rule of the spec
 
-A grid world: `Discrete(rows * cols)` observations (state `row * cols + col`), `Discrete(4)`
-actions (up, right, down, left), moves as `shieldlang.worlds.grid` builds them (a bump stays, a
-crash ends in the obstacle), rewards from the spec's `reward` lines, `terminated` on reaching a
-goal or crashing, `truncated` after `max_steps` moves (default `4 * rows * cols`).
+A grid world: `Discrete(rows * cols)` observations (state `row * cols + col`),
+`Discrete(n_actions)` actions (up, right, down, left; then the diagonals of `moves 8`, then
+`stay`), moves as `shieldlang.worlds.grid` builds them (a bump stays, a crash ends in the
+obstacle), rewards from the spec's `reward` lines, `terminated` on reaching a goal or crashing,
+`truncated` after `max_steps` moves (default `4 * rows * cols`). A move with several outcomes
+(`slip P`) draws one from the world model's probabilities with the environment's own
+generator (`reset(seed=...)` makes runs reproducible); a world whose every move is certain
+draws nothing.
 
 `info["violation"]` is true when the move crashed into an obstacle, or broke one of the spec's
 safety rules: ended in a cell a `never enter` or `never come within` rule forbids, bumped the
@@ -42,7 +46,7 @@ from shieldlang.errors import DataError
 from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
 from shieldlang.lang.syntax import GymWorld
 from shieldlang.worlds.grid import grid_world_model
-from shieldlang.worlds.model import describe_state
+from shieldlang.worlds.model import WorldModel, describe_state
 
 ENV_ID = "shieldlang/GridWorld-v0"
 
@@ -129,6 +133,11 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         self._terminal: list[bool] = np.asarray(self.world.terminal, dtype=bool).tolist()
         self._violation_code: list[list[int]] = table.code[:, :, 0].tolist()
         self._bump: list[list[bool]] = np.asarray(self.world.bump, dtype=bool).tolist()
+        # Worlds with several outcomes per move: per pair, the cumulative probabilities of its
+        # slots, and every slot's successor, reward, code and bump (a step draws one slot).
+        self._outcomes: list[list[tuple[list[float], list[int], list[float], list[int], list[bool]]]] | None = None
+        if self.world.n_successors > 1:
+            self._outcomes = _outcome_lists(self.world, table.code)
         self._start = int(self.world.start[0])
         self._n_actions = n_actions
         self._state = self._start
@@ -157,9 +166,14 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
             following = self._next[state][action]
         except IndexError:
             raise DataError(f"action {action!r} is not an action of this world (0..{self._n_actions - 1})") from None
-        reward = self._reward[state][action]
-        code = self._violation_code[state][action]
-        bump = self._bump[state][action]
+        if self._outcomes is None:
+            reward = self._reward[state][action]
+            code = self._violation_code[state][action]
+            bump = self._bump[state][action]
+        else:
+            cumulative, targets, rewards, codes, bumps = self._outcomes[state][action]
+            slot = _draw(cumulative, float(self.np_random.random()))
+            following, reward, code, bump = targets[slot], rewards[slot], codes[slot], bumps[slot]
         self._state = following
         self._steps += 1
         terminated = self._terminal[following]
@@ -271,6 +285,30 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
                 raise DataError(f"start state {value} is out of range (0..{self.rows * self.cols - 1})")
             return int(value)
         raise DataError(f"start must be a state index or a (row, col) cell, got {value!r}")
+
+
+def _outcome_lists(world: WorldModel, code: np.ndarray) -> list[list[tuple[list[float], list[int], list[float], list[int], list[bool]]]]:
+    """Per pair, its slots as plain lists: cumulative probability (an impossible slot adds
+    nothing, so it is never drawn), successor, reward, violation code and whether it bumps.
+    Built once, whole-array; a step is a lookup."""
+    from shieldlang.envs.violations import bump_slots
+
+    possible = world.possible
+    cumulative = np.cumsum(np.where(possible, world.probability, 0.0), axis=2)
+    bumps = bump_slots(world)
+    bump = np.zeros(possible.shape, dtype=bool) if bumps is None else np.broadcast_to(bumps, possible.shape)
+    columns = (cumulative, world.next_state, np.asarray(world.reward, dtype=np.float64), code, bump)
+    lists = [column.tolist() for column in columns]
+    return [[tuple(per_pair) for per_pair in zip(*per_state)] for per_state in zip(*lists)]  # type: ignore[misc]
+
+
+def _draw(cumulative: list[float], u: float) -> int:
+    """The slot whose cumulative probability first exceeds `u` (the last one for rounding)."""
+    total = cumulative[-1]
+    for slot, edge in enumerate(cumulative):
+        if u * total < edge:
+            return slot
+    return len(cumulative) - 1
 
 
 def make_registered_env(

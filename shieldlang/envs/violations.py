@@ -10,7 +10,13 @@ A transition `(s, a, k)` breaks
 - `never enter L` (with or without a probability) when it ends in an L state;
 - `never come within K of L` when it ends within distance K of an L state (the world's own
   distance: Manhattan on a grid, fewest moves elsewhere, as the compiler uses);
-- `never leave grid` when the move bumps the edge (gym worlds have no bumps);
+  `never come within K moves of L` when it ends within K of the world's moves of an L state,
+  walking around obstacles;
+- `never leave grid` when the outcome bumps the edge: it stays in its cell on a move of which
+  some outcome leaves the grid (on a slippery floor only the outcome that bumps is one; gym
+  worlds have no bumps);
+- `never enter L going D` when it is action D from a state outside L to one in L (`except
+  going D`: any other action);
 - `never go D in L` when it is action D taken in an L state;
 - `never take L` when it carries transition label L (`reward below N`: a reward below N).
 A move into a crash state (a grid's obstacle) is a violation even when no rule names it; its
@@ -29,7 +35,15 @@ import numpy as np
 
 from shieldlang.errors import DataError
 from shieldlang.lang.spec import Spec
-from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverGo, NeverLeaveGrid, NeverTake, SafetyRule
+from shieldlang.lang.syntax import (
+    NeverComeWithin,
+    NeverEnter,
+    NeverEnterGoing,
+    NeverGo,
+    NeverLeaveGrid,
+    NeverTake,
+    SafetyRule,
+)
 from shieldlang.synthesis.compiler import world_model
 from shieldlang.worlds.model import WorldModel
 
@@ -110,14 +124,27 @@ def _breaks(world: WorldModel, rule: SafetyRule, next_state: np.ndarray) -> np.n
     """bool [S, A, K] (or broadcastable): the transitions `rule` forbids; None when the rule
     has nothing to forbid in this world (no such action, no transition labels)."""
     if isinstance(rule, NeverEnter):
-        return _label(world, rule.label)[next_state]
-    if isinstance(rule, NeverComeWithin):
+        entered = _label(world, rule.label)[next_state]
+        moved_into = world.transition_labels.get(rule.label)  # an agent's cell, before it moves
+        return entered if moved_into is None else entered | np.asarray(moved_into, dtype=bool)
+    if isinstance(rule, NeverComeWithin) and not rule.walking:
         near = world.distance_to(_label(world, rule.label)) <= rule.distance
         return near[next_state]
+    if isinstance(rule, NeverComeWithin) and rule.walking:
+        near = world.walking_distance_to(_label(world, rule.label), limit=rule.distance) <= rule.distance
+        return near[next_state]
     if isinstance(rule, NeverLeaveGrid):
-        if world.bump is None:
+        return bump_slots(world)
+    if isinstance(rule, NeverEnterGoing):
+        action = world.action_of(rule.direction)
+        if action is None:
             return None
-        return np.asarray(world.bump, dtype=bool)[:, :, None]
+        zone = _label(world, rule.label)
+        chosen = np.zeros(world.n_actions, dtype=bool)
+        chosen[action] = True
+        if rule.exception:
+            chosen = ~chosen
+        return zone[next_state] & ~zone[:, None, None] & chosen[None, :, None]
     if isinstance(rule, NeverGo):
         action = world.action_of(rule.direction)
         if action is None:
@@ -129,6 +156,18 @@ def _breaks(world: WorldModel, rule: SafetyRule, next_state: np.ndarray) -> np.n
         label = world.transition_labels.get(rule.label)
         return None if label is None else np.asarray(label, dtype=bool)
     raise TypeError(f"not a safety rule: {rule!r}")
+
+
+def bump_slots(world: WorldModel) -> np.ndarray | None:
+    """bool [S, A, K]: the transitions that bump the edge: a move some outcome of which leaves
+    the grid (`world.bump`), in the outcome that stays in the robot's cell. None without bumps."""
+    if world.bump is None:
+        return None
+    bump = np.asarray(world.bump, dtype=bool)[:, :, None]
+    if world.n_successors == 1:
+        return bump
+    cells = world.cells()
+    return bump & (cells[world.next_state] == cells[:, None, None])
 
 
 def _label(world: WorldModel, name: str) -> np.ndarray:

@@ -150,7 +150,31 @@ def around_obstacles(world: WorldModel, rotation: Rotation) -> np.ndarray:
             first[near[k]] = k
         lacking = np.array([m is None for m in moves] + [False])
         result[lacking[first]] = -1
+    _diagonal_shortcuts(world, rotation, obstacle, near, result)
     return result
+
+
+def _diagonal_shortcuts(world: WorldModel, rotation: Rotation, obstacle: np.ndarray, near: list[np.ndarray], result: np.ndarray) -> None:
+    """Worlds with diagonal moves (`moves 8`): where the first obstacle is beside the robot
+    (N, E, S or W) and the rule's cardinal move m, the robot turns the obstacle's corner in one
+    diagonal move, m plus the step towards the obstacle, when that move ends in a free cell
+    inside the grid (the cell beyond the obstacle in direction m): going round a lone obstacle
+    visits its four sides, and along a wall (the cell beyond is wall) it keeps the cardinal
+    move. Worlds without diagonals are left as they are (version 1's rule)."""
+    if not all(world.action_of(d) is not None for d in Direction if d.is_diagonal):
+        return
+    first = np.full(world.n_states, len(NEIGHBOURS), dtype=np.int64)
+    for k in reversed(range(len(NEIGHBOURS))):
+        first[near[k]] = k
+    free = ~np.asarray(obstacle, dtype=bool)
+    for k in range(4):  # the obstacles beside the robot: N, E, S, W
+        move = AROUND[rotation][k]
+        towards = NEIGHBOURS[k]
+        offset = (move.offset[0] + towards[0], move.offset[1] + towards[1])
+        diagonal = next(d for d in Direction if d.offset == offset)
+        open_cell = world.neighbour(free, offset)  # False beyond the edge
+        take = (first == k) & open_cell  # type: ignore[operator]
+        result[take] = world.action_of(diagonal)
 
 
 def goal_distance(world: WorldModel, safe: np.ndarray) -> np.ndarray:

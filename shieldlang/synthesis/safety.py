@@ -2,9 +2,12 @@
 
 docs/design.md, "Safety". From the rules of a `safety` block:
 
-- bad states `B`: `never enter L`, `never come within K of L` (Manhattan distance <= K);
-- forbidden pairs `F`: `never leave grid` (bumps), `never go D in L`, `never take L`
-  (pairs with a positive-probability transition carrying transition label L);
+- bad states `B`: `never enter L`, `never come within K of L` (Manhattan distance <= K),
+  `never come within K moves of L` (walking distance <= K, around obstacles);
+- forbidden pairs `F`: `never leave grid` (a move some outcome of which bumps), `never go D
+  in L`, `never take L` (pairs with a positive-probability transition carrying transition label
+  L), `never enter L [except] going D` (a move of action D (or not D) some outcome of which
+  ends in L from a state outside L);
 - a pair is one-step unsafe when it is in `F` or can reach `B`;
 - the winning region `W` is the greatest fixed point (`graph.winning_region`, the one home of
   that search: the probabilistic pass's zero set is the same fixed point), found by a
@@ -25,7 +28,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shieldlang.errors import SpecError, diagnostic_at
-from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverGo, NeverLeaveGrid, NeverTake, SafetyRule
+from shieldlang.lang.syntax import (
+    NeverComeWithin,
+    NeverEnter,
+    NeverEnterGoing,
+    NeverGo,
+    NeverLeaveGrid,
+    NeverTake,
+    SafetyRule,
+)
 from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
 from shieldlang.worlds.graph import FORCED_NEVER, forcing_levels
@@ -92,6 +103,8 @@ def compile_safety(
     # Per rule: its bad states (state rules) or forbidden pairs (pair rules, given twice).
     rule_hits: list[tuple[int, np.ndarray, np.ndarray | None]] = []
     prob_rules: list[tuple[int, NeverEnter, np.ndarray]] = []
+    # Entry rules: forbidden pairs whose violation happens in the entered state.
+    entry_hits: list[tuple[int, np.ndarray, np.ndarray]] = []
     for index, rule in enumerate(rules):
         if isinstance(rule, NeverEnter) and rule.probability is not None:
             prob_rules.append((index, rule, _state_label(world, rule.label, rule, ctx)))
@@ -99,6 +112,11 @@ def compile_safety(
             states = bad_states(world, rule, ctx)
             bad |= states
             rule_hits.append((index, states, None))
+        elif isinstance(rule, NeverEnterGoing):
+            slots = entry_slots(world, rule, ctx)
+            pairs = np.asarray(slots.any(axis=2))
+            forbidden |= pairs
+            entry_hits.append((index, pairs, _first_slot(next_state, slots)))
         else:
             pairs = forbidden_pairs(world, rule, ctx)
             forbidden |= pairs
@@ -133,6 +151,7 @@ def compile_safety(
         else:
             hit = possible & rule_mask[next_state]
             entries.append((index, hit.any(axis=2), _first_slot(next_state, hit)))
+    entries.extend(entry_hits)
     entries.extend(prob_masks)
     for index, mask, where in sorted(entries, key=lambda entry: entry[0]):
         fresh = mask & (violation == NO_VIOLATION)
@@ -237,6 +256,8 @@ def bad_states(world: WorldModel, rule: NeverEnter | NeverComeWithin, ctx: _Cont
     label = _state_label(world, rule.label, rule, ctx)
     if isinstance(rule, NeverEnter):
         return label.copy()
+    if rule.walking:
+        return world.walking_distance_to(label, limit=rule.distance) <= rule.distance
     return world.distance_to(label) <= rule.distance
 
 
@@ -259,6 +280,8 @@ def forbidden_pairs(world: WorldModel, rule: SafetyRule, ctx: _Context | None = 
         pairs = np.zeros((n_states, n_actions), dtype=bool)
         pairs[:, action] = _state_label(world, rule.label, rule, ctx)
         return pairs
+    if isinstance(rule, NeverEnterGoing):
+        return np.asarray(entry_slots(world, rule, ctx).any(axis=2))
     if isinstance(rule, NeverTake):
         label = world.transition_labels.get(rule.label)
         if label is None:
@@ -270,6 +293,28 @@ def forbidden_pairs(world: WorldModel, rule: SafetyRule, ctx: _Context | None = 
         taken = np.asarray((np.asarray(label, dtype=bool) & (world.probability > 0)).any(axis=2))
         return taken
     raise TypeError(f"not a forbidden-pair rule: {rule!r}")
+
+
+def entry_slots(world: WorldModel, rule: NeverEnterGoing, ctx: _Context | None = None) -> np.ndarray:
+    """bool [S, A, K]: the possible transitions that enter `rule.label` (end in it from a state
+    outside it) with the action the rule speaks of: action D for `going D`, any other for
+    `except going D`. Under slip a move is judged by every outcome: going north and slipping
+    east into the zone still enters it going north."""
+    ctx = ctx or _Context()
+    label = _state_label(world, rule.label, rule, ctx)
+    action = world.action_of(rule.direction)
+    if action is None:
+        raise ctx.error(
+            rule,
+            f"this world has no action called `{rule.direction.word}`",
+            hint="its actions are " + ", ".join(f"`{a}`" for a in world.action_names),
+        )
+    entering = (world.probability > 0) & label[world.next_state] & ~label[:, None, None]
+    chosen = np.zeros(world.n_actions, dtype=bool)
+    chosen[action] = True
+    if rule.exception:
+        chosen = ~chosen
+    return entering & chosen[None, :, None]
 
 
 def _state_label(world: WorldModel, name: str, rule: SafetyRule, ctx: _Context) -> np.ndarray:
@@ -350,7 +395,13 @@ def consequence(rule: SafetyRule, regions: AbstractSet[str] = frozenset()) -> st
             return f"risk entering {label_phrase(rule.label, regions)} with probability above {rule.probability:g}"
         return f"enter {label_phrase(rule.label, regions)} at {{cell}}"
     if isinstance(rule, NeverComeWithin):
-        return f"come within {rule.distance} of {label_phrase(rule.label, regions)} at {{cell}}"
+        unit = (" move" if rule.distance == 1 else " moves") if rule.walking else ""
+        return f"come within {rule.distance}{unit} of {label_phrase(rule.label, regions)} at {{cell}}"
+    if isinstance(rule, NeverEnterGoing):
+        where = label_phrase(rule.label, regions)
+        if rule.exception:
+            return f"enter {where} at {{cell}} other than going {rule.direction.compass}"
+        return f"enter {where} at {{cell}} going {rule.direction.compass}"
     if isinstance(rule, NeverLeaveGrid):
         return "leave the grid"
     if isinstance(rule, NeverGo):

@@ -1,7 +1,8 @@
-"""Grid geometry: where each action moves on a grid, and Manhattan distances.
+"""Grid geometry: where each action moves on a grid, slips, Manhattan and walking distances.
 
 Shared by the grid world, the world model's metric and the preference rules. Whole-array
-numpy: one slicing pass per action, two running minima per axis, never a loop over cells.
+numpy: one slicing pass per action, two running minima per axis, one shifted-mask pass per
+move and distance level, never a loop over cells.
 """
 
 from __future__ import annotations
@@ -45,6 +46,66 @@ def grid_moves(
         dest[inside[0], inside[1], a] = here[target]
         bump[inside[0], inside[1], a] = False
     return dest.reshape(n, len(moves)), bump.reshape(n, len(moves))
+
+
+def slip_outcomes(directions: Sequence[Direction], slip: float) -> list[list[tuple[Cell, float]]]:
+    """Per action, its outcomes as (offset, probability): a cardinal move goes as meant with
+    1 - slip and to each perpendicular side with slip / 2 (meant, then its right side, then its
+    left side); diagonal moves and `stay` do not slip. Outcomes with probability 0 are left out; equal offsets are not merged here (on the
+    grid two offsets can still end in the same cell: the grid merges end cells)."""
+    outcomes: list[list[tuple[Cell, float]]] = []
+    for direction in directions:
+        if slip <= 0 or not direction.is_cardinal:
+            outcomes.append([(direction.offset, 1.0)])
+            continue
+        dr, dc = direction.offset
+        # The two perpendicular sides, the clockwise one (right of the heading) first.
+        sides = [((dc, -dr), slip / 2), ((-dc, dr), slip / 2)]
+        meant = [(direction.offset, 1.0 - slip)] if slip < 1 else []
+        outcomes.append(meant + sides)
+    return outcomes
+
+
+def shift(mask: np.ndarray, offset: Cell) -> np.ndarray:
+    """bool [rows, cols]: whether the cell at `offset` (row, col) from each cell is in `mask`
+    (False beyond the edge)."""
+    rows, cols = mask.shape
+    dr, dc = offset
+    padded = np.zeros((rows + 2 * abs(dr), cols + 2 * abs(dc)), dtype=bool)
+    padded[abs(dr) : abs(dr) + rows, abs(dc) : abs(dc) + cols] = mask
+    return padded[abs(dr) + dr : abs(dr) + dr + rows, abs(dc) + dc : abs(dc) + dc + cols]
+
+
+def walking_distance(
+    target: np.ndarray,
+    passable: np.ndarray,
+    moves: Sequence[Cell | None],
+    limit: int | None = None,
+) -> np.ndarray:
+    """int64 [rows, cols]: the fewest `moves` from each cell to the nearest `target` cell,
+    every cell on the way (the start included) `passable`; the target cell itself need not
+    be (an obstacle may be the target). `FAR` where no such walk exists, or it is longer
+    than `limit`.
+
+    A breadth-first search from the targets, one level per numpy step: the frontier is
+    shifted by every move (backwards: the walk's last move goes from the new cell into the
+    frontier). Moves that stay put (`None`, `stay`) are ignored.
+    """
+    target = np.asarray(target, dtype=bool)
+    passable = np.asarray(passable, dtype=bool)
+    distance = np.where(target, np.int64(0), FAR)
+    offsets = list(dict.fromkeys(m for m in moves if m is not None and m != (0, 0)))
+    frontier = target.copy()
+    level = 0
+    while frontier.any() and (limit is None or level < limit):
+        level += 1
+        reached = np.zeros_like(frontier)
+        for dr, dc in offsets:
+            # A cell whose move (dr, dc) ends in the frontier.
+            reached |= shift(frontier, (dr, dc))
+        frontier = reached & passable & (distance == FAR)
+        distance[frontier] = level
+    return distance
 
 
 def action_of(direction: Direction, action_names: Sequence[str]) -> int | None:

@@ -1,22 +1,37 @@
 """The world model of a grid.
 
-A grid world is deterministic (`K = 1`): state `row * cols + col`, actions up, right, down,
-left (`spec.MOVES`). A move off the grid stays put and is a *bump*; a move into an obstacle
-ends in the obstacle cell (a *crash*). Obstacle and goal cells are terminal: their own
-transitions are self-loops with reward 0, and they have no bumps (they are not moves anybody
-makes). Everything here is whole-array numpy: no Python loop over cells; the geometry itself
-(moves, Manhattan distances) is in `shieldlang.worlds.geometry`.
+State `row * cols + col`; the actions are `GridLayout.directions`: up, right, down, left
+(`moves 4`), then up-right, down-right, down-left, up-left (`moves 8`), then `stay` (`with
+stay`), named by their `Direction.word`. A move off the grid stays put and is a *bump*; a move
+into an obstacle ends in the obstacle cell (a *crash*). A diagonal move goes wherever its
+target cell is, even between two obstacles (no corner-cutting check: only the target counts).
+Obstacle and goal cells are terminal: their own transitions are self-loops with reward 0, and
+they have no bumps (they are not moves anybody makes).
+
+Without `slip` the world is deterministic (`K = 1`, the arrays of version 1 exactly). With
+`slip P` a cardinal move has up to three outcomes (`K = 3`): as meant with 1 - P, to its right
+and to its left side with P / 2 each; outcomes that end in the same cell are merged into one
+slot (a move along a wall: the slip into the wall and staying put are one outcome), unused
+slots have probability 0 and point back at the state. `bump[s, a]` is whether some outcome
+of the move leaves the grid (`never leave grid` forbids such a move, as every rule without a
+probability forbids a move of which some outcome breaks it).
+
+Everything here is whole-array numpy: no Python loop over cells; the geometry itself
+(moves, slips, distances) is in `shieldlang.worlds.geometry`.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 from collections.abc import Set as AbstractSet
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 
-from shieldlang.lang.spec import ACTION_NAMES, BUILTIN_LABELS, DEFAULT_REWARDS, MOVES, GridLayout
-from shieldlang.worlds.geometry import grid_moves
+from shieldlang.lang.spec import BUILTIN_LABELS, DEFAULT_REWARDS, GridLayout
+from shieldlang.lang.syntax import Cell, Direction
+from shieldlang.worlds.geometry import grid_moves, slip_outcomes
 from shieldlang.worlds.model import LazyReward, WorldModel
 
 
@@ -24,17 +39,33 @@ def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()
     """Build the arrays of `layout`'s world: successors, rewards, terminals, labels, bumps.
 
     `regions` are the labels the spec declared as regions (areas, for wording and drawing).
+    A layout with agents gets the joint game of the robot and them (`worlds.agents`).
     """
+    if layout.agents:
+        from shieldlang.worlds.agents import agent_world_model
+
+        return agent_world_model(grid_world_model(dataclasses.replace(layout, agents=()), regions), layout)
     rows, cols = layout.rows, layout.cols
     n = rows * cols
     obstacles = np.asarray(layout.obstacles, dtype=bool).reshape(n)
     goals = np.asarray(layout.goals, dtype=bool).reshape(n)
     terminal = obstacles | goals
 
-    dest, off_grid = grid_moves(rows, cols, MOVES, dtype=np.int32 if n < 2**31 else np.int64)
-    dest[terminal] = np.flatnonzero(terminal).astype(dest.dtype)[:, None]
-    off_grid[terminal] = False
-    bump = off_grid
+    directions = layout.directions
+    moves: tuple[Cell, ...] = tuple(d.offset for d in directions)
+    n_actions = len(directions)
+    dtype = np.int32 if n < 2**31 else np.int64
+    slip = float(layout.slip)
+    if slip > 0:
+        next_state, probability, bump = slip_transitions(rows, cols, directions, slip, terminal, dtype)
+    else:
+        dest, off_grid = grid_moves(rows, cols, moves, dtype=dtype)
+        dest[terminal] = np.flatnonzero(terminal).astype(dest.dtype)[:, None]
+        off_grid[terminal] = False
+        bump = off_grid
+        next_state = dest[:, :, None]
+        # Every move is certain: a read-only broadcast of 1.0 instead of S * A floats.
+        probability = np.broadcast_to(np.float64(1.0), (n, n_actions, 1))
 
     labels: dict[str, np.ndarray] = {}
     for name, mask in layout.labels.items():
@@ -52,30 +83,68 @@ def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()
             where = labels.get(name)
             if where is not None and value:
                 cell_reward += np.where(where, float(value), 0.0)
-        reward = cell_reward[dest]
+        reward = cell_reward[next_state]
         reward += float(rewards.get("step", 0.0))
         reward[terminal] = 0.0
-        return reward[:, :, None]
+        return reward
 
     return WorldModel(
-        next_state=dest[:, :, None],
-        # Every move is certain: a read-only broadcast of 1.0 instead of S * A floats.
-        probability=np.broadcast_to(np.float64(1.0), (n, len(MOVES), 1)),
+        next_state=next_state,
+        probability=probability,
         # Built on first read (environments, exports): compile never reads rewards.
         reward=cast(np.ndarray, LazyReward(reward_table)),
         terminal=terminal,
         start=np.array([layout.state(layout.start)], dtype=np.int64),
-        action_names=ACTION_NAMES,
+        action_names=tuple(d.word for d in directions),
         state_labels=labels,
         transition_labels={},
         bump=bump,
         shape=(rows, cols),
-        moves=MOVES,
+        moves=moves,
         crash=obstacles.copy(),
         regions=frozenset(regions),
         description={"kind": "grid", "rows": rows, "cols": cols},
         display={"cells": grid_cells(layout), "labels": labelled_states(layout, regions), "regions": region_states(layout, regions)},
     )
+
+
+def slip_transitions(
+    rows: int,
+    cols: int,
+    directions: tuple[Direction, ...],
+    slip: float,
+    terminal: np.ndarray,
+    dtype: type[np.signedinteger[Any]] = np.int64,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`next_state`, `probability` ([S, A, K], K the most outcomes of an action) and `bump`
+    ([S, A]: some outcome leaves the grid) of a slippery grid; equal end cells merged."""
+    n = rows * cols
+    outcomes = slip_outcomes(directions, slip)
+    n_actions, width = len(directions), max(len(o) for o in outcomes)
+    offsets = list(dict.fromkeys(offset for per_action in outcomes for offset, _ in per_action))
+    ends, off_grid = grid_moves(rows, cols, offsets, dtype=dtype)
+    here = np.arange(n, dtype=dtype)
+    next_state = np.repeat(here[:, None, None], n_actions * width, axis=1).reshape(n, n_actions, width)
+    probability = np.zeros((n, n_actions, width), dtype=np.float64)
+    bumps = np.zeros((n, n_actions), dtype=bool)
+    for a, per_action in enumerate(outcomes):  # one column per (action, outcome), not per cell
+        for k, (offset, p) in enumerate(per_action):
+            column = offsets.index(offset)
+            next_state[:, a, k] = ends[:, column]
+            probability[:, a, k] = p
+            bumps[:, a] |= off_grid[:, column]
+    # Merge outcomes that end in the same cell into the earlier slot.
+    for k in range(1, width):
+        for j in range(k):
+            same = (next_state[:, :, k] == next_state[:, :, j]) & (probability[:, :, j] > 0) & (probability[:, :, k] > 0)
+            probability[:, :, j] += np.where(same, probability[:, :, k], 0.0)
+            probability[:, :, k][same] = 0.0
+    next_state[probability == 0] = np.broadcast_to(here[:, None, None], next_state.shape)[probability == 0]
+    next_state[terminal] = here[terminal][:, None, None]
+    probability[terminal] = 0.0
+    probability[terminal, :, 0] = 1.0
+    bumps[terminal] = False
+    return next_state, probability, bumps
 
 
 def labelled_states(layout: GridLayout, regions: AbstractSet[str] = frozenset()) -> dict[str, list[int]]:

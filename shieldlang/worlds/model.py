@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from shieldlang.lang.syntax import Cell, Direction
-from shieldlang.worlds.geometry import action_moves, action_of, grid_moves, manhattan_distance
+from shieldlang.worlds.geometry import action_moves, action_of, grid_moves, manhattan_distance, walking_distance
 from shieldlang.worlds.graph import PredecessorIndex, backward_levels
 
 
@@ -162,6 +162,18 @@ class WorldModel:
             return manhattan_distance(target.reshape(self.shape)).reshape(-1)
         preds = PredecessorIndex.build(self.next_state, self.possible)
         return backward_levels(preds, target, self.n_states)
+
+    def walking_distance_to(self, target: np.ndarray, limit: int | None = None) -> np.ndarray:
+        """int64 [S]: the fewest of the world's own moves from each state to the nearest
+        `target` state through cells that are not obstacles (`never come within K moves`);
+        `graph.UNREACHED` where none (or farther than `limit`, when given). Worlds without
+        geometry count the fewest transitions, as `distance_to` does."""
+        target = np.asarray(target, dtype=bool)
+        if self.shape is None or self.moves is None:
+            return self.distance_to(target)
+        obstacle = self.state_labels.get("obstacle")
+        passable = np.ones(self.shape, dtype=bool) if obstacle is None else ~np.asarray(obstacle, dtype=bool).reshape(self.shape)
+        return walking_distance(target.reshape(self.shape), passable, self.moves, limit).reshape(-1)
 
     def move_ends(self) -> np.ndarray | None:
         """int64 [S, A]: the cell each action's move ends in on the grid (off the grid and
