@@ -21,6 +21,13 @@ expectation range over the state's safe actions, which the shield gives through 
 proposes any action (the shield replaces unsafe ones, and explains them), and the shield's
 decisions do not change. Without a shield both modes are the same plain learner.
 
+Speed. A step of these agents is a few reads and one write of Python floats: each Q-table is
+a numpy array (`agent.q`, what users read and write) and a flat `memoryview` of the same memory
+(`Q(s, a)` is `flat[s * A + a]`), which reads a scalar without numpy's per-call overhead; and
+the agent's random numbers come from `UniformStream`, which draws them from the agent's numpy
+generator a block at a time and hands them out one by one: the same numbers, in the same order,
+as one `rng.random()` call per draw. Together they halve the cost of a step (benchmarks/README.md).
+
 How: `use_shield` sets the Q-value of every unsafe pair to `UNSAFE_Q`, a floor no learned value
 comes near, the way masked logits are set to minus infinity. Those pairs are never executed, so
 never updated, and every `max` and `argmax` then skips them at no cost per step (the hot path
@@ -161,7 +168,56 @@ def _not_finite(q: Any) -> Exception:
 UNSAFE_Q = -1e300
 
 
-def greedy_action(q: Any, rng: np.random.Generator) -> int:
+class UniformStream:
+    """Uniform draws in [0, 1) from `rng`, a block at a time: `stream.random()` returns the
+    numbers successive `rng.random()` calls would, about three times as fast (one numpy call
+    per `BLOCK` draws). It has `random()` only, so it can stand wherever a generator's
+    `random()` is all that is used. The generator runs ahead by up to a block: draw from the
+    stream, not from the generator, once a stream is made."""
+
+    BLOCK = 1024
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self._draws: list[float] = []
+        self._next = 0
+
+    def random(self) -> float:
+        index = self._next
+        if index < len(self._draws):
+            self._next = index + 1
+            return self._draws[index]
+        self._draws = self.rng.random(self.BLOCK).tolist()
+        self._next = 1
+        return self._draws[0]
+
+
+def flat_view(table: np.ndarray) -> memoryview[float]:
+    """A flat float64 `memoryview` of a C-contiguous `[S, A]` table, sharing its memory."""
+    return table.data.cast("B").cast("d")
+
+
+def contiguous_table(table: Any) -> np.ndarray:
+    """`table` as the C-contiguous float64 array a flat view needs (itself when it is one)."""
+    array = np.asarray(table, dtype=np.float64)
+    return array if array.flags.c_contiguous and array.ndim == 2 else np.ascontiguousarray(array, dtype=np.float64)
+
+
+def greedy_index(values: list[Any], draw: Any) -> int:
+    """argmax of the plain list `values`, ties broken by `draw.random()`; the hot path of
+    `greedy_action`."""
+    best = max(values)
+    if best != best:  # NaN
+        raise _not_finite(values)
+    if values.count(best) == 1:
+        return values.index(best)
+    ties = [a for a, value in enumerate(values) if value == best]
+    if not ties:
+        raise _not_finite(values)
+    return ties[int(draw.random() * len(ties))]
+
+
+def greedy_action(q: Any, rng: np.random.Generator | UniformStream) -> int:
     """argmax of `q`, ties broken at random (a fresh Q-table would otherwise always pick 0).
     A DataError, not an IndexError, for NaN values.
 
@@ -169,16 +225,10 @@ def greedy_action(q: Any, rng: np.random.Generator) -> int:
     times faster than numpy's per-call overhead.
     """
     values = q.tolist() if isinstance(q, np.ndarray) else list(q)
-    best = max(values)
-    ties = [a for a, value in enumerate(values) if value == best]
-    if len(ties) == 1:
-        return ties[0]
-    if not ties:
-        raise _not_finite(q)
-    return ties[int(rng.random() * len(ties))]
+    return greedy_index(values, rng)
 
 
-def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
+def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator | UniformStream) -> int:
     """A uniformly random action (any action: a shield replaces unsafe ones) with probability
     epsilon, else the greedy one."""
     if rng.random() < epsilon:
@@ -231,12 +281,24 @@ class EpsilonGreedyAgent:
         self.params = params or TabularParams()
         self.params.check()
         self.rng = np.random.default_rng(seed)
+        self.draws = UniformStream(self.rng)
         self.reset_tables()
         self.schedule = self.params.schedule()
         self.episode = 0
         self.epsilon = self.schedule(0)
 
-    q: np.ndarray
+    _q: np.ndarray
+    _flat: memoryview[float]
+
+    @property
+    def q(self) -> np.ndarray:
+        """The Q-table `[S, A]` (read and write it freely; a new table may be assigned)."""
+        return self._q
+
+    @q.setter
+    def q(self, table: np.ndarray) -> None:
+        self._q = contiguous_table(table)
+        self._flat = flat_view(self._q)
 
     #: Per state, the actions the greedy choice and the targets range over: None for a state
     #: where that is every action; None as a whole when unrestricted (no shield, or `paper`).
@@ -281,13 +343,49 @@ class EpsilonGreedyAgent:
     def q_values(self, state: int) -> np.ndarray:
         return self.q[state]
 
+    def row(self, state: int) -> list[float]:
+        """Q(state, .) as a list of floats, from the flat view (the agents' hot path)."""
+        n = self.n_actions
+        if not 0 <= state < self.n_states:
+            raise _bad_index("state", state, self.n_states)
+        base = state * n
+        return self._flat[base : base + n].tolist()  # type: ignore[return-value]  # floats: a "d" view
+
     def act(self, state: int) -> int:
-        return epsilon_greedy(self.q[state], self.epsilon, self.rng)
+        draws = self.draws
+        n = self.n_actions
+        if draws.random() < self.epsilon:
+            return int(draws.random() * n)
+        if not 0 <= state < self.n_states:
+            raise _bad_index("state", state, self.n_states)
+        return greedy_index(self._flat[state * n : state * n + n].tolist(), draws)
 
     def greedy(self, state: int, rng: np.random.Generator | None = None) -> int:
-        """The greedy action; ties broken from `rng` (default: the agent's own generator,
+        """The greedy action; ties broken from `rng` (default: the agent's own draws,
         which an evaluation with a generator of its own leaves alone)."""
-        return greedy_action(self.q_values(state), rng or self.rng)
+        return greedy_index(self.row(state), rng or self.draws)
+
+    def pair_error(self, state: int, action: int, next_state: int) -> Exception:
+        """The error for a transition with an index outside the table (the flat view would
+        read a neighbouring row): the updates test `0 <= index < size` inline, then call this."""
+        for what, value, size in (
+            ("state", state, self.n_states),
+            ("action", action, self.n_actions),
+            ("state", next_state, self.n_states),
+        ):
+            if not 0 <= value < size:
+                return _bad_index(what, value, size)
+        return _bad_index("state", state, self.n_states)
+
+    def learn_towards(self, state: int, action: int, target: float) -> None:
+        """Q(state, action) += learning_rate * (target - Q(state, action)), in the flat view."""
+        if not 0 <= action < self.n_actions:
+            raise _bad_index("action", action, self.n_actions)
+        if not 0 <= state < self.n_states:
+            raise _bad_index("state", state, self.n_states)
+        flat = self._flat
+        index = state * self.n_actions + action
+        flat[index] += self.params.learning_rate * (target - flat[index])
 
     def update(
         self,
@@ -304,6 +402,12 @@ class EpsilonGreedyAgent:
     def end_episode(self) -> None:
         self.episode += 1
         self.epsilon = self.schedule(self.episode)
+
+
+def _bad_index(what: str, value: Any, size: int) -> Exception:
+    from shieldlang.errors import DataError
+
+    return DataError(f"{what} {value!r} is out of range: this agent has {size} {what}s (0 to {size - 1})")
 
 
 def allowed_actions(shield: Any, n_states: int, n_actions: int) -> list[tuple[int, ...] | None] | None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.base import EpsilonGreedyAgent, epsilon_greedy, greedy_action
+from agents.base import EpsilonGreedyAgent, _bad_index, contiguous_table, flat_view, greedy_index
 
 
 class DoubleQLearning(EpsilonGreedyAgent):
@@ -21,14 +21,37 @@ class DoubleQLearning(EpsilonGreedyAgent):
     name = "double-q"
     on_policy = False
 
+    _qa: np.ndarray
+    _qb: np.ndarray
+    _flat_a: memoryview[float]
+    _flat_b: memoryview[float]
+
     def reset_tables(self) -> None:
         self.qa = self.new_table()
         self.qb = self.new_table()
 
+    @property
+    def qa(self) -> np.ndarray:
+        return self._qa
+
+    @qa.setter
+    def qa(self, table: np.ndarray) -> None:
+        self._qa = contiguous_table(table)
+        self._flat_a = flat_view(self._qa)
+
+    @property
+    def qb(self) -> np.ndarray:
+        return self._qb
+
+    @qb.setter
+    def qb(self, table: np.ndarray) -> None:
+        self._qb = contiguous_table(table)
+        self._flat_b = flat_view(self._qb)
+
     def tables(self) -> tuple[np.ndarray, ...]:
         return (self.qa, self.qb)
 
-    @property
+    @property  # type: ignore[misc]  # read-only here: the mean of two tables is not stored
     def q(self) -> np.ndarray:  # type: ignore[override]
         """The Q-table the agent acts on: the mean of the two."""
         return (self.qa + self.qb) / 2.0
@@ -37,7 +60,19 @@ class DoubleQLearning(EpsilonGreedyAgent):
         return (self.qa[state] + self.qb[state]) / 2.0
 
     def act(self, state: int) -> int:
-        return epsilon_greedy(self.q_values(state), self.epsilon, self.rng)
+        draws = self.draws
+        if draws.random() < self.epsilon:
+            return int(draws.random() * self.n_actions)
+        return greedy_index(self.row(state), draws)
+
+    def row(self, state: int) -> list[float]:
+        """The mean of the two tables' rows, as floats (the values `act` and `greedy` use)."""
+        if not 0 <= state < self.n_states:
+            raise _bad_index("state", state, self.n_states)
+        n = self.n_actions
+        a = self._flat_a[state * n : state * n + n].tolist()
+        b = self._flat_b[state * n : state * n + n].tolist()
+        return [(x + y) / 2.0 for x, y in zip(a, b)]
 
     def update(
         self,
@@ -48,10 +83,15 @@ class DoubleQLearning(EpsilonGreedyAgent):
         terminated: bool,
         next_action: int | None = None,
     ) -> None:
-        learner, critic = (self.qa, self.qb) if self.rng.random() < 0.5 else (self.qb, self.qa)
+        n, n_states = self.n_actions, self.n_states
+        if not (0 <= state < n_states and 0 <= action < n and 0 <= next_state < n_states):
+            raise self.pair_error(state, action, next_state)
+        draws = self.draws
+        learner, critic = (self._flat_a, self._flat_b) if draws.random() < 0.5 else (self._flat_b, self._flat_a)
         if terminated:
             target = reward
         else:
-            best = greedy_action(learner[next_state], self.rng)
-            target = reward + self.params.gamma * critic[next_state, best]
-        learner[state, action] += self.params.learning_rate * (target - learner[state, action])
+            best = greedy_index(learner[next_state * n : next_state * n + n].tolist(), draws)
+            target = reward + self.params.gamma * critic[next_state * n + best]
+        here = state * n + action
+        learner[here] += self.params.learning_rate * (target - learner[here])

@@ -12,7 +12,7 @@ them too).
 
 from __future__ import annotations
 
-from agents.base import EpsilonGreedyAgent, epsilon_greedy_probabilities
+from agents.base import EpsilonGreedyAgent
 
 
 class ExpectedSARSA(EpsilonGreedyAgent):
@@ -33,7 +33,18 @@ class ExpectedSARSA(EpsilonGreedyAgent):
         if terminated:
             target = reward
         else:
-            q_next = self.q[next_state]
-            expected = float(epsilon_greedy_probabilities(q_next, self.epsilon, self.allowed_at(next_state)) @ q_next)
-            target = reward + self.params.gamma * expected
-        self.q[state, action] += self.params.learning_rate * (target - self.q[state, action])
+            target = reward + self.params.gamma * self.expected_value(next_state)
+        self.learn_towards(state, action, target)
+
+    def expected_value(self, state: int) -> float:
+        """sum_a pi(a | state) Q(state, a) for the epsilon-greedy pi (`epsilon_greedy_probabilities`,
+        written out over plain floats): epsilon spread evenly over the actions pi ranges over,
+        the rest shared by the greedy ones."""
+        values = self.row(state)
+        allowed = self.allowed_at(state)
+        actions = range(len(values)) if allowed is None else allowed
+        inside = [values[a] for a in actions]
+        best = max(inside)
+        greedy_share = (1.0 - self.epsilon) / inside.count(best) if best == best else 0.0
+        spread = self.epsilon / len(inside)
+        return sum((spread + greedy_share if value == best else spread) * value for value in inside)

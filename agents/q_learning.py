@@ -27,5 +27,13 @@ class QLearning(EpsilonGreedyAgent):
         terminated: bool,
         next_action: int | None = None,
     ) -> None:
-        target = reward if terminated else reward + self.params.gamma * self.q[next_state].max()
-        self.q[state, action] += self.params.learning_rate * (target - self.q[state, action])
+        q, n, n_states = self._flat, self.n_actions, self.n_states  # Q(s, a) is q[s * n + a]: agents.base, "Speed"
+        if not (0 <= state < n_states and 0 <= action < n and 0 <= next_state < n_states):
+            raise self.pair_error(state, action, next_state)
+        if terminated:
+            target = reward
+        else:
+            best_next = max(q[next_state * n : next_state * n + n])
+            target = reward + self.params.gamma * best_next
+        here = state * n + action
+        q[here] += self.params.learning_rate * (target - q[here])

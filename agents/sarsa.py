@@ -28,11 +28,17 @@ class SARSA(EpsilonGreedyAgent):
         terminated: bool,
         next_action: int | None = None,
     ) -> None:
+        q, n, n_states = self._flat, self.n_actions, self.n_states  # Q(s, a) is q[s * n + a]: agents.base, "Speed"
+        if not (0 <= state < n_states and 0 <= action < n and 0 <= next_state < n_states):
+            raise self.pair_error(state, action, next_state)
         if terminated:
             target = reward
         else:
             if next_action is None:
                 # Not given the next action (a caller outside the loop): use the one we would pick.
                 next_action = self.act(next_state)
-            target = reward + self.params.gamma * self.q[next_state, next_action]
-        self.q[state, action] += self.params.learning_rate * (target - self.q[state, action])
+            elif not 0 <= next_action < n:
+                raise self.pair_error(state, next_action, next_state)
+            target = reward + self.params.gamma * q[next_state * n + next_action]
+        here = state * n + action
+        q[here] += self.params.learning_rate * (target - q[here])
