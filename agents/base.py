@@ -354,10 +354,10 @@ class EpsilonGreedyAgent:
     def act(self, state: int) -> int:
         draws = self.draws
         n = self.n_actions
-        if draws.random() < self.epsilon:
-            return int(draws.random() * n)
         if not 0 <= state < self.n_states:
             raise _bad_index("state", state, self.n_states)
+        if draws.random() < self.epsilon:
+            return int(draws.random() * n)
         return greedy_index(self._flat[state * n : state * n + n].tolist(), draws)
 
     def greedy(self, state: int, rng: np.random.Generator | None = None) -> int:

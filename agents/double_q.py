@@ -61,6 +61,8 @@ class DoubleQLearning(EpsilonGreedyAgent):
 
     def act(self, state: int) -> int:
         draws = self.draws
+        if not 0 <= state < self.n_states:
+            raise _bad_index("state", state, self.n_states)
         if draws.random() < self.epsilon:
             return int(draws.random() * self.n_actions)
         return greedy_index(self.row(state), draws)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import agents
@@ -484,3 +484,37 @@ def test_a_non_finite_unsafe_penalty_is_refused(penalty: Any) -> None:
         return
     with pytest.raises(DataError, match="unsafe_penalty must be a"):
         agents.train(env, agent, build.compile(spec, seed=0), 1, unsafe_penalty=penalty)
+
+
+# ---------------------------------------------------------------- the plain-float step
+
+
+@given(seed=st.integers(0, 2**32 - 1), count=st.integers(0, 3000))
+@settings(max_examples=25, deadline=None)
+def test_the_uniform_stream_gives_the_generators_numbers_in_order(seed: int, count: int) -> None:
+    from agents.base import UniformStream
+
+    reference = np.random.default_rng(seed)
+    stream = UniformStream(np.random.default_rng(seed))
+    assert [stream.random() for _ in range(count)] == [reference.random() for _ in range(count)]
+
+
+@pytest.mark.parametrize("name", ["q-learning", "sarsa", "expected-sarsa", "double-q"])
+def test_an_index_outside_the_table_is_refused_not_read_from_a_neighbouring_row(name: str) -> None:
+    agent = agents.make_agent(name, 3, 2, seed=0)
+    for state, action, next_state in [(0, 2, 1), (3, 0, 1), (0, 0, 3), (-1, 0, 0), (0, -1, 0)]:
+        with pytest.raises(DataError, match="out of range"):
+            agent.update(state, action, -1.0, next_state, False, 0)
+    for call in (agent.act, agent.greedy):  # exploring (epsilon 1) or not
+        with pytest.raises(DataError, match="out of range"):
+            call(3)
+    assert np.all(agent.q == 0.0)  # nothing was written anywhere
+
+
+def test_a_table_assigned_whole_is_the_one_the_agent_learns_in() -> None:
+    agent = agents.QLearning(2, 2, seed=0, params=agents.TabularParams(learning_rate=0.5, gamma=0.9))
+    agent.q = np.array([[0.0, 0.0], [2.0, 4.0]])
+    agent.update(0, 1, -1.0, 1, False)
+    assert agent.q[0, 1] == pytest.approx(0.5 * (-1.0 + 0.9 * 4.0))
+    agent.q[1, 1] = 10.0  # a write into the array is seen by the next step
+    assert agent.greedy(1) == 1 and agent.row(1) == [2.0, 10.0]
