@@ -675,3 +675,107 @@ def games(draw):  # type: ignore[no-untyped-def]
     bad = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
     forbidden = np.array(draw(st.lists(st.booleans(), min_size=n * n_actions, max_size=n * n_actions))).reshape(n, n_actions)
     return next_state, possible, terminal, bad, forbidden
+
+
+# ---------------------------------------------------------------- worlds with moving agents (test_agents_world)
+
+
+@st.composite
+def agent_layouts(draw: st.DrawFn, max_side: int = 4):  # type: ignore[no-untyped-def]
+    """A small grid (moves 4 or 8, maybe `with stay`, maybe a slip) with one or two agents:
+    a walker on a closed route (out along a random walk and back) and/or a wanderer in a
+    random rectangle, and rules about them (for `tests.agents_reference`)."""
+    from shieldlang.lang.spec import AgentSpec, GridLayout
+    from tests.agents_reference import Rule
+
+    rows = draw(st.integers(2, max_side))
+    cols = draw(st.integers(2, max_side))
+    obstacles = np.array(draw(st.lists(st.booleans(), min_size=rows * cols, max_size=rows * cols)), dtype=bool).reshape(rows, cols)
+    obstacles &= np.array(draw(st.lists(st.booleans(), min_size=rows * cols, max_size=rows * cols)), dtype=bool).reshape(rows, cols)
+    free = [divmod(int(i), cols) for i in np.flatnonzero(~obstacles.reshape(-1))]
+    if len(free) < 3:
+        obstacles[:] = False
+        free = [divmod(i, cols) for i in range(rows * cols)]
+    start = draw(st.sampled_from(free))
+    goals = np.zeros((rows, cols), dtype=bool)
+    if len(free) > 3 and draw(st.booleans()):
+        goal = draw(st.sampled_from([f for f in free if f != start]))
+        goals[goal] = True
+    agents = []
+    others = [f for f in free if f != start and not goals[f]]
+    if draw(st.booleans()):
+        first = draw(st.sampled_from(others))
+        walk = [first]
+        for _ in range(draw(st.integers(1, 4))):
+            r, c = walk[-1]
+            steps = [(r + dr, c + dc) for dr, dc in ((-1, 0), (0, 1), (1, 0), (0, -1))]
+            steps = [s for s in steps if 0 <= s[0] < rows and 0 <= s[1] < cols and not obstacles[s]]
+            if not steps:
+                break
+            walk.append(draw(st.sampled_from(steps)))
+        route = tuple(walk + walk[-2:0:-1]) if len(walk) > 1 else (first,)
+        agents.append(AgentSpec("walker", first, route=route))
+    if not agents or draw(st.booleans()):
+        home = draw(st.sampled_from(others))
+        r0, c0 = home
+        r1 = draw(st.integers(r0, rows - 1))
+        c1 = draw(st.integers(c0, cols - 1))
+        region = np.zeros((rows, cols), dtype=bool)
+        region[r0 : r1 + 1, c0 : c1 + 1] = True
+        agents.append(AgentSpec("wanderer", home, region=region, region_label="area"))
+    names = [a.name for a in agents]
+    rules = [Rule("obstacle")]
+    if names:
+        for name in names:
+            kind = draw(st.sampled_from(["enter", "within", "walking", "none"]))
+            if kind != "none":
+                rules.append(Rule(kind, name, draw(st.integers(0, 2)) if kind != "enter" else 0))
+    if draw(st.booleans()):
+        rules.append(Rule("grid"))
+    layout = GridLayout(
+        rows=rows,
+        cols=cols,
+        start=start,
+        obstacles=obstacles,
+        goals=goals,
+        labels={"obstacle": obstacles, "goal": goals},
+        rewards={},
+        moves=draw(st.sampled_from([4, 8])),
+        stay=draw(st.booleans()),
+        slip=draw(st.sampled_from([0.0, 0.0, 0.2])),
+        agents=tuple(agents),
+    )
+    return layout, rules
+
+
+# ---------------------------------------------------------------- tests/test_grid_v2.py
+
+
+@st.composite
+def v2_grids(draw: st.DrawFn, max_side: int = 6):  # type: ignore[no-untyped-def]
+    """(RefGrid, moves, stay, slip): a small random grid and the v2 options of its world."""
+    from tests.reference import strategies as reference_strategies
+
+    grid = draw(reference_strategies()[0].filter(lambda g: g.rows <= max_side and g.cols <= max_side))
+    moves = draw(st.sampled_from((4, 8)))
+    stay = draw(st.booleans())
+    slip = draw(st.sampled_from((0.0, 0.0, 0.1, 0.5, 1.0)))
+    return grid, moves, stay, slip
+
+
+@st.composite
+def v2_safety_rules(draw: st.DrawFn, moves: int, stay: bool):  # type: ignore[no-untyped-def]
+    """Safety rules of a v2 grid: v1's forms, entry directions and walking distances, with
+    directions the world has."""
+    directions = st.sampled_from(ast.Direction.moves(moves, stay))
+    state_labels = st.sampled_from(("obstacle", "human", "kitchen", "zone", "goal"))
+    free_labels = st.sampled_from(("human", "kitchen", "zone", "free", "start"))
+    rule = st.one_of(
+        st.builds(ast.NeverEnter, state_labels),
+        st.just(ast.NeverLeaveGrid()),
+        st.builds(ast.NeverGo, directions, free_labels),
+        st.builds(ast.NeverComeWithin, st.integers(0, 2), st.sampled_from(("human", "kitchen", "obstacle"))),
+        st.builds(ast.NeverComeWithin, st.integers(0, 3), st.sampled_from(("human", "kitchen", "obstacle")), walking=st.just(True)),
+        st.builds(ast.NeverEnterGoing, st.sampled_from(("zone", "kitchen", "goal")), directions, st.booleans()),
+    )
+    return tuple(draw(st.lists(rule, max_size=4)))

@@ -1,0 +1,232 @@
+"""Worlds with moving agents (issue 14): the joint game against a brute-force solver, the
+three kinds of collision, distances judged after the whole step, and the size limit."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+from shieldlang.errors import DataError
+from shieldlang.lang.spec import AgentSpec, GridLayout
+from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverLeaveGrid, SafetyRule
+from shieldlang.synthesis.safety import compile_safety
+from shieldlang.worlds.agents import AgentWorldModel, agent_world_model, joint_size, manhattan_layers, walking_layers
+from shieldlang.worlds.geometry import manhattan_distance, walking_distance
+from shieldlang.worlds.grid import grid_world_model
+from tests import agents_reference as ref
+from tests.strategies import agent_layouts
+
+
+def layout_of(text: str, agents: tuple[AgentSpec, ...] = (), **options: object) -> GridLayout:
+    """A grid from rows of `.`, `#`, `S`, `G`."""
+    rows = [line.split() for line in text.strip().splitlines()]
+    grid = np.array(rows)
+    obstacles, goals = grid == "#", grid == "G"
+    start = tuple(int(v) for v in np.argwhere(grid == "S")[0])
+    return GridLayout(
+        rows=grid.shape[0],
+        cols=grid.shape[1],
+        start=start,  # type: ignore[arg-type]
+        obstacles=obstacles,
+        goals=goals,
+        labels={"obstacle": obstacles, "goal": goals},
+        rewards={},
+        agents=agents,
+        **options,  # type: ignore[arg-type]
+    )
+
+
+def joint(layout: GridLayout) -> AgentWorldModel:
+    world = grid_world_model(layout)
+    assert isinstance(world, AgentWorldModel)
+    return world
+
+
+def shield_rules(rules: list[ref.Rule]) -> list[SafetyRule]:
+    out: list[SafetyRule] = []
+    for rule in rules:
+        if rule.kind == "obstacle":
+            out.append(NeverEnter(label="obstacle"))
+        elif rule.kind == "enter":
+            out.append(NeverEnter(label=rule.agent))
+        elif rule.kind == "within":
+            out.append(NeverComeWithin(distance=rule.distance, label=rule.agent))
+        elif rule.kind == "walking":
+            out.append(NeverComeWithin(distance=rule.distance, label=rule.agent, walking=True))
+        else:
+            out.append(NeverLeaveGrid())
+    return out
+
+
+def reference_key(world: AgentWorldModel, layout: GridLayout, state: int) -> ref.State:
+    """The reference's name of a joint state: (robot cell, each agent's own position)."""
+    assert world.motion is not None
+    n = layout.rows * layout.cols
+    q = state // n
+    config: list[object] = []
+    for index, agent in enumerate(layout.agents):
+        position = int(world.motion.positions[index, q])
+        config.append(position if agent.route is not None else divmod(position, layout.cols))
+    return divmod(state % n, layout.cols), tuple(config)  # type: ignore[return-value]
+
+
+# ---------------------------------------------------------------- against the reference
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(agent_layouts())
+def test_the_joint_game_agrees_with_the_brute_force_solver(case: tuple[GridLayout, list[ref.Rule]]) -> None:
+    layout, rules = case
+    world = joint(layout)
+    game = ref.build_game(layout, rules)
+    winning, safe = ref.solve(game)
+    keys = [reference_key(world, layout, s) for s in range(world.n_states)]
+    # The same states: every reachable agent configuration, once, with the robot anywhere.
+    assert sorted(keys, key=repr) == sorted(game.states, key=repr)
+    assert len(set(keys)) == world.n_states
+    result = compile_safety(world, shield_rules(rules))
+    for s, key in enumerate(keys):
+        assert bool(result.winning[s]) == winning[key], key
+        if game.terminal[key]:
+            continue
+        for a in range(world.n_actions):
+            assert bool(result.safe[s, a]) == safe[(key, a)], (key, layout.directions[a])
+    # Successor sets: the robot's outcomes times every agent move, probabilities summing to 1.
+    assert np.allclose(world.probability.sum(axis=2), 1.0)
+    for s in range(0, world.n_states, max(1, world.n_states // 25)):
+        key = keys[s]
+        for a in range(world.n_actions):
+            got = {keys[int(t)] for t, p in zip(world.next_state[s, a], world.probability[s, a]) if p > 0}
+            assert got == set(game.successors[(key, a)])
+
+
+@settings(max_examples=40, deadline=None)
+@given(agent_layouts(max_side=5))
+def test_distances_per_configuration_match_the_grid_ones(case: tuple[GridLayout, list[ref.Rule]]) -> None:
+    layout, _ = case
+    rng = np.random.default_rng(layout.rows * 7 + layout.cols)
+    masks = rng.random((3, layout.rows, layout.cols)) < 0.2
+    free = ~np.asarray(layout.obstacles)
+    moves = [d.offset for d in layout.directions]
+    for layer, got_m, got_w in zip(masks, manhattan_layers(masks), walking_layers(masks, free, moves)):
+        assert (got_m == manhattan_distance(layer)).all()
+        assert (got_w == walking_distance(layer, free, moves)).all()
+
+
+# ---------------------------------------------------------------- collisions
+
+
+CORRIDOR = """
+S . . . .
+"""
+
+
+def _step(world: AgentWorldModel, state: int, action: int) -> set[int]:
+    return {int(t) for t, p in zip(world.next_state[state, action], world.probability[state, action]) if p > 0}
+
+
+def test_moving_into_the_agent_is_a_collision_even_when_it_moves_on() -> None:
+    # The person walks (0, 2) -> (0, 3) -> (0, 2) ...; the robot at (0, 1) goes right into
+    # (0, 2) while the person is still there (the robot moves first).
+    person = AgentSpec("person", (0, 2), route=((0, 2), (0, 3)))
+    layout = layout_of(CORRIDOR, (person,))
+    world = joint(layout)
+    state = world.joint_state(1)
+    right = layout.directions.index(next(d for d in layout.directions if d.word == "right"))
+    (after,) = _step(world, state, right)
+    assert after % 5 == 2 and world.agent_cells(after)["person"] == (0, 3)
+    assert not world.state_labels["person"][after]  # not in the same cell after the step
+    assert world.transition_labels["person"][state, right].any()  # but moved into it
+    result = compile_safety(world, [NeverEnter(label="person")])
+    assert not result.safe[state, right]
+    assert result.violation[state, right] == 0
+
+
+def test_being_walked_into_is_a_collision() -> None:
+    # The robot at (0, 3) stays put (a bump left of... no: it goes up, off the grid); the
+    # person at (0, 2) walks into (0, 3).
+    person = AgentSpec("person", (0, 2), route=((0, 2), (0, 3)))
+    layout = layout_of(CORRIDOR, (person,))
+    world = joint(layout)
+    state = world.joint_state(3)
+    up = 0
+    (after,) = _step(world, state, up)
+    assert after % 5 == 3 and world.agent_cells(after)["person"] == (0, 3)
+    assert world.state_labels["person"][after]
+    assert not world.transition_labels["person"][state, up].any()
+    result = compile_safety(world, [NeverEnter(label="person")])
+    assert not result.safe[state, up]
+
+
+def test_swapping_cells_is_a_collision() -> None:
+    person = AgentSpec("person", (0, 2), route=((0, 2), (0, 1)))
+    layout = layout_of(CORRIDOR, (person,))
+    world = joint(layout)
+    state = world.joint_state(1)
+    right = 1
+    (after,) = _step(world, state, right)
+    assert after % 5 == 2 and world.agent_cells(after)["person"] == (0, 1)
+    assert not world.state_labels["person"][after]
+    assert world.transition_labels["person"][state, right].all()
+    result = compile_safety(world, [NeverEnter(label="person")])
+    assert not result.safe[state, right]
+    # Going left is no collision: the person comes to (0, 1), the robot is at (0, 0).
+    assert result.safe[state, 3]
+
+
+def test_distance_is_judged_after_the_whole_step() -> None:
+    # A wanderer in (0, 3)..(0, 4): from (0, 1) going right ends at (0, 2), where the
+    # wanderer may step to (0, 3): within 1.
+    dog = AgentSpec("dog", (0, 4), region=np.array([[False, False, False, True, True]]), region_label="yard")
+    layout = layout_of(CORRIDOR, (dog,))
+    world = joint(layout)
+    state = world.joint_state(1)
+    result = compile_safety(world, [NeverComeWithin(distance=1, label="dog")])
+    assert not result.safe[state, 1]
+    assert result.safe[state, 3]
+    where = int(result.violation_state[state, 1])
+    assert where % 5 == 2 and world.agent_cells(where)["dog"] == (0, 3)
+
+
+def test_walking_distance_to_an_agent_goes_around_walls() -> None:
+    text = """
+    S . .
+    # # .
+    . . .
+    """
+    cat = AgentSpec("cat", (2, 0), route=((2, 0),))
+    layout = layout_of(text, (cat,))
+    world = joint(layout)
+    near = world.walking_distance_to(world.state_labels["cat"])
+    assert near[world.joint_state(0)] == 6  # around the wall: 6 moves, though 2 rows away
+    assert world.distance_to(world.state_labels["cat"])[world.joint_state(0)] == 2
+
+
+def test_walkers_share_one_clock() -> None:
+    route = tuple((0, c) for c in range(4)) + tuple((1, c) for c in range(3, -1, -1))
+    a = AgentSpec("a", (0, 0), route=route)
+    b = AgentSpec("b", (1, 0), route=route)
+    layout = layout_of("S . . .\n. . . .\n. . . .", (a, b))
+    size = joint_size(layout)
+    assert size.configs == 8  # not 64: both advance one step per tick
+    world = joint(layout)
+    assert world.n_states == 12 * 8
+
+
+def test_a_world_too_big_is_refused_before_it_is_built() -> None:
+    region = np.zeros((200, 200), dtype=bool)
+    region[:100, :100] = True
+    agents = tuple(AgentSpec(f"p{i}", (i, i), region=region, region_label="room") for i in range(3))
+    layout = layout_of("S " + ". " * 199 + ("\n" + ". " * 200) * 199, ())
+    layout = dataclasses.replace(layout, agents=agents)
+    started = time.perf_counter()
+    with pytest.raises(DataError) as caught:
+        agent_world_model(grid_world_model(dataclasses.replace(layout, agents=())), layout, max_states=4_000_000)
+    assert time.perf_counter() - started < 5
+    message = str(caught.value)
+    assert "40,000 cells x 1,000,000,000,000 agent positions" in message
+    assert "--max-states" in (caught.value.hint or "")
