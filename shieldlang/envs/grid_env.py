@@ -68,7 +68,10 @@ def make_env(
     render_mode: str | None = None,
     allow_import: bool = False,
 ) -> gymnasium.Env[Any, Any]:
-    """The gymnasium environment of `spec`'s world (see the module docstring)."""
+    """The gymnasium environment of `spec`'s world (see the module docstring); for a spec with
+    history, observing product states (`shieldlang.envs.product_env`)."""
+    from shieldlang.envs.product_env import with_history
+
     if not isinstance(spec, Spec):
         raise DataError(
             f"make_env needs a checked Spec, got {type(spec).__name__}",
@@ -85,8 +88,8 @@ def make_env(
                 hint="shieldlang.envs.gym_env is missing",
             ) from None
         env: gymnasium.Env[Any, Any] = gym_env.make_gym_env(spec, max_steps=max_steps, render_mode=render_mode, allow_import=allow_import)
-        return env
-    return GridWorldEnv(spec, max_steps=max_steps, render_mode=render_mode)
+        return with_history(spec, env)
+    return with_history(spec, GridWorldEnv(spec, max_steps=max_steps, render_mode=render_mode))
 
 
 def episode_step_limit(env: Any, max_steps: int | None = None) -> int:

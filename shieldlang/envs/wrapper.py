@@ -32,6 +32,7 @@ from gymnasium import spaces
 
 from shieldlang.errors import DataError
 from shieldlang.runtime.policy import ExplanationPolicy
+from shieldlang.runtime.run import Run
 from shieldlang.runtime.shield import Decision, Shield
 
 QValues = Callable[[int], Any]
@@ -56,6 +57,13 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
     current state's safe actions, for maskable agents; where a state has no safe action at all
     it is all ones (the shield then executes the proposal anyway, and an all-zero mask would
     make `Discrete.sample(mask=...)` silently return the first action).
+
+    A shield with history (its tables over product states) over an env that observes world
+    states (any env but `make_env`'s `ProductEnv`): the wrapper runs the monitor itself
+    (`shield.start`, `run.step`), so the observations stay the world's, decisions and
+    `action_masks()` are those of the current product state, `q_values` is called with the
+    observation, and `info["product_state"]` and `info["monitor_state"]` say where the run is.
+    Over an env that observes product states, the observation is the product state.
     """
 
     def __init__(
@@ -69,7 +77,10 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         super().__init__(env)
         if not isinstance(shield, Shield):
             raise DataError(f"ShieldWrapper needs a shieldlang Shield, got {type(shield).__name__}")
-        _check_space(env.observation_space, "observation", shield.n_states, "states")
+        #: the wrapper follows the monitor (a shield with history over an env of world states)
+        self.tracks_monitor = shield.product is not None and not _observes_product(env)
+        n_observed = shield.n_world_states if self.tracks_monitor else shield.n_states
+        _check_space(env.observation_space, "observation", n_observed, "world states" if self.tracks_monitor else "states")
         _check_space(env.action_space, "action", shield.n_actions, "actions")
         _check_world(env, shield)
         if q_values is not None and not callable(q_values):
@@ -81,6 +92,7 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         self.q_values = q_values
         self.last_decision: Decision | None = None
         self._state: int | None = None
+        self._run: Run | None = None
         self.explain = explain if isinstance(explain, ExplanationPolicy) or explain is None else ExplanationPolicy(explain)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -88,6 +100,10 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         if seed is not None:
             self.shield.reseed(seed)
         self._state = self._observed(observation, "reset()")
+        if self.tracks_monitor:
+            self._run = self.shield.start(self._state)
+            self._state = self._run.state
+            info = self._where(dict(info))
         self.last_decision = None
         if self.explain is not None:
             self.explain.new_episode()
@@ -98,7 +114,11 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         if state is None:
             raise gymnasium.error.ResetNeeded("call reset() before step() on a ShieldWrapper")
         proposed = _action(action, self.shield.n_actions)
-        q = self.q_values(state) if self.q_values is not None else None
+        run = self._run
+        if self.q_values is None:
+            q = None
+        else:
+            q = self.q_values(state if run is None else run.world_state)
         decision = self.shield.decide(state, proposed, q)
         observation, reward, terminated, truncated, info = self.env.step(decision.action)
         info = dict(info)
@@ -107,7 +127,18 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
             info["explanation"] = decision.explanation if self.explain.admit(decision) else None
         self.last_decision = decision
         self._state = self._observed(observation, "step()")
+        if run is not None:
+            self._state = run.step(decision.action, self._state)
+            info = self._where(info)
         return observation, reward, terminated, truncated, info
+
+    def _where(self, info: dict[str, Any]) -> dict[str, Any]:
+        run = self._run
+        assert run is not None
+        info["product_state"] = run.state
+        info["monitor_state"] = run.monitor_state
+        info["monitor"] = run.monitor_name
+        return info
 
     def _observed(self, observation: Any, call: str) -> int:
         """The observation as a state of the shield, or a DataError naming what the env returned
@@ -115,24 +146,39 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         value = observation
         if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu":
             value = value.item()  # a 0-d integer array is an integer
-        if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and 0 <= value < self.shield.n_states:
+        n = self.shield.n_world_states if self.tracks_monitor else self.shield.n_states
+        if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and 0 <= value < n:
             return int(value)
         raise DataError(
-            f"the env's {call} returned the observation {_shown(observation)}, which is not a state of this shield "
-            f"(an integer 0..{self.shield.n_states - 1})",
+            f"the env's {call} returned the observation {_shown(observation)}, which is not a state of this shield (an integer 0..{n - 1})",
             hint="ShieldWrapper reads Discrete observations: wrap the env that returns the state index itself",
         )
 
     @property
     def state(self) -> int | None:
-        """The current state as the wrapper tracks it (None before the first reset)."""
+        """The current state of the shield's tables as the wrapper tracks it (the product state
+        for a shield with history; None before the first reset)."""
         return self._state
+
+    @property
+    def run(self) -> Run | None:
+        """The run the wrapper follows when it tracks the monitor itself, else None."""
+        return self._run
 
     def action_masks(self) -> np.ndarray:
         """int8 [A]: 1 for the safe actions of the current state (all ones where none is)."""
         if self._state is None:
             raise gymnasium.error.ResetNeeded("call reset() before action_masks()")
         return self.shield.action_mask(self._state)
+
+
+def _observes_product(env: Any) -> bool:
+    """Whether `env` (or a wrapper inside it) observes product states (`ProductEnv`)."""
+    while env is not None:
+        if getattr(type(env), "observes_product", False):
+            return True
+        env = getattr(env, "env", None)
+    return False
 
 
 def _check_space(space: Any, what: str, expected: int, unit: str) -> None:
@@ -184,13 +230,30 @@ def _check_world(env: gymnasium.Env[Any, Any], shield: Shield) -> None:
     unwrapped = env.unwrapped
     described = _describe_world(world)
     terminal = getattr(getattr(unwrapped, "world", None), "terminal", None)
+    violations = getattr(unwrapped, "violations", None)
+    product = shield.product
+    if product is not None:
+        # the env's arrays are over world states: read them at each product state's world state
+        # (a product marks more states terminal than its world: only the world's are compared)
+        world_of = np.asarray(product.world_state)
+        if terminal is not None and np.shape(terminal) == (product.n_world_states,):
+            lifted = np.asarray(terminal, dtype=bool)[world_of]
+            if (lifted & ~shield.terminal).any():
+                first = int(np.flatnonzero(lifted & ~shield.terminal)[0])
+                raise DataError(
+                    f"the shield was compiled for {described}, whose terminal states differ from this env's "
+                    f"(first at world state {int(world_of[first])})",
+                    hint="compile the shield from the spec of this very world",
+                )
+        terminal = None
+        if violations is not None and np.shape(violations) == (product.n_world_states, shield.n_actions):
+            violations = np.asarray(violations, dtype=bool)[world_of]
     if terminal is not None and np.shape(terminal) == shield.terminal.shape and not np.array_equal(terminal, shield.terminal):
         different = np.flatnonzero(np.asarray(terminal, dtype=bool) != shield.terminal)
         raise DataError(
             f"the shield was compiled for {described}, whose terminal states differ from this env's (first at state {int(different[0])})",
             hint="compile the shield from the spec of this very world",
         )
-    violations = getattr(unwrapped, "violations", None)
     if violations is not None and np.shape(violations) == shield.safe.shape:
         allowed = np.argwhere(shield.safe & np.asarray(violations, dtype=bool))
         if allowed.size:

@@ -1,0 +1,144 @@
+"""Environments and wrappers over a shield with history (the hand-built kitchen product of
+tests/product_helpers.py): `ProductEnv` observing product states, `ShieldWrapper` tracking the
+monitor over an env of world states, agents training on either, explanations naming cells."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import agents
+from shieldlang.envs import product_env
+from shieldlang.envs.grid_env import GridWorldEnv
+from shieldlang.envs.product_env import ProductEnv, has_history, with_history
+from shieldlang.envs.wrapper import ShieldWrapper
+from shieldlang.errors import DataError
+from shieldlang.runtime.shield import Shield
+from tests.product_helpers import cell, kitchen_spec, product_tables
+
+KITCHEN_RULE = 2  # the hand-built rule's index among the safety rules
+
+
+@pytest.fixture(scope="module")
+def built():  # type: ignore[no-untyped-def]
+    return product_tables()
+
+
+def world_env() -> GridWorldEnv:
+    return GridWorldEnv(kitchen_spec())
+
+
+def test_product_env_observes_product_states(built) -> None:  # type: ignore[no-untyped-def]
+    tables, _, product = built
+    spec = kitchen_spec()
+    env = ProductEnv(world_env(), product)
+    assert int(env.observation_space.n) == product.n_states
+    state, info = env.reset(options={"start": (0, 2)})
+    assert state == product.start(cell(spec, 0, 2)) and info["world_state"] == cell(spec, 0, 2)
+    assert info["monitor"] == "charger not visited yet"
+    state, _, _, _, info = env.step(2)  # down, into the kitchen before the charger
+    assert info["world_state"] == cell(spec, 1, 2) and info["monitor_state"] == 2
+    assert info["violation"] is True and info["violation_rule"] == KITCHEN_RULE
+    state, _, _, _, info = env.step(0)  # out again: the run was violated once, at that position
+    assert info["violation"] is False and info["monitor_state"] == 2
+    assert state == product.index[cell(spec, 0, 2), 2]
+
+
+def test_product_env_does_not_count_the_kitchen_after_the_charger(built) -> None:  # type: ignore[no-untyped-def]
+    _, _, product = built
+    env = ProductEnv(world_env(), product)
+    env.reset(options={"start": (2, 0)})  # on the charger
+    for action in (1, 1):  # right, right: (2, 2)
+        _, _, _, _, info = env.step(action)
+    _, _, _, _, info = env.step(0)  # up into the kitchen at (1, 2)
+    assert info["world_state"] == 6 and info["violation"] is False and info["monitor"] == "charger visited"
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_the_wrapper_tracking_the_monitor_never_breaks_the_rule(seed: int) -> None:
+    """Random proposals, shielded over an env of world states: the monitor (run by the env
+    layer, not the shield's tables) never reaches the violated state."""
+    tables, _, product = product_tables()
+    shield = Shield(tables, seed=seed)
+    wrapped = ShieldWrapper(ProductEnv(world_env(), product), shield, seed=seed)
+    tracking = ShieldWrapper(world_env(), shield, seed=seed)
+    assert tracking.tracks_monitor and not wrapped.tracks_monitor
+    rng = np.random.default_rng(seed)
+    obs_p, _ = wrapped.reset(seed=seed)
+    obs_w, info = tracking.reset(seed=seed)
+    assert info["product_state"] == obs_p and obs_w == product.world_state[obs_p]
+    for _ in range(40):
+        action = int(rng.integers(4))
+        assert (tracking.action_masks() == wrapped.action_masks()).all()
+        obs_p, _, done_p, trunc_p, info_p = wrapped.step(action)
+        obs_w, _, done_w, trunc_w, info_w = tracking.step(action)
+        assert info_p["shield"] is info_w["shield"] or info_p["shield"].action == info_w["shield"].action
+        assert tracking.state == obs_p and obs_w == info_p["world_state"]
+        assert info_w["monitor_state"] == info_p["monitor_state"] != 2
+        assert not info_p["violation"]
+        if done_p or trunc_p:
+            break
+
+
+def test_the_wrapper_refuses_an_env_of_the_wrong_size(built) -> None:  # type: ignore[no-untyped-def]
+    tables, _, _ = built
+    from shieldlang.lang.loading import load_builtin
+
+    with pytest.raises(DataError, match="world states"):
+        ShieldWrapper(GridWorldEnv(load_builtin("paper")), Shield(tables))
+
+
+def test_the_wrapper_reads_q_values_of_the_observation(built) -> None:  # type: ignore[no-untyped-def]
+    tables, _, _ = built
+    seen: list[int] = []
+
+    def q(state: int) -> np.ndarray:
+        seen.append(state)
+        return np.zeros(4)
+
+    env = ShieldWrapper(world_env(), Shield(tables), q_values=q)
+    env.reset()
+    env.step(1)
+    env.step(1)
+    assert seen and all(0 <= s < 12 for s in seen)
+
+
+def test_an_agent_learns_on_the_product_env(built) -> None:  # type: ignore[no-untyped-def]
+    tables, _, product = built
+    shield = Shield(tables, seed=0)
+    env = ProductEnv(world_env(), product)
+    agent = agents.QLearning(int(env.observation_space.n), 4, seed=0)
+    result = agents.train(env, agent, shield, episodes=60, seed=0)
+    assert sum(e.violations for e in result.episodes) == 0
+    assert result.episodes[-1].reward > 0  # reaches the goal
+
+
+def test_with_history_wraps_only_specs_with_history(monkeypatch: pytest.MonkeyPatch, built) -> None:  # type: ignore[no-untyped-def]
+    _, _, product = built
+    spec = kitchen_spec()
+    assert not has_history(spec)
+    env = world_env()
+    assert with_history(spec, env) is env
+    monkeypatch.setattr(product_env, "has_history", lambda spec: True)
+    monkeypatch.setattr(product_env, "product_of", lambda spec: (product, None))
+    wrapped = with_history(spec, env)
+    assert isinstance(wrapped, ProductEnv) and int(wrapped.observation_space.n) == product.n_states
+
+
+def test_explanations_of_a_product_shield_name_cells(built) -> None:  # type: ignore[no-untyped-def]
+    tables, _, product = built
+    shield = Shield(tables, seed=0)
+    spec = kitchen_spec()
+    state = product.start(cell(spec, 0, 2))
+    assert state != cell(spec, 0, 2) or product.n_states > 12
+    d = shield.decide(state, 2)
+    assert d.explanation is not None and "(1, 2)" in d.explanation
+    why = shield.why(state, 2)
+    assert "(1, 2)" in why.text and f"state {why.path[-1]}" not in why.text
+    for s in range(shield.n_states):
+        for a in range(shield.n_actions):
+            text = shield.why(s, a).text
+            assert "state " not in text, text
