@@ -518,3 +518,62 @@ def test_a_table_assigned_whole_is_the_one_the_agent_learns_in() -> None:
     assert agent.q[0, 1] == pytest.approx(0.5 * (-1.0 + 0.9 * 4.0))
     agent.q[1, 1] = 10.0  # a write into the array is seen by the next step
     assert agent.greedy(1) == 1 and agent.row(1) == [2.0, 10.0]
+
+
+class _NumpyReference:
+    """The four update rules written plainly with numpy rows and one `rng.random()` per draw
+    (how the agents were written before their plain-float step): an independent reference."""
+
+    def __init__(self, name: str, n_states: int, n_actions: int, seed: int, params: TabularParams) -> None:
+        self.name, self.p = name, params
+        self.rng = np.random.default_rng(seed)
+        self.qa = np.full((n_states, n_actions), params.initial_q)
+        self.qb = self.qa.copy()
+        self.epsilon = params.schedule()(0)
+
+    def values(self, s: int) -> np.ndarray:
+        return (self.qa[s] + self.qb[s]) / 2.0 if self.name == "double-q" else self.qa[s]
+
+    def act(self, s: int) -> int:
+        if self.rng.random() < self.epsilon:
+            return int(self.rng.random() * self.qa.shape[1])
+        return greedy_action(self.values(s), self.rng)
+
+    def update(self, s: int, a: int, r: float, s2: int, done: bool, a2: int) -> None:
+        g, lr = self.p.gamma, self.p.learning_rate
+        if self.name == "double-q":
+            learner, critic = (self.qa, self.qb) if self.rng.random() < 0.5 else (self.qb, self.qa)
+            target = r if done else r + g * critic[s2, greedy_action(learner[s2], self.rng)]
+            learner[s, a] += lr * (target - learner[s, a])
+            return
+        if done:
+            target = r
+        elif self.name == "q-learning":
+            target = r + g * self.qa[s2].max()
+        elif self.name == "sarsa":
+            target = r + g * self.qa[s2, a2]
+        else:
+            target = r + g * float(epsilon_greedy_probabilities(self.qa[s2], self.epsilon) @ self.qa[s2])
+        self.qa[s, a] += lr * (target - self.qa[s, a])
+
+
+@pytest.mark.parametrize("name", ["q-learning", "sarsa", "expected-sarsa", "double-q"])
+@given(seed=st.integers(0, 1000), steps=st.lists(st.tuples(st.integers(0, 5), st.floats(-5, 5), st.booleans()), max_size=60))
+@settings(max_examples=30, deadline=None)
+def test_the_plain_float_step_learns_what_the_numpy_reference_learns(name: str, seed: int, steps: list[tuple[int, float, bool]]) -> None:
+    params = TabularParams(learning_rate=0.3, gamma=0.9, epsilon_start=0.4, epsilon_end=0.4)
+    agent = agents.AGENTS[name](6, 3, seed=seed, params=params)
+    reference = _NumpyReference(name, 6, 3, seed, params)
+    state = 0
+    for next_state, reward, done in steps:
+        action = agent.act(state)
+        assert action == reference.act(state)
+        next_action = agent.act(next_state)
+        assert next_action == reference.act(next_state)
+        agent.update(state, action, reward, next_state, done, next_action)
+        reference.update(state, action, reward, next_state, done, next_action)
+        state = 0 if done else next_state
+    if name == "double-q":
+        assert agent.qa.tolist() == reference.qa.tolist() and agent.qb.tolist() == reference.qb.tolist()
+    else:  # Expected SARSA's sum may differ from numpy's dot product in the last bit
+        np.testing.assert_allclose(agent.q, reference.qa, rtol=0, atol=1e-12 if name == "expected-sarsa" else 0)
