@@ -51,6 +51,8 @@ class RefWorld:
     state_labels: dict[str, set[int]]
     start: list[int]
     grid: RefGrid | None = None
+    #: The action names in index order (v2 grids: diagonals, `stay`; tests/grid_reference.py).
+    actions: tuple[str, ...] = ACTIONS
 
 
 def move(grid: RefGrid, row: int, col: int, action: int) -> tuple[int, int, bool]:
@@ -127,6 +129,10 @@ def moves_to(world: RefWorld, s: int, targets: set[int]) -> int | None:
 def rule_bad_states(world: RefWorld, rule: ast.SafetyRule) -> set[int]:
     if isinstance(rule, ast.NeverEnter):
         return set(world.state_labels[rule.label])
+    if isinstance(rule, ast.NeverComeWithin) and rule.walking:
+        from tests.grid_reference import walking_to
+
+        return {s for s in range(world.n_states) if (d := walking_to(world, s, rule.label)) is not None and d <= rule.distance}
     if isinstance(rule, ast.NeverComeWithin):
         bad = set()
         for s in range(world.n_states):
@@ -145,10 +151,22 @@ def rule_forbidden(world: RefWorld, rule: ast.SafetyRule, s: int, a: int) -> boo
     if isinstance(rule, ast.NeverLeaveGrid):
         return world.bump[s][a]
     if isinstance(rule, ast.NeverGo):
-        return a == rule.direction.value and s in world.state_labels[rule.label]
+        return world.actions[a] in rule.direction.words and s in world.state_labels[rule.label]
+    if isinstance(rule, ast.NeverEnterGoing):
+        return bool(entering(world, rule, s, a))
     if isinstance(rule, ast.NeverTake):
         return any(rule.label in labels for _, _, labels in world.succ[s][a])
     return False
+
+
+def entering(world: RefWorld, rule: ast.NeverEnterGoing, s: int, a: int) -> list[int]:
+    """The successors of (s, a) by which `never enter X [except] going D` is broken: the
+    action is D (or, with `except`, not D), s is outside X and the successor inside it."""
+    zone = world.state_labels[rule.label]
+    going = world.actions[a] in rule.direction.words
+    if going == rule.exception or s in zone:
+        return []
+    return [nxt for nxt, _, _ in world.succ[s][a] if nxt in zone]
 
 
 def is_state_rule(rule: ast.SafetyRule) -> bool:
@@ -249,6 +267,9 @@ def safety(world: RefWorld, rules: tuple[ast.SafetyRule, ...], lookahead: int | 
                         if hits:
                             found, where = i, hits[0]
                             break
+                    elif isinstance(rule, ast.NeverEnterGoing) and entering(world, rule, s, a):
+                        found, where = i, entering(world, rule, s, a)[0]
+                        break
                     elif rule_forbidden(world, rule, s, a):
                         found, where = i, s
                         break
