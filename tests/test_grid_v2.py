@@ -382,3 +382,16 @@ def test_region_algebra_finds_a_cycle() -> None:
     assert cycle is not None and [d.name for d in cycle] == ["a", "b", "a"]
     with pytest.raises(ValueError, match="a -> b -> a"):
         resolve([a, b], {"kitchen": np.zeros(2, dtype=bool)})
+
+
+def test_show_draws_diagonals_and_stay() -> None:
+    from shieldlang.tables.render import png_bytes, render_text
+
+    grid = reference.grid_from_rows([".....", ".....", "..#..", ".....", "S...G"])
+    rules = (ast.PreferAvoiding(ast.Rotation.CLOCKWISE), ast.PreferDirection(D.STAY))
+    spec = v2_spec(grid, moves=8, stay=True, preference_rules=rules, safety_rules=(ast.NeverLeaveGrid(),))
+    tables = compile_tables(spec).tables
+    text = render_text(tables)
+    assert "↗" in text and "∘" in text
+    assert "↑ → ↓ ← ↗ ↘ ↙ ↖ ∘ preferred move" in text
+    assert png_bytes(tables).startswith(b"\x89PNG")

@@ -48,6 +48,14 @@ LEGEND = (
 )
 
 
+def legend(action_names: Sequence[str]) -> str:
+    """The text legend, with the arrows of the world's own moves (diagonals, `stay`)."""
+    arrows = [ARROWS[name] for name in action_names if name in ARROWS]
+    if len(arrows) <= 4:
+        return LEGEND
+    return LEGEND.replace("↑ → ↓ ←", " ".join(arrows), 1)
+
+
 def cell_kinds(tables: CompiledTables) -> list[str] | None:
     """Rows of `.#GS` for a grid: from meta `cells`, else guessed from the tables
     (terminal cells in the winning region as goals, other terminal cells as obstacles)."""
@@ -112,7 +120,7 @@ def render_text(tables: CompiledTables, *, limit: int = 40, title: str | None = 
             lines.append(f"(too large to draw in a terminal: {rows} x {cols}; use --png PATH)")
         else:
             lines.extend(_grid_lines(tables, cells, rows, cols))
-            lines.append(LEGEND)
+            lines.append(legend(names))
             lines.extend(_label_lines(tables))
     else:
         lines.extend(_state_lines(tables, limit))
@@ -373,6 +381,10 @@ def _draw_arrows(ax: Any, tables: CompiledTables, cols: int, names: Sequence[str
     dc = offsets[preferred[states], 1]
     ok = tables.safe[states, preferred[states]]
     y, x = np.divmod(states, cols)
+    still = (dr == 0) & (dc == 0)  # `stay` (or a move without an offset): a ring, not an arrow
+    for mask, colour in ((still & ok, "#1f4e9c"), (still & ~ok, "#d08000")):
+        if mask.any():
+            ax.scatter(x[mask], y[mask], s=28, facecolors="none", edgecolors=colour, linewidths=1.2)
     for mask, colour in ((ok, "#1f4e9c"), (~ok, "#d08000")):
         if mask.any():
             ax.quiver(
@@ -398,8 +410,12 @@ def _unsafe_ticks(tables: CompiledTables, cols: int, names: Sequence[str]) -> li
             continue
         bad = moving[~tables.safe[moving, a]]
         y, x = np.divmod(bad, cols)
+        if off == (0, 0):
+            continue  # `stay`: no side to mark
+        # Across the move's direction, at the side (or, for a diagonal, the corner) it leaves by.
+        half = 0.3 if 0 in off else 0.12
         cy, cx = y + 0.42 * off[0], x + 0.42 * off[1]
-        hy, hx = 0.3 * abs(off[1]), 0.3 * abs(off[0])
+        hy, hx = half * off[1], -half * off[0]
         segments.extend(zip(zip(cx - hx, cy - hy), zip(cx + hx, cy + hy)))
     return segments
 
