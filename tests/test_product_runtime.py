@@ -142,3 +142,49 @@ def test_explanations_of_a_product_shield_name_cells(built) -> None:  # type: ig
         for a in range(shield.n_actions):
             text = shield.why(s, a).text
             assert "state " not in text, text
+
+
+# ---------------------------------------------------------------- the command line
+
+
+@pytest.fixture
+def kitchen_npz(tmp_path):  # type: ignore[no-untyped-def]
+    from shieldlang.tables.artifact import save_tables
+
+    tables, _, _ = product_tables()
+    path = tmp_path / "kitchen.npz"
+    save_tables(tables, path)
+    return path
+
+
+def test_show_draws_each_monitor_state(kitchen_npz) -> None:  # type: ignore[no-untyped-def]
+    from tests.conftest import assert_no_traceback, run_shieldlang
+
+    result = run_shieldlang("show", str(kitchen_npz))
+    assert_no_traceback(result)
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    assert "monitor state 0 (charger not visited yet)" in out and "monitor state 1 (charger visited)" in out
+    assert "monitor state 2" not in out  # the rule is broken there: not drawn unless asked for
+    assert "(0, 2): up would leave the grid; down would enter the kitchen at (1, 2) before visiting the charger" in out
+    assert "state 1" not in out.replace("monitor state 1", "")
+
+
+def test_show_history_and_monitor(kitchen_npz, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from tests.conftest import assert_no_traceback, run_shieldlang
+
+    after = run_shieldlang("show", str(kitchen_npz), "--history", "down,down,up,up,right,right")
+    assert after.returncode == 0, after.stderr
+    assert "monitor state 1 (charger visited), after down, down, up, up, right, right: at (0, 2)" in after.stdout
+    assert "(0, 2): up would leave the grid\n" in after.stdout  # down into the kitchen is safe now
+    one = run_shieldlang("show", str(kitchen_npz), "--monitor", "2")
+    assert one.returncode == 0 and "kitchen entered before the charger" in one.stdout
+    for bad, words in ((("--monitor", "3"), "out of range"), (("--history", "rihgt"), "did you mean `right`")):
+        result = run_shieldlang("show", str(kitchen_npz), *bad)
+        assert_no_traceback(result)
+        assert result.returncode == 1 and words in result.stderr
+    plain = run_shieldlang("show", "specs/paper_clockwise.shield", "--history", "up")
+    assert plain.returncode == 1 and "no rules over time" in plain.stderr
+    png = run_shieldlang("show", str(kitchen_npz), "--png", str(tmp_path / "k.png"))
+    assert png.returncode == 0, png.stderr
+    assert (tmp_path / "k-m0.png").exists() and (tmp_path / "k-m1.png").exists()
