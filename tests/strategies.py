@@ -779,3 +779,56 @@ def v2_safety_rules(draw: st.DrawFn, moves: int, stay: bool):  # type: ignore[no
         st.builds(ast.NeverEnterGoing, st.sampled_from(("zone", "kitchen", "goal")), directions, st.booleans()),
     )
     return tuple(draw(st.lists(rule, max_size=4)))
+
+
+# ---------------------------------------------------------------- rules over time (v2)
+
+
+@st.composite
+def formulas(draw: st.DrawFn, labels: tuple[str, ...] = ("a", "b", "c"), depth: int = 4, max_within: int = 3):  # type: ignore[no-untyped-def]
+    """A random past-time formula of `always` over `labels` and the four cardinal moves."""
+    leaves = st.one_of(
+        st.builds(ast.FormulaIn, st.sampled_from(labels)),
+        st.builds(ast.FormulaDid, st.sampled_from(ast.Direction.cardinal())),
+        st.builds(ast.FormulaConst, st.booleans()),
+    )
+    if depth <= 0:
+        return draw(leaves)
+    inner = formulas(labels, depth - 1, max_within)
+    kind = draw(st.sampled_from(("leaf", "leaf", "not", "binary", "binary", "unary", "unary")))
+    if kind == "leaf":
+        return draw(leaves)
+    if kind == "not":
+        return ast.FormulaNot(draw(inner))
+    if kind == "binary":
+        op = draw(st.sampled_from(("and", "or", "implies", "since")))
+        return ast.FormulaBinary(op, draw(inner), draw(inner))
+    op = draw(st.sampled_from(("previously", "once", "historically")))
+    within = None if op == "previously" else draw(st.one_of(st.none(), st.integers(0, max_within)))
+    return ast.FormulaUnary(op, draw(inner), within)
+
+
+@st.composite
+def temporal_rules(draw: st.DrawFn, labels: tuple[str, ...] = ("a", "b", "c"), max_bound: int = 3, formula_depth: int = 3):  # type: ignore[no-untyped-def]
+    """One random rule over time, every form of the language's table."""
+    label = st.sampled_from(labels)
+    kind = draw(st.sampled_from(("before", "after", "more", "stay", "reach", "always")))
+    if kind in ("before", "after"):
+        return ast.NeverEnterVisiting(draw(label), draw(label), after=kind == "after")
+    if kind == "more":
+        return ast.NeverEnterMoreThan(draw(label), draw(st.integers(0, max_bound)))
+    if kind == "stay":
+        return ast.NeverStayFor(draw(label), draw(st.integers(0, max_bound)))
+    if kind == "reach":
+        return ast.ReachWithin(draw(label), draw(label), draw(st.integers(0, max_bound)))
+    return ast.Always(draw(formulas(labels, formula_depth, max_bound)))
+
+
+@st.composite
+def label_traces(draw: st.DrawFn, labels: tuple[str, ...] = ("a", "b", "c"), max_length: int = 14):  # type: ignore[no-untyped-def]
+    """A trace of positions: the labels of each position's state and the move into it."""
+    length = draw(st.integers(1, max_length))
+    sets = st.frozensets(st.sampled_from(labels))
+    first = (draw(sets), None)
+    rest = [(draw(sets), draw(st.integers(0, 3))) for _ in range(length - 1)]
+    return [first, *rest]

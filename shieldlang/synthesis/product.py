@@ -1,0 +1,273 @@
+"""The product of a world and its monitors: the world model a shield with history is built on.
+
+docs/compiling.md, "Rules over time: the product". A product state is a pair `(s, m)` of a world
+state and a joint monitor state (`synthesis/monitors.py`); the product holds the pairs that runs
+reach from *every* world state with its initial monitor (so a run may start anywhere, as
+`make_env`'s reset options allow), and its transitions pair each world transition with the
+monitor's update: `(s, m) -a-> (s', update[m, letter[s'], a])`. A terminal world state ends the
+run, so its product states loop on themselves (the monitor reads no position past the end).
+
+Product states are numbered in the order a breadth-first search meets them, the initial pairs
+first: product state `s < S` is world state `s` with its initial monitor, so a world start is
+also its product start. Everything is whole-array numpy, a frontier at a time: each product
+state is expanded once, never a Python loop per product state.
+
+`build_product(spec, world)` is the interface for the rest of shieldlang (the compiler, the
+environments: `make_env` simulates a product run with `Product.world`'s rewards, which pay a
+`once` reward only on the first entry).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import cast
+
+import numpy as np
+
+from shieldlang.errors import SpecError, diagnostic_at
+from shieldlang.lang.limits import DEFAULT_MAX_STATES
+from shieldlang.synthesis.monitors import JointMonitor, spec_monitor
+from shieldlang.tables.product_map import ProductMap
+from shieldlang.worlds.model import LazyReward, WorldModel
+
+#: The dense index `[S, M]` may have at most this many entries per allowed product state
+#: (4 bytes each): with the default limit, 32 million entries, 128 MB.
+INDEX_FACTOR = 8
+
+#: Product states expanded per block when the transitions are written (bounds temporaries).
+BLOCK = 1 << 20
+
+
+class ProductSizeError(Exception):
+    """The product would pass a size limit (turned into a SpecError by `build_product`)."""
+
+    def __init__(self, message: str, hint: str) -> None:
+        super().__init__(message)
+        self.message = message
+        self.hint = hint
+
+
+@dataclass(frozen=True, eq=False)
+class Product:
+    """A world paired with its monitors.
+
+    world    the product world model: states `(s, m)`, labels, rewards, terminal states lifted,
+             `cell_of` the robot's cell, rewards of `once` labels paid only on the first entry
+    map      the `ProductMap` stored with the tables (what a runtime needs to follow a run)
+    monitor  the joint monitor
+    base     the world itself
+    """
+
+    world: WorldModel
+    map: ProductMap
+    monitor: JointMonitor
+    base: WorldModel
+
+    @property
+    def n_states(self) -> int:
+        return self.world.n_states
+
+    def rule_bad(self, rule: int) -> np.ndarray:
+        """bool [S']: product states at which safety rule `rule` (a rule over time) is broken."""
+        return self.monitor.rule_flag(rule)[self.map.monitor_state]
+
+    def visited(self, label: str) -> np.ndarray:
+        """bool [S']: product states whose history has visited `label` (positions 0..t)."""
+        return self.monitor.visited(label)[self.map.monitor_state]
+
+    def lift(self, per_world_state: np.ndarray) -> np.ndarray:
+        """A world-state array (first axis S) read at each product state's world state."""
+        return np.asarray(per_world_state)[self.map.world_state]
+
+
+def build_product(spec: object, world: WorldModel, *, max_states: int | None = None) -> Product | None:
+    """The product of `spec`'s monitors with `world`; None when the spec needs no history
+    (no rule over time, no `until/after visiting`, no `once` reward).
+
+    `max_states` (default: the spec's own limit, else `DEFAULT_MAX_STATES`) bounds the product's
+    states; past it, or when the dense index would not fit, a SpecError at the first rule over
+    time names the size it would need, with the `--max-states` hint."""
+    from shieldlang.lang.spec import GridLayout, Spec
+
+    assert isinstance(spec, Spec)
+    limit = max_states if max_states is not None else int(getattr(spec, "max_states", DEFAULT_MAX_STATES))
+    monitor = spec_monitor(spec, world.state_labels, world.n_states, world.action_names, world.regions)
+    if monitor is None:
+        return None
+    once: list[tuple[str, float]] = []
+    if isinstance(spec.world, GridLayout):
+        once = [(label, float(spec.world.rewards.get(label, 0.0))) for label in sorted(spec.world.once_rewards)]
+    try:
+        return product_world(world, monitor, max_states=limit, once=once)
+    except ProductSizeError as too_big:
+        rules = [r for r in spec.safety_rules if r.span.line]
+        span = rules[0].span if rules else spec.tree.span
+        raise SpecError(diagnostic_at(spec.source, spec.filename, span, too_big.message, too_big.hint)) from None
+
+
+def product_world(
+    world: WorldModel,
+    monitor: JointMonitor,
+    *,
+    max_states: int = DEFAULT_MAX_STATES,
+    once: Sequence[tuple[str, float]] = (),
+) -> Product:
+    """The reachable product of `world` and `monitor` (see the module docstring). `once`: the
+    labels whose reward (included in the world's reward of every move into them) is paid only
+    on the first entry; the monitor tracks their visits."""
+    n_world, n_monitor = world.n_states, monitor.n_states
+    n_actions, n_succ = world.n_actions, world.n_successors
+    if n_world * n_monitor > INDEX_FACTOR * max_states:
+        raise ProductSizeError(
+            f"the product of the world ({n_world:,} states) and the rules' monitors ({n_monitor:,} states) "
+            f"would need an index of {n_world * n_monitor:,} pairs, more than {INDEX_FACTOR} x the limit of {max_states:,}",
+            f"raise the limit with `--max-states {-(-n_world * n_monitor // INDEX_FACTOR)}`, or use smaller bounds",
+        )
+    letter = np.asarray(monitor.letters.letter, dtype=np.int64)
+    update = np.asarray(monitor.update, dtype=np.int32)
+    next_state = np.asarray(world.next_state)
+    terminal = np.asarray(world.terminal, dtype=bool)
+    possible = np.asarray(world.probability > 0)
+
+    index = np.full(n_world * n_monitor, -1, dtype=np.int32 if n_world * n_monitor < 2**31 else np.int64)
+    first_monitor = np.asarray(monitor.initial, dtype=np.int64)[letter]
+    world_parts = [np.arange(n_world, dtype=np.int64)]
+    monitor_parts = [first_monitor]
+    index[world_parts[0] * n_monitor + first_monitor] = np.arange(n_world, dtype=index.dtype)
+    count = n_world
+    actions = np.arange(n_actions, dtype=np.int64)[None, :, None]
+    frontier_world, frontier_monitor = world_parts[0], first_monitor
+    while frontier_world.size:
+        moving = ~terminal[frontier_world]
+        fw, fm = frontier_world[moving], frontier_monitor[moving]
+        succ = next_state[fw].astype(np.int64)
+        after = update[fm[:, None, None], letter[succ], actions].astype(np.int64)
+        codes = (succ * n_monitor + after)[possible[fw]]
+        codes = codes[index[codes] < 0]
+        if codes.size == 0:
+            break
+        codes = np.unique(codes)
+        if count + codes.size > max_states:
+            total = _finish_count(index, codes, count, next_state, terminal, possible, letter, update, n_monitor)
+            raise ProductSizeError(
+                f"the product of the world ({n_world:,} states) and the rules' monitors ({n_monitor:,} states) "
+                f"has {total:,} states, more than the limit of {max_states:,}",
+                f"raise the limit with `--max-states {total}` (the tables need about {_bytes(total * (8 * n_actions + 24))}), "
+                "or use smaller bounds",
+            )
+        index[codes] = np.arange(count, count + codes.size, dtype=index.dtype)
+        count += codes.size
+        frontier_world, frontier_monitor = codes // n_monitor, codes % n_monitor
+        world_parts.append(frontier_world)
+        monitor_parts.append(frontier_monitor)
+
+    world_state = np.concatenate(world_parts).astype(np.int32)
+    monitor_state = np.concatenate(monitor_parts).astype(np.int32)
+    product_next = np.empty((count, n_actions, n_succ), dtype=np.int32)
+    for low in range(0, count, BLOCK):
+        high = min(count, low + BLOCK)
+        ws, ms = world_state[low:high], monitor_state[low:high].astype(np.int64)
+        succ = next_state[ws].astype(np.int64)
+        after = update[ms[:, None, None], letter[succ], actions].astype(np.int64)
+        target = index[succ * n_monitor + after]
+        own = np.arange(low, high, dtype=np.int32)[:, None, None]
+        stays = ~possible[ws] | terminal[ws][:, None, None]
+        product_next[low:high] = np.where(stays, own, target)
+
+    pmap = ProductMap(
+        world_state=world_state,
+        monitor_state=monitor_state,
+        letter=letter.astype(np.int32),
+        update=update,
+        initial=np.asarray(monitor.initial, dtype=np.int32),
+        index=index.reshape(n_world, n_monitor).astype(np.int32, copy=False),
+        violated=np.asarray(monitor.violated, dtype=np.int16),
+        monitor_names=monitor.names,
+    )
+    lifted = _lift_world(world, pmap, monitor, product_next, once)
+    return Product(world=lifted, map=pmap, monitor=monitor, base=world)
+
+
+def _finish_count(
+    index: np.ndarray,
+    codes: np.ndarray,
+    count: int,
+    next_state: np.ndarray,
+    terminal: np.ndarray,
+    possible: np.ndarray,
+    letter: np.ndarray,
+    update: np.ndarray,
+    n_monitor: int,
+) -> int:
+    """How many states the product would have: the search goes on marking the index (already
+    allocated, bounded) without building anything else, so the message names the real size."""
+    n_actions = next_state.shape[1]
+    actions = np.arange(n_actions, dtype=np.int64)[None, :, None]
+    while codes.size:
+        index[codes] = 0
+        count += codes.size
+        fw, fm = codes // n_monitor, codes % n_monitor
+        moving = ~terminal[fw]
+        fw, fm = fw[moving], fm[moving]
+        succ = next_state[fw].astype(np.int64)
+        after = update[fm[:, None, None], letter[succ], actions].astype(np.int64)
+        found = (succ * n_monitor + after)[possible[fw]]
+        codes = np.unique(found[index[found] < 0])
+    return count
+
+
+def _bytes(n: int) -> str:
+    for unit in ("bytes", "KB", "MB", "GB", "TB"):
+        if n < 1024 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
+        n /= 1024  # type: ignore[assignment]
+    return f"{n} bytes"
+
+
+def _lift_world(
+    world: WorldModel, pmap: ProductMap, monitor: JointMonitor, product_next: np.ndarray, once: Sequence[tuple[str, float]]
+) -> WorldModel:
+    """The product's world model: every per-state array of the world read at each product
+    state's world state; the probabilities a broadcast again where the world's are."""
+    ws = pmap.world_state
+    count = pmap.n_states
+    probability = np.asarray(world.probability)
+    if probability.ndim == 3 and probability.strides == (0, 0, 0):
+        product_probability = np.broadcast_to(probability.reshape(-1)[0], (count, *probability.shape[1:]))
+    else:
+        product_probability = probability[ws]
+    labels: Mapping[str, np.ndarray] = {name: np.asarray(mask, dtype=bool)[ws] for name, mask in world.state_labels.items()}
+    transition_labels = {name: np.asarray(mask, dtype=bool)[ws] for name, mask in world.transition_labels.items()}
+
+    def reward() -> np.ndarray:
+        base = np.asarray(world.reward)[ws]
+        if not once:
+            return base
+        base = base.copy()
+        for label, value in once:
+            # Paid on the first entry only: a move into the label from a history that has
+            # visited it already gets the label's reward taken back.
+            seen = monitor.visited(label)[pmap.monitor_state]
+            into = np.asarray(world.state_labels[label], dtype=bool)[world.next_state[ws]]
+            base -= np.where(seen[:, None, None] & into & ~np.asarray(world.terminal, dtype=bool)[ws][:, None, None], value, 0.0)
+        return base
+
+    return WorldModel(
+        next_state=product_next,
+        probability=product_probability,
+        reward=cast(np.ndarray, LazyReward(reward)),
+        terminal=np.asarray(world.terminal, dtype=bool)[ws],
+        start=np.asarray(world.start, dtype=np.int64).copy(),
+        action_names=world.action_names,
+        state_labels=labels,
+        transition_labels=transition_labels,
+        bump=None if world.bump is None else np.asarray(world.bump, dtype=bool)[ws],
+        shape=world.shape,
+        moves=world.moves,
+        crash=None if world.crash is None else np.asarray(world.crash, dtype=bool)[ws],
+        regions=world.regions,
+        description=world.description,
+        display=world.display,
+        cell_of=world.cells()[ws],
+    )
