@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     history = getattr(args, "history", None)
     monitor = getattr(args, "monitor", None)
     product = tables.product
+    views: list[tuple[CompiledTables, str | None, str | None]]
     if product is None:
         if history is not None or monitor is not None:
             raise DataError(
@@ -77,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
         if history is not None and monitor is not None:
             raise DataError("give --history or --monitor, not both", None, args.file)
         if history is not None:
-            views = [history_view(tables, history, args.file) + (png,)]
+            view, title = history_view(tables, history, args.file)
+            views = [(view, title, png)]
         elif monitor is not None:
             if not 0 <= monitor < product.n_monitor_states:
                 raise DataError(
