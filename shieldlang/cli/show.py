@@ -93,13 +93,13 @@ def run(args: argparse.Namespace) -> int:
             shown = [m for m in range(product.n_monitor_states) if int(product.violated[m]) < 0] or [0]
             views = [(monitor_view(tables, m), monitor_title(tables, m), _numbered(png, m)) for m in shown]
     texts = []
-    for view, title, target in views:
+    for shown_tables, shown_title, target in views:
         if target is not None:
-            render_png(view, target, title=title)
+            render_png(shown_tables, target, title=shown_title)
             added = " (.png added to the name given)" if png != args.png and len(views) == 1 else ""
             print(f"wrote {target}{added}")
         else:
-            texts.append(render_text(view, limit=args.limit, title=title))
+            texts.append(render_text(shown_tables, limit=args.limit, title=shown_title))
     if texts:
         print("\n\n".join(texts))
     return 0
