@@ -188,3 +188,16 @@ def test_show_history_and_monitor(kitchen_npz, tmp_path) -> None:  # type: ignor
     png = run_shieldlang("show", str(kitchen_npz), "--png", str(tmp_path / "k.png"))
     assert png.returncode == 0, png.stderr
     assert (tmp_path / "k-m0.png").exists() and (tmp_path / "k-m1.png").exists()
+
+
+def test_explain_names_cells_of_a_product_shield(kitchen_npz) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from tests.conftest import run_shieldlang
+
+    result = run_shieldlang("explain", str(kitchen_npz), "--at", "(0, 2)", "--action", "down", "--json")
+    assert result.returncode == 0, result.stderr
+    (answer,) = json.loads(result.stdout)
+    assert answer["verdict"] == "unsafe" and answer["rule_text"] == "never enter kitchen before visiting charger"
+    assert answer["cells"] == ["(0, 2)", "(1, 2)"]
+    assert "before visiting the charger" in answer["text"]

@@ -77,14 +77,14 @@ def run(args: argparse.Namespace) -> int:
     png = png_path(args.png) if args.png else None
     tables = load_any(args.file, allow_import=args.allow_import, max_states=args.max_states)
     shield = Shield(tables)
-    shape = tables.shape
+    shape = tables.world_shape  # a shield with history: a cell means its run's first position there
     if isinstance(args.at, tuple):
         if shape is None:
             return _usage(f"this world has no rows and columns: give a state number 0..{shield.n_states - 1}, not a cell")
         row, col = args.at
         if not (0 <= row < shape[0] and 0 <= col < shape[1]):
             return _usage(f"cell ({row}, {col}) is outside the {shape[0]} x {shape[1]} grid")
-        state = row * shape[1] + col
+        state = shield.start(row * shape[1] + col).state
     else:
         state = args.at
         if not 0 <= state < shield.n_states:
