@@ -395,3 +395,40 @@ def test_show_draws_diagonals_and_stay() -> None:
     assert "↗" in text and "∘" in text
     assert "↑ → ↓ ← ↗ ↘ ↙ ↖ ∘ preferred move" in text
     assert png_bytes(tables).startswith(b"\x89PNG")
+
+
+# ---------------------------------------------------------------- the command line, as a user runs it
+
+
+def test_warehouse_from_the_command_line(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from tests.conftest import run_shieldlang
+
+    spec = "specs/warehouse.shield"
+    assert run_shieldlang("check", spec).returncode == 0
+    assert run_shieldlang("fmt", "--check", spec).returncode == 0
+    compiled = run_shieldlang("compile", spec, "-o", str(tmp_path / "w.npz"), "--strict")
+    assert compiled.returncode == 0, compiled.stderr
+    assert "8: up, right, down, left, up-right, down-right, down-left, up-left" in compiled.stdout
+    shown = run_shieldlang("show", str(tmp_path / "w.npz"))
+    assert "↘" in shown.stdout and "one_way" in shown.stdout
+    explained = run_shieldlang("explain", spec, "--at", "4, 6")
+    assert explained.returncode == 0, explained.stderr
+    assert "down-left would enter the dispatch at (5, 5) other than going south" in explained.stdout.replace("is unsafe: it ", "")
+    assert "come within 2 moves of the packing table at (4, 7)" in explained.stdout
+    ran = run_shieldlang("run", spec, "--episodes", "30", "--seed", "1", "-q", "--summary-json", str(tmp_path / "run.json"))
+    assert ran.returncode == 0, ran.stderr
+    import json
+
+    assert json.loads((tmp_path / "run.json").read_text())["violations"] == 0
+
+
+def test_mopped_hall_from_the_command_line(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from tests.conftest import run_shieldlang
+
+    spec = "specs/mopped_hall.shield"
+    compiled = run_shieldlang("compile", spec, "-o", str(tmp_path / "m.npz"), "--strict")
+    assert compiled.returncode == 0, compiled.stderr
+    assert "9: up, right, down, left, up-right, down-right, down-left, up-left, stay" in compiled.stdout
+    explained = run_shieldlang("explain", spec, "--at", "0, 2", "--action", "right")
+    assert explained.returncode == 0, explained.stderr
+    assert "enter an obstacle at (1, 2)" in explained.stdout, "right can slip south into the pot"
