@@ -118,8 +118,8 @@ all_directions = st.sampled_from([d for d in ast.Direction if d is not ast.Direc
 any_directions = st.sampled_from(list(ast.Direction))
 scopes = st.one_of(st.none(), label_words)
 visit_scopes = st.one_of(st.none(), st.builds(ast.VisitScope, label_words, st.booleans()))
-#: Past-time formulas of `always`, at most 8 atoms deep.
-formulas = st.recursive(
+#: Past-time formula trees of `always` (any labels), at most 8 atoms: the round-trip property's.
+formula_trees = st.recursive(
     st.one_of(
         st.builds(ast.FormulaConst, st.booleans()),
         st.builds(ast.FormulaIn, label_words),
@@ -144,7 +144,7 @@ safety_rules = st.one_of(
     st.builds(ast.NeverEnterMoreThan, label_words, small),
     st.builds(ast.NeverStayFor, label_words, small),
     st.builds(ast.ReachWithin, label_words, label_words, small),
-    st.builds(ast.Always, formulas),
+    st.builds(ast.Always, formula_trees),
 )
 preference_rules = st.one_of(
     st.builds(ast.PreferDirection, all_directions, scopes, visit=visit_scopes),

@@ -10,7 +10,7 @@ from shieldlang.lang import syntax as ast
 from shieldlang.lang.parser import parse
 from shieldlang.lang.printer import format_formula, format_preference_rule, format_region_expr, format_safety_rule
 from shieldlang.lang.syntax import Direction as D
-from tests.strategies import formulas, region_exprs
+from tests.strategies import formula_trees, region_exprs
 
 MAP = 'world grid {\n  map """\n    S . . K\n    . # . C\n    . . . G\n  """\n  legend K = kitchen\n  legend C = charger\n'
 
@@ -263,7 +263,7 @@ def test_visit_scopes() -> None:
 # ------------------------------------------------------------------ printing
 
 
-@given(formulas)
+@given(formula_trees)
 def test_any_formula_prints_and_parses_back(tree: ast.Formula) -> None:
     text = format_formula(tree)
     assert formula(text) == tree, text

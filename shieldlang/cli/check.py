@@ -73,9 +73,15 @@ def _compile_warnings(spec: Any) -> list[Any]:
 def _describe(spec: object) -> str:
     from shieldlang.errors import printable
     from shieldlang.lang.spec import GridLayout, Spec
+    from shieldlang.lang.syntax import GymWorld, MinigridWorld
 
     assert isinstance(spec, Spec)
     world = spec.world
-    where = f"grid {world.rows} by {world.cols}" if isinstance(world, GridLayout) else f"gym {printable(world.env_id)}"
+    if isinstance(world, GridLayout):
+        where = f"grid {world.rows} by {world.cols}"
+    elif isinstance(world, (GymWorld, MinigridWorld)):
+        where = f"{'gym' if isinstance(world, GymWorld) else 'minigrid'} {printable(world.env_id)}"
+    else:
+        where = f"prism {printable(world.path)}"
     rules, prefs = len(spec.safety_rules), len(spec.preference_rules)
     return f"{where}, {rules} safety rule{'' if rules == 1 else 's'}, {prefs} preference{'' if prefs == 1 else 's'}"

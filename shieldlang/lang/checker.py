@@ -11,16 +11,17 @@ from __future__ import annotations
 import dataclasses
 import re
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
 from shieldlang.errors import BIDI_MARKS, Diagnostic, SpecError, diagnostic_at, did_you_mean
+from shieldlang.lang import region_algebra
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.codes import register
-from shieldlang.lang.limits import DEFAULT_MAX_STATES
+from shieldlang.lang.limits import DEFAULT_MAX_STATES, MAX_MONITOR_STATES, MAX_TEMPORAL_BOUND
 from shieldlang.lang.parser import STRING_ESCAPES
-from shieldlang.lang.spec import BUILTIN_LABELS, BUILTIN_LETTERS, DEFAULT_REWARDS, DEFAULT_TEMPLATES, GridLayout, Spec
+from shieldlang.lang.spec import BUILTIN_LABELS, BUILTIN_LETTERS, DEFAULT_REWARDS, DEFAULT_TEMPLATES, AgentSpec, GridLayout, Spec
 from shieldlang.lang.syntax import Span
 from shieldlang.lang.templates import TemplateProblem, parse_template
 
@@ -120,7 +121,7 @@ def _grid_label_names(world: ast.GridWorld) -> set[str]:
     for item in world.items:
         if isinstance(item, ast.Legend):
             names.add(item.label)
-        elif isinstance(item, (ast.LabelDecl, ast.RegionRect, ast.RegionCells)):
+        elif isinstance(item, (ast.LabelDecl, ast.RegionRect, ast.RegionCells, ast.RegionAlgebra, ast.AgentDecl)):
             names.add(item.name)
     return names
 
@@ -273,7 +274,17 @@ def _check_grid(context: _Context, world: ast.GridWorld, max_states: int) -> Gri
     start_mask = np.zeros((rows, cols), dtype=bool)
     start_mask[start] = True
     all_labels = {"obstacle": obstacles, "goal": goals, "start": start_mask, "free": free, **labels}
-    return GridLayout(rows, cols, start, obstacles, goals, all_labels, _check_rewards(context, world, all_labels))
+    agent_items = [item for item in world.items if isinstance(item, ast.AgentDecl)]
+    agent_names = {item.name for item in agent_items}
+    definitions = [item for item in world.items if isinstance(item, ast.RegionAlgebra)]
+    for definition in _check_region_algebra(context, definitions, set(all_labels), agent_names):
+        all_labels[definition.name] = region_algebra.evaluate(definition.expr, all_labels)
+    agents = _check_agents(context, agent_items, all_labels, obstacles)
+    moves, stay, slip = _check_motion(context, world)
+    rewards, once = _check_rewards(context, world, all_labels)
+    return GridLayout(
+        rows, cols, start, obstacles, goals, all_labels, rewards, moves=moves, stay=stay, slip=slip, agents=agents, once_rewards=once
+    )
 
 
 def _check_regions(context: _Context, world: ast.GridWorld, labels: dict[str, np.ndarray], rows: int, cols: int) -> None:
@@ -325,8 +336,10 @@ def _check_regions(context: _Context, world: ast.GridWorld, labels: dict[str, np
         labels[item.name] = mask
 
 
-def _check_rewards(context: _Context, world: ast.GridWorld, all_labels: dict[str, np.ndarray]) -> dict[str, float]:
+def _check_rewards(context: _Context, world: ast.GridWorld, all_labels: dict[str, np.ndarray]) -> tuple[dict[str, float], frozenset[str]]:
+    """The reward of each label, and the labels whose reward is paid `once` (v2)."""
     rewards = dict(DEFAULT_REWARDS)
+    once: set[str] = set()
     seen_rewards: dict[str, Span] = {}
     for item in world.items:
         if not isinstance(item, ast.RewardDecl):
@@ -339,9 +352,242 @@ def _check_rewards(context: _Context, world: ast.GridWorld, all_labels: dict[str
             hint = did_you_mean(item.target, ["step", *all_labels], known="rewards can be given for")
             context.error("reward-unknown-label", item.target_span, f"`reward {item.target}`: unknown label", hint)
             continue
+        if item.once and item.target == "step":
+            context.error(
+                "once-reward-step",
+                item.span,
+                "`reward step N once`: `step` is paid on every move, so it cannot be paid once",
+                "write `reward LABEL N once` for a place, e.g. `reward charger 5 once`",
+            )
+            continue
         seen_rewards[item.target] = item.span
         rewards[item.target] = item.value
-    return rewards
+        if item.once:
+            once.add(item.target)
+    return rewards, frozenset(once)
+
+
+# ------------------------------------------------------------------ v2: regions, agents, motion
+
+
+def _resolve_name(name: str, known: Iterable[str]) -> str | None:
+    """`name` itself, or its singular (`kitchens` -> `kitchen`) when only that is known."""
+    return _Labels._singular(name, set(known))
+
+
+def _rename_region(expr: ast.RegionExpr, names: Mapping[str, str]) -> ast.RegionExpr:
+    """The expression with each name replaced by what it resolved to."""
+    if isinstance(expr, ast.RegionName):
+        return dataclasses.replace(expr, name=names.get(expr.name, expr.name))
+    if isinstance(expr, ast.RegionNot):
+        return dataclasses.replace(expr, operand=_rename_region(expr.operand, names))
+    return dataclasses.replace(expr, left=_rename_region(expr.left, names), right=_rename_region(expr.right, names))
+
+
+def _check_region_algebra(
+    context: _Context, definitions: Sequence[ast.RegionAlgebra], known: set[str], agents: set[str]
+) -> list[ast.RegionAlgebra]:
+    """The `region NAME = EXPR` definitions whose names all resolve, in an order where each
+    comes after the regions it uses, names resolved (`known`: the world's other labels)."""
+    defined: dict[str, ast.RegionAlgebra] = {}
+    for definition in definitions:
+        if definition.name in BUILTIN_LABELS:
+            context.error("builtin-label", definition.name_span, f"`{definition.name}` is a built-in label", "pick another name")
+        elif definition.name in known or definition.name in defined:
+            context.error(
+                "label-defined-twice", definition.name_span, f"`{definition.name}` is already defined", "a region needs a name of its own"
+            )
+        elif definition.name in agents:
+            context.error(
+                "label-defined-twice", definition.name_span, f"`{definition.name}` is already an agent", "a region needs a name of its own"
+            )
+        else:
+            defined[definition.name] = definition
+    pool = known | set(defined)
+    good: list[ast.RegionAlgebra] = []
+    for definition in defined.values():
+        renames: dict[str, str] = {}
+        ok = True
+        for used in region_algebra.names(definition.expr):
+            if used.name in agents:
+                context.error(
+                    "region-uses-agent",
+                    used.span,
+                    f"region `{definition.name}` names the agent `{used.name}`",
+                    "an agent moves, a region is a fixed set of cells: name the cells it may be in",
+                )
+                ok = False
+                continue
+            found = _resolve_name(used.name, pool)
+            if found is None:
+                hint = did_you_mean(used.name, pool, known="known labels here")
+                context.error("unknown-label", used.span, f"unknown label `{used.name}`", hint)
+                ok = False
+            elif found != used.name:
+                renames[used.name] = found
+        if ok:
+            good.append(dataclasses.replace(definition, expr=_rename_region(definition.expr, renames)))
+    ordered, cycle = region_algebra.definition_order(good)
+    if cycle is not None:
+        context.error(
+            "region-cycle",
+            cycle[0].name_span,
+            "regions defined from each other in a circle: " + " -> ".join(f"`{d.name}`" for d in cycle),
+            "define one of them from cells (`rows A..B cols C..D`, `cells ...`) or from other labels",
+        )
+    return ordered
+
+
+def _adjacent(a: tuple[int, int], b: tuple[int, int]) -> bool:
+    """Next to each other (4-adjacent), or the same cell (the agent waits a step)."""
+    return abs(a[0] - b[0]) + abs(a[1] - b[1]) <= 1
+
+
+def _between(a: tuple[int, int], b: tuple[int, int]) -> list[tuple[int, int]]:
+    """The cells a straight walk from `a` to `b` passes (rows first), both ends excluded."""
+    cells: list[tuple[int, int]] = []
+    r, c = a
+    while (r, c) != b:
+        if r != b[0]:
+            r += 1 if b[0] > r else -1
+        else:
+            c += 1 if b[1] > c else -1
+        cells.append((r, c))
+    return cells[:-1]
+
+
+def _check_agents(
+    context: _Context, items: Sequence[ast.AgentDecl], labels: Mapping[str, np.ndarray], obstacles: np.ndarray
+) -> tuple[AgentSpec, ...]:
+    """`agent` lines: each name its own, start and route inside the grid and off obstacles,
+    a walker's route a closed walk through its start, a wanderer's start in its region."""
+    rows, cols = obstacles.shape
+    agents: list[AgentSpec] = []
+    seen: dict[str, Span] = {}
+    for item in items:
+        if item.name in BUILTIN_LABELS or item.name in labels:
+            context.error(
+                "agent-name-taken",
+                item.name_span,
+                f"`{item.name}` is already a label; an agent's name is a label of its own",
+                "pick another name, e.g. `person` or `dog`",
+            )
+            continue
+        if item.name in seen:
+            context.error(
+                "agent-twice", item.name_span, f"a second agent named `{item.name}`", f"the first is at line {seen[item.name].line}"
+            )
+            continue
+        seen[item.name] = item.span
+        if not _check_cells(context, [item.start], rows, cols):
+            continue
+        start = (item.start.row, item.start.col)
+        if obstacles[start]:
+            context.error(
+                "agent-on-obstacle", item.start.span, f"agent `{item.name}` starts on an obstacle at {start}", "start it on a free cell"
+            )
+            continue
+        if item.route is not None:
+            route = _check_route(context, item, obstacles)
+            if route is not None:
+                agents.append(AgentSpec(item.name, start, route=route))
+            continue
+        assert item.wanders_in is not None
+        region_label = _resolve_name(item.wanders_in, labels)
+        if region_label is None:
+            hint = did_you_mean(item.wanders_in, labels, known="known labels here")
+            context.error("unknown-label", item.wanders_span, f"unknown label `{item.wanders_in}`", hint)
+            continue
+        region = np.asarray(labels[region_label], dtype=bool).copy()
+        if not region[start]:
+            context.error(
+                "agent-start-outside-region",
+                item.start.span,
+                f"agent `{item.name}` starts at {start}, outside `{region_label}`, where it wanders",
+                "start it on a cell of its region",
+            )
+            continue
+        agents.append(AgentSpec(item.name, start, region=region, region_label=region_label))
+    return tuple(agents)
+
+
+def _check_route(context: _Context, item: ast.AgentDecl, obstacles: np.ndarray) -> tuple[tuple[int, int], ...] | None:
+    """A walker's route, turned to begin at its start; None after reporting what is wrong."""
+    assert item.route is not None
+    rows, cols = obstacles.shape
+    inside = _check_cells(context, item.route, rows, cols)
+    if len(inside) != len(item.route):
+        return None
+    ok = True
+    for cell, ref in zip(inside, item.route, strict=True):
+        if obstacles[cell]:
+            context.error("agent-on-obstacle", ref.span, f"agent `{item.name}`'s route crosses an obstacle at {cell}", "route it around")
+            ok = False
+    for index, (cell, ref) in enumerate(zip(inside, item.route, strict=True)):
+        following = inside[(index + 1) % len(inside)]
+        if _adjacent(cell, following):
+            continue
+        closing = index + 1 == len(inside)
+        gap = ", ".join(f"({r}, {c})" for r, c in _between(cell, following))
+        where = "the route's last cell" if closing else "this cell"
+        context.error(
+            "agent-route-gap",
+            ref.span,
+            f"agent `{item.name}` cannot step from {cell} to {following}: {where} and the next are not next to each other",
+            f"an agent walks one cell a step{' and its route is a closed loop' if closing else ''}: list the cells between, {gap}",
+        )
+        ok = False
+        break
+    start = (item.start.row, item.start.col)
+    if start not in inside:
+        context.error(
+            "agent-start-not-on-route",
+            item.start.span,
+            f"agent `{item.name}` starts at {start}, which is not on its route",
+            "list the start among the route's cells",
+        )
+        ok = False
+    if not ok:
+        return None
+    at = inside.index(start)
+    return tuple(inside[at:] + inside[:at])
+
+
+def _check_motion(context: _Context, world: ast.GridWorld) -> tuple[int, bool, float]:
+    """`moves 4|8 [with stay]` and `slip P`, each at most once (defaults: 4, no stay, 0)."""
+    moves, stay, slip = 4, False, 0.0
+    seen_moves: Span | None = None
+    seen_slip: Span | None = None
+    for item in world.items:
+        if isinstance(item, ast.MovesDecl):
+            if seen_moves is not None:
+                context.error("moves-twice", item.span, "`moves` is given twice", f"the first is at line {seen_moves.line}")
+                continue
+            seen_moves = item.span
+            if item.count not in (4, 8):
+                context.error(
+                    "moves-count",
+                    item.count_span,
+                    f"a grid robot moves 4 or 8 ways, not {item.count}",
+                    "`moves 4` (up, right, down, left) or `moves 8` (and the diagonals); add `with stay` to let it stand still",
+                )
+                continue
+            moves, stay = item.count, item.stay
+        elif isinstance(item, ast.SlipDecl):
+            if seen_slip is not None:
+                context.error("slip-twice", item.span, "`slip` is given twice", f"the first is at line {seen_slip.line}")
+                continue
+            seen_slip = item.span
+            if not 0.0 <= item.probability < 1.0:
+                context.error(
+                    "slip-range",
+                    item.probability_span,
+                    f"a slip probability is at least 0 and below 1, not {item.probability:g}",
+                    "e.g. `slip 0.1`: a move goes sideways with probability 0.1 (0.05 to each side)",
+                )
+                continue
+            slip = item.probability
+    return moves, stay, slip
 
 
 def _decode_map(context: _Context, layout: ast.MapLayout, legend: dict[str, str]) -> tuple[np.ndarray, int, int] | None:
@@ -402,7 +648,140 @@ def _check_row_widths(context: _Context, rows: Sequence[ast.MapRow], legend: dic
 # ------------------------------------------------------------------ rules
 
 
-def _check_safety(context: _Context, safety: ast.Safety, labels: _Labels, is_grid: bool) -> ast.Safety:
+def _check_direction(context: _Context, direction: ast.Direction, directions: Sequence[ast.Direction] | None, where: Span) -> None:
+    """A direction the grid has (None: not a grid, the compiler matches action names)."""
+    if directions is None or direction in directions:
+        return
+    if direction is ast.Direction.STAY:
+        message = "`stay` is not a move of this grid"
+        hint = "add `with stay` to its `moves` line: `moves 4 with stay`"
+    else:
+        message = f"`{direction.compass}` is a diagonal move; this grid moves 4 ways"
+        hint = "add `moves 8` to the world for the diagonals"
+    context.error("direction-not-in-world", where, message, hint)
+
+
+def _check_bound(context: _Context, value: int, where: Span, what: str) -> None:
+    if value > MAX_TEMPORAL_BOUND:
+        context.error(
+            "temporal-bound-too-large",
+            where,
+            f"{what} {value:,} is more than the limit of {MAX_TEMPORAL_BOUND:,}",
+            "a rule over time counts up to its bound in its monitor: use a smaller one",
+        )
+
+
+def monitor_states_bound(rule: ast.TemporalRule) -> int:
+    """An upper bound on the states of `rule`'s monitor (a violated state included): a bit per
+    `visiting`, a counter to N (and whether the last position was in X) per `more than N times`,
+    a countdown per `for more than K` / `within K`, and for `always F` the product over F's
+    temporal subformulas (2 for `previously`, `once`, `historically`, `since`; K + 2 for a
+    bounded `once within K` / `historically within K`)."""
+    if isinstance(rule, ast.NeverEnterVisiting):
+        return 3
+    if isinstance(rule, ast.NeverEnterMoreThan):
+        return 2 * (rule.times + 2)
+    if isinstance(rule, ast.NeverStayFor):
+        return rule.steps + 2
+    if isinstance(rule, ast.ReachWithin):
+        return rule.steps + 3
+    return formula_states_bound(rule.formula) + 1
+
+
+def formula_states_bound(formula: ast.Formula) -> int:
+    """The product of the memory of each temporal subformula of `formula`."""
+    if isinstance(formula, (ast.FormulaConst, ast.FormulaIn, ast.FormulaDid)):
+        return 1
+    if isinstance(formula, ast.FormulaNot):
+        return formula_states_bound(formula.operand)
+    if isinstance(formula, ast.FormulaBinary):
+        own = 2 if formula.op == "since" else 1
+        return own * formula_states_bound(formula.left) * formula_states_bound(formula.right)
+    own = formula.within + 2 if formula.within is not None else 2
+    return own * formula_states_bound(formula.operand)
+
+
+def _check_formula(context: _Context, formula: ast.Formula, labels: _Labels, directions: Sequence[ast.Direction] | None) -> ast.Formula:
+    """The formula with its labels resolved; directions and bounds checked."""
+    if isinstance(formula, ast.FormulaIn):
+        return dataclasses.replace(formula, label=labels.resolve(formula.label, formula.span))
+    if isinstance(formula, ast.FormulaDid):
+        _check_direction(context, formula.direction, directions, formula.span)
+        return formula
+    if isinstance(formula, ast.FormulaConst):
+        return formula
+    if isinstance(formula, ast.FormulaNot):
+        return dataclasses.replace(formula, operand=_check_formula(context, formula.operand, labels, directions))
+    if isinstance(formula, ast.FormulaBinary):
+        left = _check_formula(context, formula.left, labels, directions)
+        return dataclasses.replace(formula, left=left, right=_check_formula(context, formula.right, labels, directions))
+    if formula.within is not None:
+        _check_bound(context, formula.within, formula.span, f"`{formula.op} within`")
+    return dataclasses.replace(formula, operand=_check_formula(context, formula.operand, labels, directions))
+
+
+def _check_temporal(
+    context: _Context, rule: ast.TemporalRule, labels: _Labels, directions: Sequence[ast.Direction] | None
+) -> ast.TemporalRule:
+    if isinstance(rule, ast.NeverEnterVisiting):
+        label = labels.resolve(rule.label, rule.label_span)
+        return dataclasses.replace(rule, label=label, visited=labels.resolve(rule.visited, rule.visited_span))
+    if isinstance(rule, ast.NeverEnterMoreThan):
+        _check_bound(context, rule.times, rule.times_span, "`more than`")
+        return dataclasses.replace(rule, label=labels.resolve(rule.label, rule.label_span))
+    if isinstance(rule, ast.NeverStayFor):
+        _check_bound(context, rule.steps, rule.steps_span, "`for more than`")
+        return dataclasses.replace(rule, label=labels.resolve(rule.label, rule.label_span))
+    if isinstance(rule, ast.ReachWithin):
+        _check_bound(context, rule.steps, rule.steps_span, "`within`")
+        trigger = labels.resolve(rule.trigger, rule.trigger_span)
+        return dataclasses.replace(rule, trigger=trigger, target=labels.resolve(rule.target, rule.target_span))
+    return dataclasses.replace(rule, formula=_check_formula(context, rule.formula, labels, directions))
+
+
+def _check_monitors(context: _Context, safety: ast.Safety, rules: Sequence[ast.SafetyRule]) -> None:
+    """The monitors of the rules over time fit, each and all together, under `MAX_MONITOR_STATES`
+    (an upper bound: the product the compiler builds holds only the reachable pairs, and the
+    compiler checks its size against the state limit)."""
+    from shieldlang.lang.printer import format_safety_rule
+
+    if any(error.code == "temporal-bound-too-large" for error in context.errors):
+        return  # that bound is the problem to fix first
+    total = 1
+    for rule in rules:
+        if not isinstance(rule, ast.TemporalRule.__args__):  # type: ignore[attr-defined]
+            continue
+        size = monitor_states_bound(rule)
+        if size > MAX_MONITOR_STATES:
+            context.error(
+                "monitor-too-large",
+                rule.span,
+                f"`{_short(format_safety_rule(rule))}` needs a monitor of up to {size:,} states, more than the limit of {MAX_MONITOR_STATES:,}",
+                "use smaller bounds (`within K`, `more than N`), or split the formula into several rules",
+            )
+            return
+        total *= size
+    if total > MAX_MONITOR_STATES:
+        context.error(
+            "monitor-too-large",
+            safety.span,
+            f"the rules over time of this block need up to {total:,} monitor states together, more than the limit of {MAX_MONITOR_STATES:,}",
+            "each rule multiplies the count: use smaller bounds or fewer rules over time",
+        )
+
+
+def _short(text: str, width: int = 60) -> str:
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def _check_safety(
+    context: _Context,
+    safety: ast.Safety,
+    labels: _Labels,
+    is_grid: bool,
+    directions: Sequence[ast.Direction] | None = None,
+    world_kind: str = "gym",
+) -> ast.Safety:
     for extra in safety.lookahead_spans[1:]:
         context.error("lookahead-twice", extra, "`lookahead` is given twice", "keep one `lookahead 1` line")
     if safety.lookahead_spans:
@@ -430,23 +809,55 @@ def _check_safety(context: _Context, safety: ast.Safety, labels: _Labels, is_gri
             rules.append(dataclasses.replace(rule, label=label))
         elif isinstance(rule, ast.NeverLeaveGrid):
             if not is_grid:
-                context.error("leave-grid-on-gym", rule.span, "`never leave grid` needs a grid world", "a gym world keeps to its own edges")
+                context.error(
+                    "leave-grid-on-gym", rule.span, "`never leave grid` needs a grid world", f"a {world_kind} world keeps to its own edges"
+                )
             rules.append(rule)
-        elif isinstance(rule, (ast.NeverGo, ast.NeverComeWithin)):
+        elif isinstance(rule, ast.NeverGo):
+            _check_direction(context, rule.direction, directions, rule.span)
+            rules.append(dataclasses.replace(rule, label=labels.resolve(rule.label, rule.label_span)))
+        elif isinstance(rule, ast.NeverComeWithin):
             rules.append(dataclasses.replace(rule, label=labels.resolve(rule.label, rule.label_span)))
         elif isinstance(rule, ast.NeverTake):
             rules.append(dataclasses.replace(rule, label=labels.resolve_transition(rule.label, rule.label_span)))
+        elif isinstance(rule, ast.NeverEnterGoing):
+            if rule.direction is ast.Direction.STAY:
+                context.error(
+                    "enter-going-stay",
+                    rule.direction_span,
+                    "staying in place enters nothing: `going stay` never applies",
+                    "name a move (`going north`, ...); to keep the robot from waiting, see `never stay in X for more than K steps`",
+                )
+            else:
+                _check_direction(context, rule.direction, directions, rule.direction_span)
+            rules.append(dataclasses.replace(rule, label=labels.resolve(rule.label, rule.label_span)))
+        else:
+            rules.append(_check_temporal(context, rule, labels, directions))
     return dataclasses.replace(safety, rules=tuple(rules))
 
 
-def _check_preferences(context: _Context, preferences: ast.Preferences, labels: _Labels) -> ast.Preferences:
+def _check_preferences(
+    context: _Context, preferences: ast.Preferences, labels: _Labels, directions: Sequence[ast.Direction] | None = None
+) -> ast.Preferences:
     rules: list[ast.PreferenceRule] = []
     for rule in preferences.rules:
         scope = labels.resolve(rule.scope, rule.scope_span) if rule.scope is not None else None
+        visit = rule.visit
+        if visit is not None:
+            visit = dataclasses.replace(visit, label=labels.resolve(visit.label, visit.label_span))
         if isinstance(rule, ast.PreferAwayFrom):
             label = labels.resolve(rule.label, rule.label_span)
-            rules.append(dataclasses.replace(rule, label=label, scope=scope))
+            rules.append(dataclasses.replace(rule, label=label, scope=scope, visit=visit))
             continue
+        if isinstance(rule, ast.PreferTowards):
+            label = labels.resolve(rule.label, rule.label_span)
+            if label == "goal":  # `towards goals`: the v1 rule
+                rules.append(ast.PreferTowardsGoal(scope, rule.span, rule.scope_span, visit))
+            else:
+                rules.append(dataclasses.replace(rule, label=label, scope=scope, visit=visit))
+            continue
+        if isinstance(rule, ast.PreferDirection):
+            _check_direction(context, rule.direction, directions, rule.span)
         if isinstance(rule, ast.PreferTowardsGoal) and "goal" not in labels.state:
             context.error(
                 "goal-preference-without-goal",
@@ -461,7 +872,7 @@ def _check_preferences(context: _Context, preferences: ast.Preferences, labels: 
                 "`prefer avoiding obstacles` needs an `obstacle` label",
                 'in a gym world: `label obstacle = tile "H"`',
             )
-        rules.append(dataclasses.replace(rule, scope=scope))
+        rules.append(dataclasses.replace(rule, scope=scope, visit=visit))
     return dataclasses.replace(preferences, rules=tuple(rules))
 
 
@@ -528,26 +939,35 @@ def check(
 
     `max_states` bounds a grid's rows x cols (checked before any array is allocated)."""
     context = _Context(source, filename)
-    world: GridLayout | ast.GymWorld | None
+    world: GridLayout | ast.GymWorld | ast.MinigridWorld | ast.PrismWorld | None
+    directions: tuple[ast.Direction, ...] | None = None
+    resolved_world: ast.World = tree.world
     if isinstance(tree.world, ast.GridWorld):
         world = _check_grid(context, tree.world, max_states)
-        labels = _Labels(context, _grid_label_names(tree.world), ())
+        agents = [i.name for i in tree.world.items if isinstance(i, ast.AgentDecl)]
+        # An agent's name labels where it is, and the moves into its cell (worlds/agents.py).
+        labels = _Labels(context, _grid_label_names(tree.world), agents)
         is_grid = True
+        if world is not None:
+            directions = world.directions
+        kind = "grid"
     else:
-        world = tree.world
-        _check_gym(context, tree.world, allow_import)
-        state = [i.name for i in tree.world.items if isinstance(i, ast.TileLabel)]
-        transition = [i.name for i in tree.world.items if isinstance(i, ast.RewardBelowLabel)]
+        state, transition = _check_other_world(context, tree.world, source, filename, allow_import)
         labels = _Labels(context, state, transition)
         is_grid = False
+        kind = "gym" if isinstance(tree.world, ast.GymWorld) else "minigrid" if isinstance(tree.world, ast.MinigridWorld) else "prism"
+        resolved_world = _resolve_world_regions(context, tree.world, labels)
+        world = resolved_world  # type: ignore[assignment]
 
-    safety = _check_safety(context, tree.safety, labels, is_grid) if tree.safety else None
-    preferences = _check_preferences(context, tree.preferences, labels) if tree.preferences else None
+    safety = _check_safety(context, tree.safety, labels, is_grid, directions, kind) if tree.safety else None
+    if safety is not None:
+        _check_monitors(context, safety, safety.rules)
+    preferences = _check_preferences(context, tree.preferences, labels, directions) if tree.preferences else None
     templates = _check_explanations(context, tree.explanations) if tree.explanations else dict(DEFAULT_TEMPLATES)
     if context.errors:
         raise SpecError(context.errors)
     assert world is not None
-    resolved = dataclasses.replace(tree, safety=safety, preferences=preferences)
+    resolved = dataclasses.replace(tree, world=resolved_world, safety=safety, preferences=preferences)
     name = tree.name or _stem(filename)
     return Spec(resolved, name, filename, source, world, templates, _bidi_warnings(source, filename))
 
@@ -567,6 +987,56 @@ def _bidi_warnings(source: str, filename: str) -> tuple[Diagnostic, ...]:
 
 
 _BIDI = re.compile("[" + "".join(sorted(BIDI_MARKS)) + "]")
+
+
+def _check_other_world(
+    context: _Context, world: ast.GymWorld | ast.MinigridWorld | ast.PrismWorld, source: str, filename: str, allow_import: bool
+) -> tuple[list[str], list[str]]:
+    """A gym, minigrid or prism world: its state and transition label names, problems reported.
+    Minigrid and prism worlds are checked by their own modules, imported only when used."""
+    regions = [i.name for i in world.items if isinstance(i, ast.RegionAlgebra)]
+    if isinstance(world, ast.GymWorld):
+        _check_gym(context, world, allow_import)
+        state = [i.name for i in world.items if isinstance(i, ast.TileLabel)]
+        transition = [i.name for i in world.items if isinstance(i, ast.RewardBelowLabel)]
+        return state + regions, transition
+    declared = [i.name for i in world.items if isinstance(i, (ast.ObjectLabel, ast.PrismLabel))]
+    try:
+        if isinstance(world, ast.MinigridWorld):
+            from shieldlang.lang.minigrid_check import check_minigrid_world
+
+            names, diagnostics = check_minigrid_world(world, source, filename)
+        else:
+            from shieldlang.lang.prism_check import check_prism_world
+
+            names, diagnostics = check_prism_world(world, source, filename)
+    except ImportError as error:
+        kind = "minigrid" if isinstance(world, ast.MinigridWorld) else "prism"
+        missing = getattr(error, "name", None) or "?"
+        if missing.startswith("shieldlang"):
+            message, hint = f"`world {kind}` is not available in this installation", "use a `world grid` or `world gym`"
+        else:
+            message = f"`world {kind}` needs the package `{missing}`, which is not installed"
+            hint = f"install it: `pip install 'shieldlang[{kind}]'`"
+        context.error("minigrid-world" if kind == "minigrid" else "prism-no-stormpy", world.span, message, hint)
+        return declared + regions, []
+    context.errors.extend(diagnostics)
+    return sorted(set(names) | set(declared) | set(regions)), []
+
+
+def _resolve_world_regions(
+    context: _Context, world: ast.GymWorld | ast.MinigridWorld | ast.PrismWorld, labels: _Labels
+) -> ast.GymWorld | ast.MinigridWorld | ast.PrismWorld:
+    """A non-grid world's `region NAME = EXPR` items checked (names, cycles) and resolved; the
+    masks are the world model's to compute (`region_algebra.resolve` over its state labels)."""
+    definitions = [i for i in world.items if isinstance(i, ast.RegionAlgebra)]
+    if not definitions:
+        return world
+    defined = {d.name for d in definitions}
+    others = labels.state - defined
+    good = {d.name: d for d in _check_region_algebra(context, definitions, others, set())}
+    items = tuple(good.get(i.name, i) if isinstance(i, ast.RegionAlgebra) else i for i in world.items)
+    return dataclasses.replace(world, items=items)  # type: ignore[arg-type]
 
 
 def _check_gym(context: _Context, world: ast.GymWorld, allow_import: bool) -> None:

@@ -22,6 +22,7 @@ from lark.lexer import PatternStr
 from shieldlang.errors import Diagnostic, SpecError, closest, diagnostic_at
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.codes import register
+from shieldlang.lang.limits import MAX_NESTING
 from shieldlang.lang.syntax import Span
 
 # ------------------------------------------------------------------ the parser
@@ -648,6 +649,7 @@ def _decode_map(token: Token) -> list[ast.MapRow]:
 def parse(text: str, filename: str = "<string>") -> ast.SpecFile:
     """Parse one file. Raises SpecError for syntax errors and for a block given twice or missing."""
     tree = _parse_tree(text, filename, "start")
+    _check_nesting(tree, text, filename)
     builder = _Builder()
     parts = builder.transform(tree)
     return _assemble(parts, builder.problems, text, filename)
@@ -661,6 +663,32 @@ def parse_preference_text(text: str, filename: str = "<preference>") -> ast.Pref
     if builder.problems:
         raise SpecError([_problem_diagnostic(p, text, filename) for p in builder.problems])
     return result
+
+
+def _nesting_kind(data: str) -> str | None:
+    """`formula` or `region` for the tree nodes of nested expressions, else None."""
+    if data.startswith("formula_"):
+        return "formula"
+    if data.startswith("region_") and data != "region_algebra":
+        return "region expression"
+    return None
+
+
+def _check_nesting(tree: Tree[Token], text: str, filename: str) -> None:
+    """Refuse a formula or region expression nested deeper than `MAX_NESTING`, before the
+    (recursive) builder meets it: walked with an explicit stack, so no depth can overflow it."""
+    stack: list[tuple[Tree[Token], int]] = [(tree, 0)]
+    while stack:
+        node, depth = stack.pop()
+        kind = _nesting_kind(str(node.data))
+        if kind is not None:
+            depth += 1
+            if depth > MAX_NESTING:
+                span = _span(node.meta)
+                message = f"this {kind} is nested more than {MAX_NESTING} levels deep"
+                hint = "split it: a region can name other regions, and a rule can be written as several rules"
+                raise SpecError(diagnostic_at(text, filename, span, message, hint, code=register("nested-too-deep")))
+        stack.extend((child, depth) for child in node.children if isinstance(child, Tree))
 
 
 def _problem_diagnostic(problem: _Problem, text: str, filename: str) -> Diagnostic:
@@ -823,6 +851,48 @@ _MISPLACED_HINTS = {
 }
 
 
+#: Direction words written without their hyphen (`northeast`, `up_right`), to the right word.
+_UNHYPHENATED = {re.sub(r"[-_]", "", word): word for d in ast.Direction for word in d.words if "-" in word} | {
+    word.replace("-", "_"): word for d in ast.Direction for word in d.words if "-" in word
+}
+
+_DEADLINE_HINT = (
+    "a distance is `within K of X` (Manhattan) or `within K moves of X` (walking); "
+    "`within K steps` is a deadline: `after visiting X, reach Y within K steps`"
+)
+
+
+def _wrong_form_hint(token: Token, expected: set[str], source_line: str) -> str | None:
+    """The right form for the common wrong ones: `never enter X until Y`, `at most N times`,
+    `within K steps` outside a deadline, `northeast`, a bare label in a formula, ..."""
+    words = source_line.split("#", 1)[0]
+    label = r"(?:(?:the|a|an)\s+)?([A-Za-z_][A-Za-z0-9_]*)"
+    if token.type == "UNTIL" and "UNTIL" not in expected:
+        found = re.search(rf"never\s+enter\s+{label}\s+until\s+(?:visiting\s+)?{label}", words)
+        x, y = found.groups() if found else ("X", "Y")
+        return f"to keep out of {x} until {y} has been visited, write `never enter {x} before visiting {y}`"
+    if token.type == "NAME" and token.value == "at":
+        found = re.search(rf"never\s+enter\s+{label}\s+at\s+most\s+([0-9]+)", words)
+        if found:
+            x, n = found.groups()
+            return f"at most {n} entries: write `never enter {x} more than {n} times`"
+    if token.type in ("STEPS", "STEP") and ("OF" in expected or "MOVES" in expected):
+        return _DEADLINE_HINT
+    if token.type == "WITHIN" and "WITHIN" not in expected and re.search(r"\bnever\s+enter\b", words):
+        return _DEADLINE_HINT
+    if token.type == "NAME":
+        fixed = _UNHYPHENATED.get(token.value.lower())
+        if fixed is not None:
+            return f"write `{fixed}`, with a hyphen"
+        if {"IN", "DID", "TRUE"} <= expected:
+            return f"in a formula, a place is `in {token.value}` and a move is `did north`"
+        if expected == {"VISITING"}:
+            return f"write `visiting {token.value}`"
+    if expected == {"VISITING"}:
+        return "`before`, `after` and `until` are followed by `visiting LABEL`"
+    return None
+
+
 def _syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError:
     """The one function that turns Lark's exceptions into shieldlang's."""
     hint: str | None = None
@@ -844,6 +914,8 @@ def _syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError
                 hint = _MISPLACED_HINTS[token.type]
             if token.type == "MAP_STRING" and "MAP" in expected:
                 hint = 'a map follows the word `map`: `map """ ... """`'
+            if hint is None:
+                hint = _wrong_form_hint(token, expected, _line(text, line))
             if hint is None and (token.type == "NAME" or token.type in keyword_terminals()):
                 hint = _suggest_keyword(token.value, expected, is_keyword=token.type != "NAME")
             if token.type == "_NL" and "\n" in token.value:
