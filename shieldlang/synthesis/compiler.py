@@ -20,7 +20,7 @@ import numpy as np
 from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
 from shieldlang.lang.printer import format_preference_rule, format_safety_rule, preference_phrase
 from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
-from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, RegionCells, RegionRect, Span
+from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, RegionAlgebra, RegionCells, RegionRect, Span
 from shieldlang.synthesis.preferences import PreferenceResult, compile_preferences, eligible_states
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
@@ -108,7 +108,7 @@ def strict_error(diagnostics: Sequence[Diagnostic]) -> SpecError:
 def region_names(spec: Spec) -> frozenset[str]:
     tree_world = spec.tree.world
     if isinstance(tree_world, GridWorld):
-        return frozenset(item.name for item in tree_world.items if isinstance(item, (RegionRect, RegionCells)))
+        return frozenset(item.name for item in tree_world.items if isinstance(item, (RegionRect, RegionCells, RegionAlgebra)))
     return frozenset()
 
 
