@@ -56,6 +56,7 @@ _OBSTACLE = (60, 60, 66)
 _GOAL = (80, 170, 90)
 _START = (170, 200, 235)
 _ROBOT = (220, 60, 50)
+_AGENT = (40, 90, 200)
 _LABELLED = (235, 215, 150)
 _GRID_LINE = (200, 200, 200)
 _CELL_PIXELS = 32
@@ -142,6 +143,12 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         if self.world.n_successors > 1:
             self._outcomes = _outcome_lists(self.world, table.code)
         self._start = int(self.world.start[0])
+        # A grid with moving agents (worlds.agents): a state is the robot's cell and where every
+        # agent is; the cell and the agents' cells of each state, as plain lists.
+        self.agents = getattr(self.world, "motion", None)
+        self._cell_of: list[int] | None = None if self.world.cell_of is None else self.world.cells().tolist()
+        self._agent_cells: list[list[int]] = [] if self.agents is None else self.agents.cells.T.tolist()
+        self._n_cells = self.rows * self.cols
         self._n_actions = n_actions
         self._state = self._start
         self._steps = 0
@@ -157,7 +164,7 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
             start = self._reset_start(options)
         self._state = start
         self._steps = 0
-        return start, {"cell": divmod(start, self.cols)}
+        return start, self._where(start)
 
     def step(self, action: int) -> tuple[int, SupportsFloat, bool, bool, dict[str, Any]]:
         state = self._state
@@ -185,9 +192,25 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
             "violation": code != NO_RULE,
             "violation_rule": code if code >= 0 else NO_RULE,
             "bump": bump,
-            "cell": divmod(following, self.cols),
+            **self._where(following),
         }
         return following, reward, terminated, truncated, info
+
+    def _where(self, state: int) -> dict[str, Any]:
+        """`info["cell"]` (the robot's), and with moving agents `info["agents"]` (name ->
+        (row, col)) and `info["world_state"]`."""
+        if self._cell_of is None:
+            return {"cell": divmod(state, self.cols)}
+        assert self.agents is not None
+        config = state // self._n_cells
+        cells = self._agent_cells[config]
+        agents = {name: divmod(cells[i], self.cols) for i, name in enumerate(self.agents.names)}
+        return {"cell": divmod(self._cell_of[state], self.cols), "agents": agents, "world_state": state}
+
+    def agent_positions(self, state: int | None = None) -> dict[str, tuple[int, int]]:
+        """Where every moving agent is (name -> (row, col)) in `state` (default: now)."""
+        agents: dict[str, tuple[int, int]] = self._where(self._state if state is None else int(state)).get("agents", {})
+        return agents
 
     def render(self) -> Any:
         if self.render_mode == "ansi":
@@ -204,19 +227,27 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         return self._state
 
     def state_name(self, state: int | None = None) -> str:
-        return describe_state(self._state if state is None else int(state), (self.rows, self.cols))
+        state = self._state if state is None else int(state)
+        if self._cell_of is not None:
+            state = self._cell_of[state]
+        return describe_state(state, (self.rows, self.cols))
 
     def render_text(self) -> str:
-        """The grid as text: `.` free, `#` obstacle, `G` goal, `S` start, `R` the robot."""
+        """The grid as text: `.` free, `#` obstacle, `G` goal, `S` start, `R` the robot, and each
+        moving agent as its name's first letter, upper case (`X` where one shares the robot's cell)."""
         lines = []
         obstacles = np.asarray(self.layout.obstacles, dtype=bool)
         goals = np.asarray(self.layout.goals, dtype=bool)
-        robot = divmod(self._state, self.cols)
+        where = self._where(self._state)
+        robot = where["cell"]
+        agents = {cell: name[:1].upper() or "A" for name, cell in where.get("agents", {}).items()}
         for r in range(self.rows):
             cells = []
             for c in range(self.cols):
                 if (r, c) == robot:
-                    cells.append("R")
+                    cells.append("X" if (r, c) in agents else "R")
+                elif (r, c) in agents:
+                    cells.append(agents[(r, c)])
                 elif obstacles[r, c]:
                     cells.append("#")
                 elif goals[r, c]:
@@ -242,7 +273,19 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         image = np.repeat(np.repeat(colours, p, axis=0), p, axis=1)
         image[::p, :] = _GRID_LINE
         image[:, ::p] = _GRID_LINE
-        r, c = divmod(self._state, self.cols)
+        where = self._where(self._state)
+        if self.agents is not None:
+            # Routes and regions faintly, then each agent as a round dot in its cell.
+            for path in self.agents.paths:
+                for cell in path:
+                    pr, pc = divmod(cell, self.cols)
+                    block = image[pr * p + 1 : (pr + 1) * p, pc * p + 1 : (pc + 1) * p]
+                    block[:] = (0.8 * block + 0.2 * np.array(_AGENT)).astype(np.uint8)
+            yy, xx = np.mgrid[0:p, 0:p]
+            dot = (yy - p / 2 + 0.5) ** 2 + (xx - p / 2 + 0.5) ** 2 <= (p * 0.36) ** 2
+            for ar, ac in where["agents"].values():
+                image[ar * p : (ar + 1) * p, ac * p : (ac + 1) * p][dot] = _AGENT
+        r, c = where["cell"]
         margin = p // 4
         image[r * p + margin : (r + 1) * p - margin, c * p + margin : (c + 1) * p - margin] = _ROBOT
         return image
@@ -273,6 +316,8 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         r, c = divmod(start, self.cols)
         if bool(self.layout.obstacles[r, c]):
             raise DataError(f"cannot start at ({r}, {c}): it is an obstacle", hint="start the robot on a free cell")
+        if self.agents is not None:  # the robot in that cell, the agents where they start
+            return self.agents.start * self._n_cells + start
         return start
 
     def _state_of(self, value: Any) -> int:

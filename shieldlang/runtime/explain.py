@@ -88,6 +88,8 @@ class Explainer:
         self.shape: tuple[int, int] | None = tables.world_shape
         product = tables.product
         self._world_of: list[int] | None = None if product is None else product.world_state.tolist()
+        #: a grid with moving agents: its world states are a cell and where the agents are
+        self._agents = tables.agents
         self.templates: dict[str, str] = {**DEFAULT_TEMPLATES, **dict(meta.templates.items())}
         self._compiled: dict[str, Compiled] = {k: compile_template(t, k) for k, t in self.templates.items()}
         self.consequences: tuple[str, ...] = meta.consequences
@@ -128,6 +130,8 @@ class Explainer:
         """How sentences name a world state: "(r, c)" in a grid, the world's phrase, "state N"."""
         if self._state_phrases is not None and 0 <= world_state < len(self._state_phrases):
             return self._state_phrases[world_state]
+        if self._agents is not None:
+            return self._agents.place(self._agents.cell(world_state))
         return describe_state(int(world_state), self.shape)
 
     def action_phrase(self, action: int) -> str:
@@ -153,15 +157,22 @@ class Explainer:
                 witnesses = self._witnesses = WhyExplainer(self._tables, self, self._tables.preferred)
             return witnesses.consequence(state, action)
         where = self._violation_state[state][action]
-        place = self.state_name(where if where >= 0 else state)
-        return consequence_phrase(self._violation[state][action], place, self.consequences, self.winning_consequence)
+        at = where if where >= 0 else state
+        phrase = consequence_phrase(self._violation[state][action], self.state_name(at), self.consequences, self.winning_consequence)
+        return self._fill_agents(phrase, at)
+
+    def _fill_agents(self, phrase: str, state: int) -> str:
+        """Where each agent a phrase names (`{at:NAME}`) may be, in table state `state`."""
+        if self._agents is None:
+            return phrase
+        return self._agents.fill(phrase, self.world_state(state))
 
     def consequence_of(self, rule: int, where: int, *, place: bool = True) -> str:
         """The phrase of violation code `rule` happening at state `where`; `place=False`
         leaves the place out ("enter an obstacle", for a sentence that names it elsewhere)."""
         if not place and 0 <= rule < len(self.consequences):
-            return self.consequences[rule].replace(" at {cell}", "").replace("{cell}", self.state_name(where))
-        return consequence_phrase(rule, self.state_name(where), self.consequences, self.winning_consequence)
+            return self._fill_agents(self.consequences[rule].replace(" at {cell}", "").replace("{cell}", self.state_name(where)), where)
+        return self._fill_agents(consequence_phrase(rule, self.state_name(where), self.consequences, self.winning_consequence), where)
 
     def preference(self, state: int, preferred: int) -> str:
         """The words `{preference}` renders: the phrase of the rule that chose `preferred`."""
@@ -176,7 +187,9 @@ class Explainer:
 
     def values(self, kind: str, state: int, chosen: int, proposed: int, preferred: int) -> dict[str, str]:
         """Every placeholder's value for one decision (all of them, whatever the template uses)."""
-        if self.shape is not None:
+        if self._agents is not None:
+            row, col = divmod(self._agents.cell(self.world_state(int(state))), self._agents.shape[1])
+        elif self.shape is not None:
             row, col = divmod(self.world_state(int(state)), self.shape[1])
         else:
             row, col = self.world_state(int(state)), 0

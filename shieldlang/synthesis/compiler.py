@@ -141,6 +141,8 @@ def _drawing_meta(world: WorldModel, meta: dict[str, Any]) -> None:
     cells of a world with rows (a FrozenLake map), its labels by name (a hole is a `hole`),
     and the named regions of a grid."""
     states = {name: np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1)) for name, mask in world.state_labels.items()}
+    if world.cell_of is not None:  # states more than a cell: what is drawn are the cells
+        states = {name: np.unique(world.cells()[found]) for name, found in states.items()}
     if world.shape is not None and "cells" not in meta:
         rows, cols = world.shape
         kinds = np.full(rows * cols, ord("."), dtype=np.uint8)
@@ -355,6 +357,10 @@ class _Warnings:
         if reached is None:
             reached = reachable(self.world, self.safety.safe)
         missing = goals[~reached[goals]]
+        if self.world.cell_of is not None and missing.size:
+            # States more than a cell (agents, monitors): a goal cell is reached in any of them.
+            cells = self.world.cells()
+            goals, missing = np.unique(cells[goals]), np.setdiff1d(cells[missing], cells[goals[reached[goals]]])
         if missing.size == 0:
             return
         span = self._goal_span(int(missing[0]))
@@ -369,7 +375,7 @@ class _Warnings:
             self.warn(
                 "goal-unreachable",
                 span,
-                f"goal {name_states(self.world, missing)} cannot be reached from the start by safe moves",
+                f"goal {_goal_names(self.world, missing)} cannot be reached from the start by safe moves",
             )
 
     def _goal_span(self, state: int) -> Span:
@@ -460,6 +466,16 @@ class _Warnings:
         if total > len(loops):
             more = total - len(loops)
             self.warn("preference-loop", rules[0].span, f"... and {more} more loop{'s' if more != 1 else ''} of preferred moves")
+
+
+def _goal_names(world: WorldModel, missing: np.ndarray) -> str:
+    """The unreachable goals: states, or cells where the states are more than a cell."""
+    if world.cell_of is None or world.shape is None:
+        return name_states(world, missing)
+    from shieldlang.worlds.model import describe_state
+
+    text = ", ".join(describe_state(int(c), world.shape) for c in missing[:NAMED_CELLS])
+    return text + (f" and {missing.size - NAMED_CELLS} more" if missing.size > NAMED_CELLS else "")
 
 
 def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:

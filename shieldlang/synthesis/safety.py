@@ -93,6 +93,7 @@ def compile_safety(
     """The safe table, winning region and violation tables of `rules` over `world`
     (`regions`, the labels worded as areas, default to the world's own)."""
     regions = world.regions if regions is None else regions
+    agents = frozenset(getattr(world, "agent_names", ()))  # a grid's moving agents (worlds.agents)
     ctx = _Context(source, filename, regions)
     n_states, n_actions = world.n_states, world.n_actions
     next_state = world.next_state
@@ -112,6 +113,11 @@ def compile_safety(
             states = bad_states(world, rule, ctx)
             bad |= states
             rule_hits.append((index, states, None))
+            if isinstance(rule, NeverEnter) and rule.label in world.transition_labels:
+                # An agent's name: also the moves into its cell before it moves (a swap).
+                slots = possible & np.asarray(world.transition_labels[rule.label], dtype=bool)
+                forbidden |= slots.any(axis=2)
+                entry_hits.append((index, slots.any(axis=2), _first_slot(next_state, slots)))
         elif isinstance(rule, NeverEnterGoing):
             slots = entry_slots(world, rule, ctx)
             pairs = np.asarray(slots.any(axis=2))
@@ -177,8 +183,8 @@ def compile_safety(
         one_step_safe=one_step_safe,
         violation=violation,
         violation_state=violation_state,
-        consequences=tuple(consequence(rule, regions) for rule in rules),
-        winning_consequence=winning_consequence(rules, regions),
+        consequences=tuple(consequence(rule, regions, agents) for rule in rules),
+        winning_consequence=winning_consequence(rules, regions | agents),
         pmin=pmin,
         forced_in=forced_in,
         witness_action=witness_action,
@@ -388,8 +394,15 @@ def label_phrase(name: str, regions: AbstractSet[str] = frozenset()) -> str:
     return f"{article} {words}"
 
 
-def consequence(rule: SafetyRule, regions: AbstractSet[str] = frozenset()) -> str:
-    """The phrase after "would" that explains breaking `rule`; `{cell}` names the place."""
+def consequence(rule: SafetyRule, regions: AbstractSet[str] = frozenset(), agents: AbstractSet[str] = frozenset()) -> str:
+    """The phrase after "would" that explains breaking `rule`; `{cell}` names the place, and
+    `{at:NAME}` where agent NAME may be after the step (`agents`: the moving agents' names)."""
+    if isinstance(rule, (NeverEnter, NeverComeWithin)) and rule.label in agents and getattr(rule, "probability", None) is None:
+        who = label_phrase(rule.label, agents)
+        if isinstance(rule, NeverEnter):
+            return f"run into {who} at {{cell}}"
+        unit = (" move" if rule.distance == 1 else " moves") if rule.walking else ""
+        return f"come within {rule.distance}{unit} of {who}, who may step to {{at:{rule.label}}}"
     if isinstance(rule, NeverEnter):
         if rule.probability is not None:
             return f"risk entering {label_phrase(rule.label, regions)} with probability above {rule.probability:g}"

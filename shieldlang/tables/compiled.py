@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError
+from shieldlang.tables.joint import AGENTS_KEY, AgentLayout, agent_configs
 from shieldlang.tables.product_map import ProductMap
 from shieldlang.worlds.graph import FORCED_NEVER as FORCED_NEVER  # -1: winning, nothing forced
 
@@ -296,7 +297,9 @@ class Meta(Mapping[str, Any]):
             raise DataError(f"meta `actions` names {len(self.actions)} actions but the tables have {n_actions}", _RECOMPILE, where)
         shape = self.world.shape if self.world is not None else None
         world_states = n_states if n_world_states is None else n_world_states
-        if shape is not None and shape[0] * shape[1] != world_states:
+        # A grid with moving agents has one copy of its cells per agent configuration.
+        copies = agent_configs(self.extra.get(AGENTS_KEY))
+        if shape is not None and shape[0] * shape[1] * copies != world_states:
             what = "tables have" if n_world_states is None else "product's world has"
             raise DataError(
                 f"meta `world` says {shape[0]} x {shape[1]} but the {what} {world_states} states",
@@ -411,6 +414,16 @@ class CompiledTables:
         if shape is not None and shape[0] * shape[1] == self.n_states:
             return shape
         return None
+
+    @property
+    def agents(self) -> AgentLayout | None:
+        """Where the agents are in each world state, for a grid with moving agents (its
+        world states are a cell and the agents' configuration); None elsewhere."""
+        cached = self.__dict__.get("_agents", False)
+        if cached is False:
+            cached = AgentLayout.from_meta(self.meta.extra.get(AGENTS_KEY), self.meta.shape)
+            object.__setattr__(self, "_agents", cached)
+        return cached  # type: ignore[no-any-return]
 
     @property
     def world_shape(self) -> tuple[int, int] | None:

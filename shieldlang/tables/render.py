@@ -9,9 +9,10 @@ cell, the cells outside the winning region, and which moves are unsafe.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ import numpy as np
 from shieldlang.errors import DataError
 from shieldlang.lang.syntax import Direction
 from shieldlang.tables.compiled import LEAVES_WINNING, CompiledTables
+from shieldlang.tables.joint import AGENTS_KEY, AgentLayout
 from shieldlang.worlds.model import describe_state
 
 _ARROW = {
@@ -98,15 +100,74 @@ def consequence_text(tables: CompiledTables, state: int, action: int) -> str:
     """What taking `action` in `state` would do, from the violation table and meta phrases."""
     rule = int(tables.violation[state, action])
     where = int(tables.violation_state[state, action])
-    place = describe_state(where if where >= 0 else state, tables.shape or _meta_shape(tables))
+    at = where if where >= 0 else state
+    agents = tables.agents
+    place = describe_state(at, tables.shape or _meta_shape(tables)) if agents is None else agents.place(agents.cell(at))
     meta = tables.meta
     phrases = tuple(str(p) for p in meta.get("consequences") or ())
     winning = meta.get("winning_consequence")
-    return consequence_phrase(rule, place, phrases, str(winning) if winning else None)
+    phrase = consequence_phrase(rule, place, phrases, str(winning) if winning else None)
+    return phrase if agents is None else agents.fill(phrase, at)
+
+
+# ---------------------------------------------------------------- agents
+
+
+def agent_slice(tables: CompiledTables, config: int | None = None) -> tuple[CompiledTables, AgentLayout, np.ndarray]:
+    """The tables of a grid with moving agents seen with the agents held in one configuration
+    (their start by default): tables over the cells, which every grid drawing reads, the
+    agents' layout, and the joint state of each cell (to name the consequences)."""
+    agents = tables.agents
+    assert agents is not None
+    if config is None:
+        config = agents.config(tables.meta.start[0]) if tables.meta.start else 0
+    states = agents.states_of(config)
+    meta = tables.meta
+    extra = {k: v for k, v in meta.extra.items() if k != AGENTS_KEY}
+    start = tuple(agents.cell(s) for s in meta.start)
+    view = dataclasses.replace(
+        tables,
+        safe=tables.safe[states],
+        winning=tables.winning[states],
+        preferred=tables.preferred[states],
+        preference_rule=tables.preference_rule[states],
+        violation=tables.violation[states],
+        violation_state=np.where(tables.violation_state[states] >= 0, tables.violation_state[states] % agents.n_cells, -1),
+        terminal=tables.terminal[states],
+        meta=meta.replace(extra=extra, start=start),
+        forced_in=None,
+        witness_action=None,
+        witness_next=None,
+        product=None,
+    )
+    return view, agents, states
+
+
+def _agent_marks(agents: AgentLayout, config: int) -> dict[int, str]:
+    """The text grid's letter of each agent, in the cell it is in (upper case, its name's first letter)."""
+    return {int(agents.cells[i, config]): name[:1].upper() or "A" for i, name in enumerate(agents.names)}
+
+
+def _agent_lines(agents: AgentLayout, config: int, per_agent: int = 8) -> list[str]:
+    lines = []
+    for i, name in enumerate(agents.names):
+        letter = name[:1].upper() or "A"
+        path = agents.paths[i]
+        places = ", ".join(agents.place(c) for c in path[:per_agent]) + (
+            f" and {len(path) - per_agent} more" if len(path) > per_agent else ""
+        )
+        how = "walks" if agents.kinds[i] == "walks" else "wanders over"
+        lines.append(f"        {letter} {name} at {agents.place(int(agents.cells[i, config]))}, {how} {places}")
+    if lines:
+        lines[0] = "agents: " + lines[0].strip()
+        lines.append("        (the grid shows the shield with every agent where it is; it changes as they move)")
+    return lines
 
 
 def render_text(tables: CompiledTables, *, limit: int = 40, title: str | None = None) -> str:
     """The tables as text: a grid (for grid worlds), the legend, and the unsafe moves."""
+    if tables.agents is not None and tables.shape is None:
+        return _render_agents_text(tables, limit=limit, title=title)
     names = tables.action_names
     shape = tables.shape
     lines: list[str] = []
@@ -125,6 +186,28 @@ def render_text(tables: CompiledTables, *, limit: int = 40, title: str | None = 
     else:
         lines.extend(_state_lines(tables, limit))
     lines.extend(_unsafe_lines(tables, limit))
+    return "\n".join(lines)
+
+
+def _render_agents_text(tables: CompiledTables, *, limit: int, title: str | None) -> str:
+    """`render_text` of a grid with moving agents: the grid with the agents where they start."""
+    view, agents, states = agent_slice(tables)
+    config = agents.config(int(states[0]))
+    rows, cols = agents.shape
+    header = title or tables.meta.name or "shield"
+    lines = [
+        f"{header}: {rows} x {cols} grid with {len(agents.names)} moving agent{'s' if len(agents.names) != 1 else ''}, "
+        f"{tables.n_states} states ({agents.n_configs} agent positions), {tables.n_actions} actions ({', '.join(tables.action_names)})"
+    ]
+    cells = cell_kinds(view)
+    if cells is not None and rows <= TERMINAL_LIMIT and cols <= TERMINAL_LIMIT:
+        lines.extend(_grid_lines(view, cells, rows, cols, marks=_agent_marks(agents, config)))
+        lines.append(LEGEND)
+        lines.extend(_label_lines(view))
+    elif cells is not None:
+        lines.append(f"(too large to draw in a terminal: {rows} x {cols}; use --png PATH)")
+    lines.extend(_agent_lines(agents, config))
+    lines.extend(_unsafe_lines(tables, limit, states=states))
     return "\n".join(lines)
 
 
@@ -160,7 +243,7 @@ def _terminal_letters(tables: CompiledTables, cells: Sequence[str]) -> dict[int,
     return letters
 
 
-def _grid_lines(tables: CompiledTables, cells: Sequence[str], rows: int, cols: int) -> list[str]:
+def _grid_lines(tables: CompiledTables, cells: Sequence[str], rows: int, cols: int, marks: Mapping[int, str] | None = None) -> list[str]:
     names = tables.action_names
     safe = tables.safe
     letters = _terminal_letters(tables, cells)
@@ -173,7 +256,9 @@ def _grid_lines(tables: CompiledTables, cells: Sequence[str], rows: int, cols: i
             s = r * cols + c
             kind = cells[r][c]
             p = int(tables.preferred[s])
-            if kind in "#GS":
+            if marks and s in marks:
+                symbol = marks[s]
+            elif kind in "#GS":
                 symbol = kind
             elif s in letters:
                 symbol = letters[s]
@@ -211,12 +296,17 @@ def _state_lines(tables: CompiledTables, limit: int) -> list[str]:
     return out
 
 
-def _unsafe_lines(tables: CompiledTables, limit: int) -> list[str]:
+def _unsafe_lines(tables: CompiledTables, limit: int, states: np.ndarray | None = None) -> list[str]:
+    """The unsafe moves of every state (or of `states`: a grid with agents shows the states
+    of one configuration), each with its consequence."""
     if limit == 0:
         return []
     shape = tables.shape
+    agents = tables.agents
     names = tables.action_names
     moving = ~tables.terminal
+    if states is not None:
+        moving = moving & np.isin(np.arange(tables.n_states), states)
     states = np.flatnonzero(moving & ~tables.safe.all(axis=1))
     if states.size == 0:
         return ["no unsafe moves"]
@@ -224,7 +314,8 @@ def _unsafe_lines(tables: CompiledTables, limit: int) -> list[str]:
     shown = states if limit < 0 else states[:limit]
     for s in shown:
         parts = [f"{names[a]} would {consequence_text(tables, int(s), int(a))}" for a in np.flatnonzero(~tables.safe[s])]
-        out.append(f"  {describe_state(int(s), shape)}: " + "; ".join(parts))
+        place = describe_state(int(s), shape) if agents is None else agents.place(agents.cell(int(s)))
+        out.append(f"  {place}: " + "; ".join(parts))
     if shown.size < states.size:
         out.append(f"  ... and {states.size - shown.size} more states (--limit -1 lists all)")
     return out

@@ -295,6 +295,11 @@ class AgentWorldModel(WorldModel):
     def n_configs(self) -> int:
         return 1 if self.motion is None else self.motion.n_configs
 
+    @property
+    def agent_names(self) -> tuple[str, ...]:
+        """The agents' names: labels that move (the rules' wording reads "the person")."""
+        return () if self.motion is None else self.motion.names
+
     def config_of(self, state: int) -> int:
         """The agents' configuration in joint `state`."""
         return int(state) // self._cells
