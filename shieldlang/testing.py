@@ -341,6 +341,59 @@ def _can_reach(world: Any, allowed: np.ndarray, targets: np.ndarray) -> np.ndarr
     return backward_reachable(world.next_state, step, targets)
 
 
+def check_run(
+    shield: Shield,
+    ref: CompileResult,
+    start: int,
+    proposals: Sequence[int],
+    q_values: np.ndarray | Sequence[float],
+    seed: int = 0,
+    *,
+    risk: bool = False,
+) -> None:
+    """A run of a shield with history, checked move by move against the reference's product
+    world (`ref.world`, over product states): from world state `start`, each proposal decided
+    by `run.decide`, the world's successor drawn (seeded), and `run.step` must land in the
+    product state the product world says; an executed move is never unsafe while a safe one
+    exists; a run that starts in the winning region never reaches a monitor state in which a
+    rule is broken (unless `risk`: a probabilistic rule only bounds the risk). Without a
+    product, the same with world states."""
+    world = ref.world
+    product = ref.tables.product
+    run = shield.start(start)
+    if product is not None and run.state != product.start(start):
+        _fail(f"start({start}) gives product state {run.state}, the product map says {product.start(start)}")
+    over_time = None
+    if product is not None:
+        over_time = np.asarray(product.violated)[np.asarray(product.monitor_state)] >= 0
+    winning = bool(ref.tables.winning[run.state])
+    rng = np.random.default_rng(seed)
+    q = np.asarray(q_values, dtype=float)
+    safe = ref.tables.safe
+    for i, proposed in enumerate(proposals):
+        state = run.state
+        if world.terminal[state]:
+            return
+        decision = run.decide(int(proposed), q)
+        action = decision.action
+        if decision.state != state:
+            _fail(f"move {i + 1}: run.decide decided in state {decision.state}, the run is in {state}")
+        if safe[state].any() and not safe[state, action]:
+            _fail(f"move {i + 1}: executed {shield.action_names[action]} in {world.state_name(state)}, which is unsafe")
+        probability = world.probability[state, action]
+        slot = int(rng.choice(probability.shape[0], p=probability / probability.sum()))
+        following = int(world.next_state[state, action, slot])
+        next_world = int(product.world_state[following]) if product is not None else following
+        try:
+            got = run.step(action, next_world)
+        except Exception as error:  # a DataError: the run lost track of the product
+            _fail(f"move {i + 1}: run.step refused a move the product world makes: {error}")
+        if got != following:
+            _fail(f"move {i + 1}: run.step gives product state {got}, the product world goes to {following}")
+        if winning and not risk and over_time is not None and over_time[got]:
+            _fail(f"move {i + 1}: a run from the winning region broke a rule over time at {world.state_name(got)}")
+
+
 def check_roundtrip(spec: Spec) -> None:
     """Printing the parsed spec and parsing it again gives the same spec."""
     from shieldlang.lang.parser import parse
@@ -571,6 +624,32 @@ def verify(
                 pairs,
             )
         )
+    if ref.tables.product is not None and hasattr(under_test, "start") and ref.world.n_states == ref.tables.n_states:
+        n_world = ref.tables.product.n_world_states
+
+        def runs(start: int, proposals: list[int], q: np.ndarray, rng_seed: int) -> None:
+            reseed = getattr(under_test, "reseed", None)
+            if reseed is not None:
+                reseed(rng_seed)
+            check_run(under_test, ref, start, proposals, q, rng_seed, risk=probabilistic)
+
+        run_inputs = st.tuples(
+            st.integers(0, n_world - 1),
+            st.lists(st.sampled_from(range(shield.n_actions)), max_size=40),
+            q_values(shield.n_actions),
+            st.integers(0, 2**32 - 1),
+        )
+        report.results.append(
+            _run_property(
+                "runs",
+                "runs follow the product: run.step lands where the product world goes, executed moves are safe, "
+                "runs from the winning region break no rule over time",
+                run_inputs,
+                runs,
+                examples,
+                seed,
+            )
+        )
     report.results.append(_goal_property(under_test, ref))
     description = "printing the spec and parsing it again gives the same spec"
     try:
@@ -631,6 +710,7 @@ __all__ = [
     "check_decision",
     "check_goal_reachable",
     "check_roundtrip",
+    "check_run",
     "check_winning_region",
     "decision_inputs",
     "grid_maps",

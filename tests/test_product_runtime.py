@@ -201,3 +201,75 @@ def test_explain_names_cells_of_a_product_shield(kitchen_npz) -> None:  # type: 
     assert answer["verdict"] == "unsafe" and answer["rule_text"] == "never enter kitchen before visiting charger"
     assert answer["cells"] == ["(0, 2)", "(1, 2)"]
     assert "before visiting the charger" in answer["text"]
+
+
+# ---------------------------------------------------------------- verify and the testing kit
+
+
+def _reference(built):  # type: ignore[no-untyped-def]
+    from shieldlang.synthesis.compiler import CompileResult
+
+    tables, lifted, _ = built
+    return CompileResult(tables=tables, world=lifted)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 11), st.lists(st.integers(0, 3), max_size=30), st.integers(0, 2**32 - 1))
+def test_check_run_holds_for_the_product_shield(start: int, proposals: list[int], seed: int) -> None:
+    from shieldlang.testing import check_run
+
+    built = product_tables()
+    shield = Shield(built[0], seed=seed)
+    check_run(shield, _reference(built), start, proposals, np.zeros(4), seed)
+
+
+def test_check_run_catches_a_run_that_loses_track(built) -> None:  # type: ignore[no-untyped-def]
+    from shieldlang.testing import PropertyFailure, check_run
+
+    shield = Shield(built[0], seed=0)
+    lists = shield._product_lists()
+    assert lists is not None
+    lists.update[:] = [0] * len(lists.update)  # a runtime that forgets the charger
+    with pytest.raises(PropertyFailure, match="run.step (gives product state|refused)"):
+        for start in range(12):
+            check_run(shield, _reference(built), start, [3, 2, 2, 0, 0, 1, 1, 2] * 3, np.zeros(4), 0)
+
+
+def test_check_run_catches_tables_that_let_the_rule_break(built) -> None:  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    from shieldlang.testing import PropertyFailure, check_run
+
+    tables, lifted, product = built
+    spec = kitchen_spec()
+    lax = tables.safe.copy()
+    lax[product.start(cell(spec, 0, 2)), 2] = True  # down into the kitchen, before the charger
+    edited = dataclasses.replace(tables, safe=lax)
+    shield = Shield(edited, seed=0)
+    down_wins = np.array([0.0, 0.0, 1.0, 0.0])
+    with pytest.raises(PropertyFailure, match="unsafe"):  # against the true tables
+        check_run(shield, _reference(built), cell(spec, 0, 2), [2], down_wins, 0)
+    # against the edited tables themselves, the monitor still sees the rule broken
+    with pytest.raises(PropertyFailure, match="broke a rule over time"):
+        check_run(shield, _reference((edited, lifted, product)), cell(spec, 0, 2), [2], down_wins, 0)
+
+
+def test_why_answers_over_time_are_faithful_to_the_monitor(built) -> None:  # type: ignore[no-untyped-def]
+    """The kitchen rule as the rule over time it is (not the hand product's `never enter bad`):
+    check_why judges its witnesses by the product's monitor states."""
+    from shieldlang.lang import syntax as ast
+    from shieldlang.runtime.faithful import Unfaithful, check_why
+
+    tables, lifted, _ = built
+    shield = Shield(tables)
+    rules = (*kitchen_spec().safety_rules, ast.NeverEnterVisiting("kitchen", "charger"))
+    answers = [shield.why(s, a) for s in range(shield.n_states) for a in range(shield.n_actions)]
+    for why in answers:
+        check_why(why, tables, lifted, rules)
+    over_time = [w for w in answers if w.rule == KITCHEN_RULE]
+    assert over_time
+    import dataclasses
+
+    lying = dataclasses.replace(over_time[0], rule=0)  # blames the obstacle rule
+    with pytest.raises(Unfaithful):
+        check_why(lying, tables, lifted, rules)

@@ -5,6 +5,10 @@
 directly (`bad_states`, `forbidden_pairs`) whether the last move breaks the rule the answer
 names. Verdicts are checked against tables compiled from the spec (`verify` passes a fresh
 compile, so tampered tables are caught too). docs/explanations.md, "Checked for faithfulness".
+
+Over a product (a spec with rules over time; `world` is then the product world), a rule over
+time is broken by entering a product state whose monitor state violates it (the product map's
+`violated`): the monitor is the rule's own reading of the trace, not the shield's tables.
 """
 
 from __future__ import annotations
@@ -14,7 +18,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from shieldlang.lang.printer import format_safety_rule
-from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, SafetyRule
+from shieldlang.lang.syntax import (
+    Always,
+    NeverComeWithin,
+    NeverEnter,
+    NeverEnterMoreThan,
+    NeverEnterVisiting,
+    NeverStayFor,
+    ReachWithin,
+    SafetyRule,
+)
 from shieldlang.runtime.why import Why
 from shieldlang.synthesis.safety import bad_states, forbidden_pairs
 from shieldlang.tables.compiled import CompiledTables
@@ -41,6 +54,8 @@ def check_why(why: Why, tables: CompiledTables, world: WorldModel, rules: Sequen
             _fail(why, world, f"calls a safe move {why.verdict}")
         if (why.verdict == "blocked") != (action == preferred):
             _fail(why, world, f"says {why.verdict}, but the preferred action is {preferred}")
+        if world.available is not None and not world.available[state, action]:
+            return  # an action the state does not offer (a PRISM model's): no move to replay
         _check_witness(why, tables, world, rules)
     elif why.verdict == "preferred":
         if not safe[state, action] or action != preferred:
@@ -70,7 +85,12 @@ def _check_witness(why: Why, tables: CompiledTables, world: WorldModel, rules: S
     possible = world.probability > 0
     bad = np.zeros(world.n_states, dtype=bool)
     forbidden = np.zeros((world.n_states, world.n_actions), dtype=bool)
+    over_time = _over_time(tables, world)
+    if over_time is not None:
+        bad |= over_time >= 0
     for rule in rules:
+        if isinstance(rule, _TEMPORAL):
+            continue
         if isinstance(rule, NeverComeWithin) or (isinstance(rule, NeverEnter) and rule.probability is None):
             bad |= bad_states(world, rule)
         elif not isinstance(rule, NeverEnter):
@@ -89,7 +109,10 @@ def _check_witness(why: Why, tables: CompiledTables, world: WorldModel, rules: S
     successors = world.next_state[here, move][possible[here, move]]
     if isinstance(rule, NeverEnter) and rule.probability is not None:
         return  # a risk, not a forced event: the tables' violation is checked by `verify`'s runtime property
-    if isinstance(rule, (NeverEnter, NeverComeWithin)):
+    if isinstance(rule, _TEMPORAL):
+        if over_time is None or there not in successors or int(over_time[there]) != why.rule:
+            _fail(why, world, f"the last move does not reach a position where `{format_safety_rule(rule)}` is broken")
+    elif isinstance(rule, (NeverEnter, NeverComeWithin)):
         if there not in successors or not bad_states(world, rule)[there]:
             _fail(why, world, f"the last move does not enter a state `{format_safety_rule(rule)}` forbids")
     elif not forbidden_pairs(world, rule)[here, move]:
@@ -98,6 +121,19 @@ def _check_witness(why: Why, tables: CompiledTables, world: WorldModel, rules: S
         forced_in = int(tables.forced_in[why.path[1]])  # type: ignore[index]
         if len(why.actions) != 1 + forced_in:
             _fail(why, world, f"a witness of {len(why.actions)} moves, but a violation is forced within {forced_in} after the first")
+
+
+#: The rules over time: judged by the product's monitor states.
+_TEMPORAL = (NeverEnterVisiting, NeverEnterMoreThan, NeverStayFor, ReachWithin, Always)
+
+
+def _over_time(tables: CompiledTables, world: WorldModel) -> np.ndarray | None:
+    """int [S']: per product state, the rule over time its position breaks (-1 none); None
+    when the tables are not over a product of this world."""
+    product = tables.product
+    if product is None or product.n_states != world.n_states:
+        return None
+    return np.asarray(product.violated, dtype=np.int64)[np.asarray(product.monitor_state)]
 
 
 def _risk_only(tables: CompiledTables, why: Why) -> bool:
