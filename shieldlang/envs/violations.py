@@ -71,7 +71,11 @@ class ViolationTable:
         possible = world.possible
         next_state = world.next_state
         code = np.full(shape, NO_RULE, dtype=np.int16)
+        from shieldlang.synthesis.monitors import is_temporal
+
         for index, rule in enumerate(rules):
+            if is_temporal(rule):
+                continue  # a rule over time is judged by its monitor (envs/product_env.py)
             hit = _breaks(world, rule, next_state)
             if hit is None:
                 continue

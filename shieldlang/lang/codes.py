@@ -65,6 +65,18 @@ CODES: dict[str, str] = {
     # checking a gym world
     "gym-item-twice": "a gym option or label given twice",
     "gym-world": "a problem with the gym environment (worlds/gym.py)",
+    # checking a PRISM world (prism_check.py, worlds/prism.py)
+    "prism-item-twice": "a constant or label of a PRISM world given twice",
+    "prism-no-file": "the PRISM model's file is missing or cannot be read",
+    "prism-no-stormpy": "a PRISM world without stormpy installed",
+    "prism-syntax": "the PRISM model does not parse (at the model file's own line)",
+    "prism-model-type": "a PRISM model that is not an MDP or a DTMC",
+    "prism-constant": "a constant the model does not have, defines already, or of the wrong type",
+    "prism-unbound-constant": "a constant the model leaves undefined and the spec does not bind",
+    "prism-label": "a label that is neither the model's nor an expression over its variables",
+    "prism-too-large": "a PRISM model whose variables span more states than the limit",
+    "prism-build": "Storm cannot build the model (an update out of its variable's range, ...)",
+    "prism-model": "a PRISM model shieldlang cannot use as a world (two choices of one action, ...)",
     # checking rules
     "lookahead-twice": "`lookahead` given twice",
     "lookahead-unsupported": "a lookahead other than 1",

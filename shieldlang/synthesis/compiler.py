@@ -20,7 +20,7 @@ import numpy as np
 from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
 from shieldlang.lang.printer import format_preference_rule, format_safety_rule, preference_phrase
 from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
-from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, RegionAlgebra, RegionCells, RegionRect, Span
+from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, PrismWorld, RegionAlgebra, RegionCells, RegionRect, Span
 from shieldlang.synthesis.preferences import PreferenceResult, compile_preferences, eligible_states
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
@@ -70,6 +70,10 @@ def world_model(spec: Spec) -> WorldModel:
         from shieldlang.worlds.gym import gym_world_model
 
         return gym_world_model(spec)
+    if isinstance(spec.world, PrismWorld):
+        from shieldlang.worlds.prism import prism_world_model
+
+        return prism_world_model(spec)
     raise TypeError(f"not a world: {spec.world!r}")
 
 

@@ -128,6 +128,9 @@ def compile_safety(
             forbidden |= pairs
             rule_hits.append((index, pairs, pairs))
 
+    if world.available is not None:
+        # An action the state does not offer (a PRISM model's) is never safe: as a forbidden pair.
+        forbidden |= ~np.asarray(world.available, dtype=bool)
     reaches_bad = (possible & bad[next_state]).any(axis=2)
     one_step_safe = ~forbidden & ~reaches_bad
 
@@ -139,7 +142,7 @@ def compile_safety(
         winning, forced_in = forcing_levels(next_state, possible, world.terminal, bad, forbidden)
         stays = (~possible | winning[next_state]).all(axis=2)
         safe = np.where(winning[:, None], ~forbidden & stays, one_step_safe)
-    witness_action, witness_next = _witness_moves(next_state, possible, forbidden, forced_in)
+    witness_action, witness_next = _witness_moves(next_state, possible, forbidden, forced_in, world.available)
 
     pmin: dict[int, np.ndarray] = {}
     prob_masks: list[tuple[int, np.ndarray, np.ndarray]] = []
@@ -204,7 +207,7 @@ def _successor_levels(next_state: np.ndarray, possible: np.ndarray, forced_in: n
 
 
 def _witness_moves(
-    next_state: np.ndarray, possible: np.ndarray, forbidden: np.ndarray, forced_in: np.ndarray
+    next_state: np.ndarray, possible: np.ndarray, forbidden: np.ndarray, forced_in: np.ndarray, available: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The witness's continuation, per state with `forced_in >= 1`: the robot's move that
     survives longest (a forbidden move lasts 1, any other 1 + the worst successor's level;
@@ -221,6 +224,8 @@ def _witness_moves(
     slot = level.argmin(axis=2)
     worst = np.take_along_axis(level, slot[:, :, None], axis=2)[:, :, 0]
     lasts = np.where(forbidden[losing], 1, 1 + worst)
+    if available is not None:
+        lasts = np.where(np.asarray(available, dtype=bool)[losing], lasts, -1)  # not a move the robot has
     best = lasts.argmax(axis=1)
     rows = np.arange(losing.size)
     witness_action[losing] = best
