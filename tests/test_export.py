@@ -54,7 +54,7 @@ def parse_drn(text: str) -> ParsedDRN:
         elif line.startswith("//["):
             parsed.valuation[state] = line[3:-1]
         elif line.startswith("\taction "):
-            match = re.fullmatch(r"\taction (\w+) \[(\S+)\]", line)
+            match = re.fullmatch(r"\taction (\S+) \[(\S+)\]", line)
             assert match, line
             parsed.choices[state].append((match.group(1), float(match.group(2)), []))
         else:
@@ -89,6 +89,12 @@ def check_export(spec_text_or_spec: object) -> None:
     assert sorted(parsed.choices) == list(range(parsed.n_states))
     start = set(int(s) for s in world.start)
     forbidden = result.safety.forbidden if result.safety is not None else np.zeros((S, A), bool)
+    # With a probabilistic rule, the pairs the qualitative shield does not allow go to `unsafe`.
+    from shieldlang.interop.export import qualitative_rules
+    from shieldlang.synthesis.safety import compile_safety
+
+    qualitative = compile_safety(world, qualitative_rules(spec.safety_rules), spec.lookahead)
+    cut_off = ~qualitative.safe & ("unsafe" in model.sinks)
     for s in range(S):
         labels = parsed.labels[s]
         assert ("init" in labels) == (s in start)
@@ -98,12 +104,15 @@ def check_export(spec_text_or_spec: object) -> None:
         if world.shape is not None:
             row, col = divmod(s, world.shape[1])
             assert parsed.valuation[s] == f"row={row} & col={col}"
-        assert [c[0] for c in parsed.choices[s]] == list(world.action_names)
-        for a, (_, _, succ) in enumerate(parsed.choices[s]):
+        offered = [a for a in range(A) if world.available is None or world.available[s, a] or world.terminal[s]]
+        assert [c[0] for c in parsed.choices[s]] == [world.action_names[a] for a in offered]
+        for a, (_, _, succ) in zip(offered, parsed.choices[s]):
             if world.terminal[s]:
                 assert succ == [(s, 1.0)]
             elif forbidden[s, a]:
                 assert succ == [(model.sink("forbidden"), 1.0)]
+            elif cut_off[s, a]:
+                assert succ == [(model.sink("unsafe"), 1.0)]
             else:
                 expected: dict[int, float] = {}
                 for k in range(world.n_successors):
@@ -208,8 +217,19 @@ safety { never enter bad }
 def test_prism_text_of_a_gym_world_uses_one_variable() -> None:
     model = spec_model(load(str(Path(SPECS[0]).parent / "taxi.shield")))
     text = prism_bytes(model).decode()
-    assert "  s : [0..500];\n" in text and "[dropoff] s=2 -> 1:(s'=500);" in text
-    assert text.count("\n  [") >= 500 * 6
+    assert "  s : [0..500];\n" in text
+    # A dropoff where no passenger is breaks `never take`: the states as runs, one command.
+    assert re.search(r"\n  \[dropoff\] \(\(s>=1 & s<=15\) \| [^\n]*\) -> 1:\(s'=500\);\n", text)
+    # Pairs with the same outcomes share commands: far fewer than the 3000 pairs.
+    assert text.count("\n  [") < 100
+
+
+def test_prism_commands_group_pairs_and_list_runs_of_states() -> None:
+    model = spec_model(load(str(Path(SPECS[0]).parent / "paper_clockwise.shield")))
+    text = prism_bytes(model).decode()
+    assert "  [up] sink=0 & ((row=0 & col>=0 & col<=4)) -> 1:(row'=0)&(col'=0)&(sink'=1);\n" in text
+    assert "-> 1:(row'=row-1);" in text and "-> 1:(col'=col+1);" in text
+    assert 'init (sink=0 & ((row=4 & col=0))) endinit' in text
 
 
 # ---------------------------------------------------------------- the text helpers

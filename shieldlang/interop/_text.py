@@ -45,6 +45,14 @@ def ints(values: np.ndarray) -> Field:
     return out[:, groups * 4 - width :]
 
 
+def signed(values: np.ndarray) -> Field:
+    """Integers in decimal, negative ones with a `-` (a PRISM variable may range below 0)."""
+    values = np.asarray(values, dtype=np.int64).reshape(-1)
+    if not values.size or values.min() >= 0:
+        return ints(values)
+    return line(blank(const("-", values.size), values < 0), ints(np.abs(values)))
+
+
 def words(table: Sequence[str], index: np.ndarray) -> Field:
     """`table[index]` for each line: few distinct strings, many lines."""
     encoded = [text.encode("utf-8") for text in table]

@@ -92,6 +92,9 @@ class ExportedModel:
     #: world label -> its name in the export
     label_names: Mapping[str, str]
     lookahead: int | None = None
+    #: a PRISM world's variables: name -> value in each world state (int [n_world]); the DRN
+    #: valuations and the PRISM file's variables then are the model's own
+    variables: Mapping[str, np.ndarray] | None = None
 
     @property
     def n_states(self) -> int:
@@ -118,6 +121,8 @@ class ExportedModel:
         """`(row, col)`, `state N`, or `sink forbidden`: how the cross-check names a state."""
         if state >= self.n_world:
             return f"sink {self.sinks[state - self.n_world]}"
+        if self.variables and self.shape is None:
+            return "(" + " & ".join(f"{name}={int(values[state])}" for name, values in self.variables.items()) + ")"
         if self.shape is None:
             return f"state {state}"
         row, col = divmod(state, self.shape[1])
@@ -142,11 +147,14 @@ def export_model(
     *,
     name: str = "shield",
     qualitative: SafetyResult | None = None,
+    variables: Mapping[str, np.ndarray] | None = None,
 ) -> ExportedModel:
     """The exported MDP of `world` under the safety `rules` (see the module docstring).
 
     `qualitative` is the safety pass of the qualitative rules alone when the caller has it
     (the compiler's, for a spec without probabilistic rules); otherwise it is computed.
+    `variables` (a PRISM world's, name -> value per state) name the states in both files.
+    An action a state does not offer (`world.available`) is not written: it is no choice.
     """
     qual_rules = qualitative_rules(rules)
     prob_rules = probabilistic_rules(rules)
@@ -154,10 +162,13 @@ def export_model(
         qualitative = compile_safety(world, qual_rules, lookahead)
     n_world, n_actions, n_slots = world.n_states, world.n_actions, world.n_successors
     terminal = np.asarray(world.terminal, dtype=bool)
+    offered = np.ones((n_world, n_actions), dtype=bool) if world.available is None else np.asarray(world.available, dtype=bool)
+    # A terminal state offers every action, each staying (the episode is over).
+    offered = offered | terminal[:, None]
     moving = ~terminal[:, None]
-    forbidden = np.asarray(qualitative.forbidden, dtype=bool) & moving
+    forbidden = np.asarray(qualitative.forbidden, dtype=bool) & moving & offered
     if prob_rules:
-        unsafe = ~np.asarray(qualitative.safe, dtype=bool) & ~forbidden & moving
+        unsafe = ~np.asarray(qualitative.safe, dtype=bool) & ~forbidden & moving & offered
     else:
         unsafe = np.zeros_like(forbidden)
     sinks = tuple(sink for sink, pairs in (("forbidden", forbidden), ("unsafe", unsafe)) if pairs.any())
@@ -179,6 +190,7 @@ def export_model(
             targets[pairs] = n_world + sinks.index(sink)
     _point(next_state[:n_world], probability[:n_world], redirect, targets[redirect])
     available = np.ones((n_states, n_actions), dtype=bool)
+    available[:n_world] = offered
     available[n_world:, 1:] = False
     sink_states = np.arange(n_world, n_states)
     next_state[n_world:] = sink_states[:, None, None]
@@ -225,6 +237,7 @@ def export_model(
         properties=_properties(rules, lookahead, label_names, labels),
         label_names=label_names,
         lookahead=lookahead,
+        variables=None if variables is None else {k: np.asarray(v, dtype=np.int64) for k, v in variables.items()},
     )
 
 
@@ -235,7 +248,22 @@ def spec_model(spec: Spec) -> ExportedModel:
     result = compile_tables(spec)
     rules = spec.safety_rules
     qualitative = result.safety if not probabilistic_rules(rules) else None
-    return export_model(result.world, rules, spec.lookahead, name=spec.name, qualitative=qualitative)
+    return export_model(result.world, rules, spec.lookahead, name=spec.name, qualitative=qualitative, variables=world_variables(spec, result.world))
+
+
+def world_variables(spec: Spec, world: WorldModel) -> dict[str, np.ndarray] | None:
+    """A PRISM world's own variables (name -> value per state) when its states are the
+    model's (not a grid, which reads as row and col anyway); None for every other world."""
+    from shieldlang.lang.syntax import PrismWorld
+
+    if not isinstance(spec.world, PrismWorld) or world.shape is not None:
+        return None
+    from shieldlang.worlds.prism import prism_table
+
+    table = prism_table(spec.world, spec.filename)
+    if table.n_states != world.n_states or not table.variables:
+        return None
+    return dict(table.variables)
 
 
 def _point(next_state: np.ndarray, probability: np.ndarray, where: np.ndarray, target: np.ndarray) -> None:
@@ -364,10 +392,19 @@ def _drn_block(
 
 
 def _drn_valuation(model: ExportedModel, states: np.ndarray) -> np.ndarray:
-    """`//[row=1 & col=2]` under each grid state, `//[sink=forbidden]` under a sink."""
+    """`//[row=1 & col=2]` under each grid state (a PRISM world's own variables under its
+    states), `//[sink=forbidden]` under a sink."""
     n = states.size
     world = states < model.n_world
-    if model.shape is not None:
+    if model.variables and model.shape is None:
+        inside = np.where(world, states, 0)
+        parts: list[np.ndarray] = [T.const("//[", n)]
+        for i, (name, values) in enumerate(model.variables.items()):
+            column = np.asarray(values, dtype=np.int64)[inside]
+            parts.append(T.line(T.const(("" if i == 0 else " & ") + f"{name}=", n), T.signed(column)))
+        parts.append(T.const("]\n", n))
+        cell = T.blank(T.line(*parts), world)
+    elif model.shape is not None:
         rows, cols = np.divmod(np.where(world, states, 0), model.shape[1])
         cell = T.line(T.const("//[row=", n), T.ints(rows), T.const(" & col=", n), T.ints(cols), T.const("]\n", n))
         cell = T.blank(cell, world)
@@ -393,48 +430,277 @@ def _label_sets(model: ExportedModel, prefix: str, separator: str) -> tuple[list
 
 
 def prism_bytes(model: ExportedModel) -> bytes:
-    """A PRISM MDP: variables `row`, `col` (and `sink`) for a grid, else `s`; one command per
-    state and action, named after the action; labels as expressions; rewards `reward`."""
-    grid = model.shape is not None
+    """A PRISM MDP whose variables a person can read: `row`, `col` for a grid, a PRISM world's
+    own variables, else `s`; `sink` (0 in every world state) when there are sinks.
+
+    The commands are grouped, so a large world writes a short file: pairs with the same action
+    and the same outcomes relative to their state (`(row'=row-1)` with probability 1, say, or
+    the sink `forbidden`) share commands, whose guards list the states as runs along the last
+    variable (`row=3 & col>=4 & col<=9`), at most `RUNS_PER_COMMAND` runs a command. Labels,
+    the initial states and the rewards are written as runs the same way."""
     names = [_prism_action(a) for a in model.action_names]
+    variables, sink_var = _prism_variables(model)
+    world_vars = [v for v in variables if v[0] != sink_var]
     out = [
         f"// shieldlang export of `{model.name}` (docs/storm.md)\n".encode(),
         b"mdp\n\nmodule world\n",
     ]
-    if grid:
-        assert model.shape is not None
-        rows, cols = model.shape
-        out.append(f"  row : [0..{rows - 1}];\n  col : [0..{cols - 1}];\n".encode())
-        if model.sinks:
-            out.append(f"  sink : [0..{len(model.sinks)}];\n".encode())
-    else:
-        out.append(f"  s : [0..{model.n_states - 1}];\n".encode())
-    guard, update = _prism_state_text(model)
-    for lo in range(0, model.n_states, BLOCK):
-        out.append(_prism_commands(model, lo, min(lo + BLOCK, model.n_states), names, guard, update))
+    for name, _, lower, upper in variables:
+        out.append(f"  {name} : [{lower}..{upper}];\n".encode())
+    writer = _RunWriter(model, world_vars, sink_var)
+    out.append(writer.commands(names))
     out.append(b"endmodule\n\n")
-    out.append(b"init " + _prism_disjunction(guard, model.labels["init"]) + b" endinit\n\n")
+    out.append(b"init " + writer.disjunction(np.asarray(model.labels["init"], dtype=bool)) + b" endinit\n\n")
     for label, members in model.labels.items():
         if label == "init":
             continue
-        out.append(f'label "{label}" = '.encode() + _prism_disjunction(guard, members) + b";\n")
+        out.append(f'label "{label}" = '.encode() + writer.disjunction(np.asarray(members, dtype=bool)) + b";\n")
     out.append(b'\nrewards "reward"\n')
-    nonzero = model.available & (model.reward != 0)
-    s_index, a_index = np.nonzero(nonzero)
-    if s_index.size:
-        out.append(
-            T.text(
-                T.line(
-                    T.words([f"  [{n}] " for n in names], a_index),
-                    guard[s_index],
-                    T.const(" : ", s_index.size),
-                    T.numbers(model.reward[s_index, a_index]),
-                    T.const(";\n", s_index.size),
-                )
-            )
-        )
+    out.append(writer.rewards(names))
     out.append(b"endrewards\n")
     return b"".join(out)
+
+
+#: How many runs of states one command's guard (or one reward line) lists.
+RUNS_PER_COMMAND = 64
+
+
+def _prism_variables(model: ExportedModel) -> tuple[list[tuple[str, np.ndarray, int, int]], str | None]:
+    """(name, value in every exported state, lower, upper) of the PRISM file's variables, and
+    the sink variable's name (None without one). The sink variable, when there are sinks and
+    the world has variables of its own, comes first (a sink's other variables are at their
+    lower bound); a world numbered by `s` numbers its sinks after its states."""
+    n = model.n_states
+    states = np.arange(n, dtype=np.int64)
+    world = states < model.n_world
+    columns: list[tuple[str, np.ndarray]] = []
+    if model.variables:
+        for name, values in model.variables.items():
+            full = np.zeros(n, dtype=np.int64)
+            full[: model.n_world] = np.asarray(values, dtype=np.int64)[: model.n_world]
+            columns.append((name, full))
+    elif model.shape is not None:
+        rows, cols = np.divmod(np.where(world, states, 0), model.shape[1])
+        columns = [("row", rows), ("col", cols)]
+    else:
+        return [("s", states, 0, max(n - 1, 0))], None
+    out: list[tuple[str, np.ndarray, int, int]] = []
+    for name, values in columns:
+        lower = int(values[: model.n_world].min()) if model.n_world else 0
+        upper = int(values[: model.n_world].max()) if model.n_world else 0
+        if model.shape is not None and not model.variables:
+            upper = (model.shape[0] if name == "row" else model.shape[1]) - 1
+        values = np.where(world, values, lower)
+        out.append((name, values, lower, upper))
+    if model.sinks:
+        taken = {name for name, _, _, _ in out}
+        sink = "sink"
+        while sink in taken:
+            sink += "_"
+        out.insert(0, (sink, np.where(world, 0, states - model.n_world + 1), 0, len(model.sinks)))
+        return out, sink
+    return out, None
+
+
+class _RunWriter:
+    """Guards as runs of states along the last variable, for commands, labels and rewards."""
+
+    def __init__(self, model: ExportedModel, world_vars: Sequence[tuple[str, np.ndarray, int, int]], sink_var: str | None) -> None:
+        self.model = model
+        self.world_vars = list(world_vars)
+        self.sink_var = sink_var
+        self.values = np.stack([v for _, v, _, _ in world_vars], axis=1) if world_vars else np.zeros((model.n_states, 0), np.int64)
+        all_vars = ([(sink_var, None)] if sink_var else []) + [(n, v) for n, v, _, _ in world_vars]
+        self.all_names = [n for n, _ in all_vars]
+        self.prefix = f"{sink_var}=0 & " if sink_var else ""
+        self.n_world = model.n_world
+        # Whether the state order already is the variables' lexicographic order (grids, `s`).
+        self.ordered = not model.variables
+
+    # ---- the states of a set, as runs
+
+    def _order(self, states: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        """The permutation that sorts `states` by group, then by valuation."""
+        if self.ordered:
+            return np.argsort(groups, kind="stable") if groups is not None else np.arange(states.size)
+        keys = [self.values[states, i] for i in range(self.values.shape[1] - 1, -1, -1)]
+        if groups is not None:
+            keys.append(groups)
+        return np.lexsort(keys) if keys else np.arange(states.size)
+
+    def _runs(self, states: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(first state, last state, group) of each run; `states` sorted by group then valuation."""
+        if states.size == 0:
+            return states, states, groups
+        v = self.values[states]
+        new = np.ones(states.size, dtype=bool)
+        if states.size > 1:
+            same_group = groups[1:] == groups[:-1]
+            same_head = (v[1:, :-1] == v[:-1, :-1]).all(axis=1)
+            next_last = v[1:, -1] == v[:-1, -1] + 1
+            new[1:] = ~(same_group & same_head & next_last)
+        starts = np.flatnonzero(new)
+        ends = np.append(starts[1:], states.size) - 1
+        return states[starts], states[ends], groups[starts]
+
+    def _run_text(self, first: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """`(row=3 & col>=4 & col<=9)` per run (`(row=3 & col=4)` for one state)."""
+        n = first.size
+        parts: list[np.ndarray] = [T.const("(", n)]
+        names = [name for name, _, _, _ in self.world_vars]
+        for i, name in enumerate(names[:-1]):
+            parts += [T.const(f"{name}=", n), T.signed(self.values[first, i]), T.const(" & ", n)]
+        name = names[-1]
+        lo, hi = self.values[first, -1], self.values[last, -1]
+        single = lo == hi
+        one = T.line(T.const(f"{name}=", n), T.signed(lo))
+        span = T.line(T.const(f"{name}>=", n), T.signed(lo), T.const(f" & {name}<=", n), T.signed(hi))
+        width = max(one.shape[1], span.shape[1])
+        parts.append(np.where(single[:, None], _pad(one, width), _pad(span, width)))
+        parts.append(T.const(")", n))
+        return T.line(*parts)
+
+    def _sink_guard(self, sink_state: int) -> str:
+        if self.sink_var is not None:
+            return f"{self.sink_var}={sink_state - self.n_world + 1}"
+        return f"{self.world_vars[0][0]}={sink_state}"
+
+    def _chunks(self, first: np.ndarray, last: np.ndarray, group: np.ndarray, heads: list[str], tails: list[str]) -> bytes:
+        """Runs joined into lines: `heads[g]` before a line's first run, ` | ` between runs,
+        `tails[g]` after its last; a new line every RUNS_PER_COMMAND runs or new group."""
+        n = first.size
+        if n == 0:
+            return b""
+        new_group = np.ones(n, dtype=bool)
+        new_group[1:] = group[1:] != group[:-1]
+        group_start = np.maximum.accumulate(np.where(new_group, np.arange(n), 0))
+        opens = new_group | ((np.arange(n) - group_start) % RUNS_PER_COMMAND == 0)
+        closes = np.append(opens[1:], True)
+        head = T.blank(T.words(heads, group), opens)
+        sep = T.blank(T.const(" | ", n), ~opens)
+        tail = T.blank(T.words(tails, group), closes)
+        return T.text(T.line(head, sep, self._run_text(first, last), tail))
+
+    def disjunction(self, members: np.ndarray) -> bytes:
+        """A label's states as `(run) | (run) | ...`, sinks by their own guard; `false` if none."""
+        world = np.flatnonzero(members[: self.n_world])
+        sinks = [int(s) for s in np.flatnonzero(members[self.n_world :]) + self.n_world]
+        pieces: list[bytes] = []
+        if world.size:
+            order = self._order(world)
+            states = world[order]
+            first, last, _ = self._runs(states, np.zeros(states.size, dtype=np.int64))
+            text = T.text(T.line(T.blank(T.const(" | ", first.size), np.arange(first.size) > 0), self._run_text(first, last)))
+            pieces.append((f"({self.prefix}(".encode() + text + b"))") if self.prefix else text)
+        pieces += [f"({self._sink_guard(s)})".encode() for s in sinks]
+        return b" | ".join(pieces) if pieces else b"false"
+
+    # ---- commands
+
+    def commands(self, names: list[str]) -> bytes:
+        model = self.model
+        n_world, n_actions = self.n_world, model.n_actions
+        available = model.available[:n_world]
+        s_idx, a_idx = np.nonzero(available)
+        probability = model.probability[s_idx, a_idx]
+        targets = model.next_state[s_idx, a_idx]
+        possible = probability > 0
+        to_sink = possible & (targets >= n_world)
+        delta = self.values[targets] - self.values[s_idx][:, None, :]
+        delta[~possible | to_sink] = 0
+        probability = np.where(possible, probability, 0.0)
+        sink_code = np.where(to_sink, targets - n_world + 1, 0)
+        prob_values, prob_code = _distinct_values(probability.reshape(-1))
+        columns = [a_idx[:, None], prob_code.reshape(probability.shape), sink_code, delta.reshape(delta.shape[0], -1)]
+        key = np.concatenate([np.asarray(c, dtype=np.int64) for c in columns], axis=1)
+        group, representative = _group_rows(key)
+        order = self._order(s_idx, group)
+        states, groups = s_idx[order], group[order]
+        first, last, run_group = self._runs(states, groups)
+        heads, tails = [], []
+        for g, pair in enumerate(representative):
+            heads.append(f"  [{names[a_idx[pair]]}] {self.prefix}(")
+            tails.append(") -> " + self._updates(probability[pair], targets[pair], delta[pair], to_sink[pair], prob_values) + ";\n")
+        text = self._chunks(first, last, run_group, heads, tails)
+        sink_name = _sink_action(names)
+        for sink in range(n_world, model.n_states):
+            text += f"  [{sink_name}] {self._sink_guard(sink)} -> 1:true;\n".encode()
+        return text
+
+    def _updates(self, probability: np.ndarray, targets: np.ndarray, delta: np.ndarray, to_sink: np.ndarray, prob_values: np.ndarray) -> str:
+        parts = []
+        for k in np.flatnonzero(probability > 0):
+            if to_sink[k]:
+                sink = int(targets[k])
+                assignments = [f"({name}'={int(values[sink])})" for name, values, _, _ in self.world_vars]
+                if self.sink_var is not None:
+                    assignments.append(f"({self.sink_var}'={sink - self.n_world + 1})")
+                else:
+                    assignments = [f"({self.world_vars[0][0]}'={sink})"]
+                update = "&".join(assignments)
+            else:
+                changes = []
+                for (name, _, _, _), d in zip(self.world_vars, delta[k]):
+                    if d:
+                        changes.append(f"({name}'={name}{'+' if d > 0 else '-'}{abs(int(d))})")
+                update = "&".join(changes) or "true"
+            parts.append(f"{T.number_text(float(probability[k]))}:{update}")
+        return " + ".join(parts)
+
+    # ---- rewards
+
+    def rewards(self, names: list[str]) -> bytes:
+        model = self.model
+        nonzero = model.available[: self.n_world] & (model.reward[: self.n_world] != 0)
+        s_idx, a_idx = np.nonzero(nonzero)
+        if s_idx.size == 0:
+            return b""
+        values, code = _distinct_values(model.reward[s_idx, a_idx])
+        key = np.stack([a_idx, code], axis=1).astype(np.int64)
+        group, representative = _group_rows(key)
+        order = self._order(s_idx, group)
+        states, groups = s_idx[order], group[order]
+        first, last, run_group = self._runs(states, groups)
+        heads = [f"  [{names[a_idx[pair]]}] {self.prefix}(" for pair in representative]
+        tails = [f") : {T.number_text(float(values[code[pair]]))};\n" for pair in representative]
+        return self._chunks(first, last, run_group, heads, tails)
+
+
+def _distinct_values(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct values and each value's index among them (few distinct: no sort)."""
+    distinct, inverse = T._distinct(np.asarray(values, dtype=np.float64).reshape(-1))
+    return np.asarray(distinct, dtype=np.float64), np.asarray(inverse, dtype=np.int64)
+
+
+def _group_rows(key: np.ndarray, few: int = 64) -> tuple[np.ndarray, list[int]]:
+    """A group number per row of `key` (equal rows, equal number) and one row of each group.
+    Rows are folded into one int64 code by mixed radix where that fits; few distinct codes are
+    found by repeated comparison, many by `np.unique`."""
+    n = key.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), []
+    low = key.min(axis=0)
+    span = key.max(axis=0) - low + 1
+    if float(np.prod(span.astype(np.float64))) < 2.0**62:
+        radix = np.cumprod(np.concatenate([[1], span[:-1]])).astype(np.int64)
+        code = ((key - low) * radix).sum(axis=1)
+    else:
+        _, code = np.unique(key, axis=0, return_inverse=True)
+        code = code.reshape(-1).astype(np.int64)
+    group = np.full(n, -1, dtype=np.int64)
+    representative: list[int] = []
+    where = np.arange(n)
+    remaining = code
+    while remaining.size and len(representative) < few:
+        hit = remaining == remaining[0]
+        group[where[hit]] = len(representative)
+        representative.append(int(where[0]))
+        remaining, where = remaining[~hit], where[~hit]
+    if remaining.size:
+        distinct, first, inverse = np.unique(remaining, return_index=True, return_inverse=True)
+        group[where] = len(representative) + inverse.reshape(-1)
+        representative += [int(where[i]) for i in first]
+    return group, representative
 
 
 def _prism_action(name: str) -> str:
@@ -442,32 +708,6 @@ def _prism_action(name: str) -> str:
     if not _IDENTIFIER.match(name):
         name = "_" + name
     return name + "_" if name in PRISM_KEYWORDS else name
-
-
-def _prism_state_text(model: ExportedModel) -> tuple[np.ndarray, np.ndarray]:
-    """Per state: its guard (`sink=0 & row=1 & col=2`) and the update that enters it."""
-    n = model.n_states
-    states = np.arange(n)
-    world = states < model.n_world
-    sink_number = np.where(world, 0, states - model.n_world + 1)
-    if model.shape is not None and not model.sinks:
-        rows, cols = np.divmod(states, model.shape[1])
-        guard = T.line(T.const("row=", n), T.ints(rows), T.const(" & col=", n), T.ints(cols))
-        update = T.line(T.const("(row'=", n), T.ints(rows), T.const(")&(col'=", n), T.ints(cols), T.const(")", n))
-    elif model.shape is not None:
-        rows, cols = np.divmod(np.where(world, states, 0), model.shape[1])
-        guard = T.line(T.const("sink=", n), T.ints(sink_number), T.const(" & row=", n), T.ints(rows), T.const(" & col=", n), T.ints(cols))
-        guard_sink = T.line(T.const("sink=", n), T.ints(sink_number))
-        guard = np.where(world[:, None], guard, _pad(guard_sink, guard.shape[1]))
-        # A world state's sink is 0 already (no move leaves a sink): only entering a sink sets it.
-        update = T.line(T.const("(row'=", n), T.ints(rows), T.const(")&(col'=", n), T.ints(cols), T.const(")", n))
-        update_sink = T.line(T.const("(row'=0)&(col'=0)&(sink'=", n), T.ints(sink_number), T.const(")", n))
-        longest = max(update.shape[1], update_sink.shape[1])
-        update = np.where(world[:, None], _pad(update, longest), _pad(update_sink, longest))
-    else:
-        guard = T.line(T.const("s=", n), T.ints(states))
-        update = T.line(T.const("(s'=", n), T.ints(states), T.const(")", n))
-    return np.ascontiguousarray(guard), np.ascontiguousarray(update)
 
 
 def _sink_action(names: Sequence[str]) -> str:
@@ -482,39 +722,6 @@ def _pad(field: np.ndarray, width: int) -> np.ndarray:
     out = np.zeros((field.shape[0], width), dtype=np.uint8)
     out[:, : field.shape[1]] = field
     return out
-
-
-def _prism_commands(model: ExportedModel, lo: int, hi: int, names: list[str], guard: np.ndarray, update: np.ndarray) -> bytes:
-    n_actions, n_slots = model.n_actions, model.next_state.shape[2]
-    pairs = (hi - lo) * n_actions
-    probability = model.probability[lo:hi].reshape(pairs, n_slots)
-    possible = probability > 0
-    first = np.cumsum(possible, axis=1) == 1
-    state_of_pair = np.repeat(np.arange(lo, hi), n_actions)
-    slot = T.line(
-        T.words([" + ", " "], (first & possible).reshape(-1)),
-        T.numbers(probability),
-        T.const(":", pairs * n_slots),
-        update[model.next_state[lo:hi].reshape(-1)],
-    )
-    slot = T.blank(slot, possible.reshape(-1))
-    command_names = [f"  [{n}] " for n in names] + [f"  [{_sink_action(names)}] "]
-    action_index = np.tile(np.arange(n_actions), hi - lo)
-    is_sink = state_of_pair >= model.n_world
-    action_index = np.where(is_sink, n_actions, action_index)
-    head = T.line(T.words(command_names, action_index), guard[state_of_pair], T.const(" ->", pairs))
-    command = T.line(head, slot.reshape(pairs, -1), T.const(";\n", pairs))
-    command = T.blank(command, model.available[lo:hi].reshape(-1))
-    return T.text(command)
-
-
-def _prism_disjunction(guard: np.ndarray, members: np.ndarray) -> bytes:
-    states = np.flatnonzero(members)
-    if states.size == 0:
-        return b"false"
-    n = states.size
-    joined = T.line(T.words(["(", " | ("], (np.arange(n) > 0).astype(np.intp)), guard[states], T.const(")", n))
-    return T.text(joined)
 
 
 def write_files(model: ExportedModel, drn: str | Path | None = None, prism: str | Path | None = None) -> list[Path]:

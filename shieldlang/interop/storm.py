@@ -171,10 +171,13 @@ class _StormModel:
         return stormpy.model_checking(self.model, prop.get_raw_formula(), environment=env, only_initial_states=False)
 
     def world_choices(self, n_world: int, n_actions: int) -> np.ndarray:
-        """int [S, A]: Storm's choice index of each world pair (checked against its action label)."""
-        if not (self.group_size[:n_world] == n_actions).all():
-            raise AssertionError("Storm's model does not offer every action in every world state")
-        return self.group_start[:n_world, None] + np.arange(n_actions)[None, :]
+        """int [S, A]: Storm's choice index of each world pair (checked against its action
+        label), -1 for an action the state does not offer (a PRISM world's)."""
+        offered = np.asarray(self.exported.available[:n_world], dtype=bool)
+        if not (self.group_size[:n_world] == offered.sum(axis=1)).all():
+            raise AssertionError("Storm's model does not offer the actions the export wrote")
+        rank = np.cumsum(offered, axis=1) - 1
+        return np.where(offered, self.group_start[:n_world, None] + rank, -1)
 
     def choice_all(self, members: np.ndarray) -> np.ndarray:
         """bool [choices]: every successor of the choice is in `members`."""
@@ -274,7 +277,7 @@ def _check_actions(report: StormReport, storm: _StormModel, world: WorldModel) -
         (s, a)
         for s in range(world.n_states)
         for a in range(world.n_actions)
-        if storm.choice_actions[choices[s, a]] != str(world.action_names[a])
+        if choices[s, a] >= 0 and storm.choice_actions[choices[s, a]] != str(world.action_names[a])
     ]
     for s, a in wrong[: SHOWN + 1]:
         got = storm.choice_actions[choices[s, a]]
@@ -313,8 +316,10 @@ def _check_qualitative(
         in_winning = np.repeat(storm_winning[:n_world], world.n_actions)
         storm_safe_choice = np.zeros(storm.n_choices, dtype=bool)
         flat = choices.reshape(-1)
-        storm_safe_choice[flat] = np.where(in_winning, stays[flat], one_step[flat])
-    storm_safe = storm_safe_choice[choices]
+        valid = flat >= 0
+        storm_safe_choice[flat[valid]] = np.where(in_winning[valid], stays[flat[valid]], one_step[flat[valid]])
+    # An action the state does not offer is no choice of Storm's: never safe, in either engine.
+    storm_safe = np.where(choices >= 0, storm_safe_choice[np.maximum(choices, 0)], False)
     moving = ~terminal
     differ = (storm_safe != safe) & moving[:, None]
     for s, a in zip(*np.nonzero(differ)):

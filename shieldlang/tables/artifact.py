@@ -189,6 +189,10 @@ def spec_blocks(spec: Any) -> dict[str, str]:
         if isinstance(tree_world, GridWorld):
             regions = sorted(item.name for item in tree_world.items if isinstance(item, (RegionRect, RegionCells)))
             world.update(("regions " + " ".join(regions)).encode("utf-8", "surrogatepass"))
+    elif type(spec.world).__name__ == "PrismWorld":
+        from shieldlang.worlds.prism import fingerprint
+
+        world.update(fingerprint(spec).encode("utf-8", "surrogatepass"))
     else:
         world.update(f"gym {spec.world.env_id}\n".encode("utf-8", "surrogatepass"))
         for item in spec.world.items:

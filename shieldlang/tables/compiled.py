@@ -76,6 +76,8 @@ class WorldMeta:
             return f"{self.rows} x {self.cols} grid"
         if self.kind == "gym":
             return f"gym `{self.id}`"
+        if self.kind == "prism":
+            return f"PRISM model `{self.id}`"
         return f"`{self.kind}`"
 
     def to_json(self) -> dict[str, Any]:

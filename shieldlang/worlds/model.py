@@ -48,6 +48,10 @@ class WorldModel:
                 worlds whose states are more than a cell (v2: a world with moving agents, the
                 product with monitors). None when the states are the cells themselves (or there
                 is no grid). Passes that reason about cells go through `cells()`.
+    available   bool [S, A], or None (every action everywhere): whether the state offers the
+                action at all (a PRISM model's state where no command of that label is
+                enabled). An unavailable pair is a self-loop in the arrays; the safety pass
+                never marks it safe and the environments refuse it.
     """
 
     next_state: np.ndarray
@@ -66,6 +70,7 @@ class WorldModel:
     description: Mapping[str, Any] = field(default_factory=dict)
     display: Mapping[str, Any] = field(default_factory=dict)
     cell_of: np.ndarray | None = None
+    available: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.moves is None and self.shape is not None:
@@ -198,6 +203,8 @@ class WorldModel:
         """`(row, col)` in a grid (the robot's cell), `state N` elsewhere: how explanations name a place."""
         if self.cell_of is not None and self.shape is not None:
             return describe_state(int(self.cell_of[int(state)]), self.shape)
+        if self.kind == "prism" and self.shape is None and "state_phrases" in self.display:
+            return f"({self.display['state_phrases'][int(state)]})"  # a PRISM valuation: (x=1 & y=0)
         return describe_state(int(state), self.shape)
 
 
