@@ -282,9 +282,24 @@ def _check_grid(context: _Context, world: ast.GridWorld, max_states: int) -> Gri
     agents = _check_agents(context, agent_items, all_labels, obstacles)
     moves, stay, slip = _check_motion(context, world)
     rewards, once = _check_rewards(context, world, all_labels)
-    return GridLayout(
+    layout = GridLayout(
         rows, cols, start, obstacles, goals, all_labels, rewards, moves=moves, stay=stay, slip=slip, agents=agents, once_rewards=once
     )
+    if agents and not _agents_fit(context, layout, agent_items, max_states):
+        return None
+    return layout
+
+
+def _agents_fit(context: _Context, layout: GridLayout, items: Sequence[ast.AgentDecl], max_states: int) -> bool:
+    """Whether the joint world of the robot and its agents is within `max_states`, known
+    from the layout before any joint array exists (`worlds.agents.joint_size`)."""
+    from shieldlang.worlds.agents import size_hint, size_problem
+
+    problem = size_problem(layout, max_states)
+    if problem is None:
+        return True
+    context.error("agents-too-large", items[0].span, problem, size_hint(layout))
+    return False
 
 
 def _check_regions(context: _Context, world: ast.GridWorld, labels: dict[str, np.ndarray], rows: int, cols: int) -> None:

@@ -41,6 +41,7 @@ CODES: dict[str, str] = {
     "size-and-map": "a grid with both a size and a map",
     "no-map-or-size": "a grid with neither a map nor a size",
     "grid-too-large": "a grid with more states than the limit (`--max-states`)",
+    "agents-too-large": "a grid whose robot and moving agents together have more states than the limit (`--max-states`)",
     "empty-grid": "a grid size below one row or column",
     "empty-map": "a map without rows",
     "ragged-map": "map rows of different lengths",

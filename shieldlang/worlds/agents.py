@@ -229,7 +229,8 @@ def size_hint(layout: GridLayout) -> str:
     states = joint_size(layout).states
     return (
         f"if the size is meant, raise the limit: `--max-states {states}` on the command line, "
-        f"`load(..., max_states={states})` in Python; or give wanderers smaller regions, routes shorter common multiples"
+        f"`load(..., max_states={states})` in Python; or make it smaller: each wanderer multiplies the "
+        "states by the cells it can reach, the walkers by the least common multiple of their route lengths"
     )
 
 
