@@ -432,3 +432,27 @@ def test_mopped_hall_from_the_command_line(tmp_path) -> None:  # type: ignore[no
     explained = run_shieldlang("explain", spec, "--at", "0, 2", "--action", "right")
     assert explained.returncode == 0, explained.stderr
     assert "enter an obstacle at (1, 2)" in explained.stdout, "right can slip south into the pot"
+
+
+# ---------------------------------------------------------------- Storm agrees
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.data())
+def test_storm_agrees_on_random_v2_grids(data) -> None:  # type: ignore[no-untyped-def]
+    from shieldlang.interop.storm import cross_check, stormpy_available
+
+    if not stormpy_available():
+        pytest.skip("STORMPY IS NOT INSTALLED: the Storm cross-check of v2 grids is NOT tested here")
+    grid, moves, stay, slip = data.draw(v2_grids(max_side=5))
+    rules = data.draw(v2_safety_rules(moves, stay))
+    if slip and data.draw(st.booleans()):
+        rules += (
+            ast.NeverEnter(data.draw(st.sampled_from(("human", "kitchen"))), probability=data.draw(st.sampled_from((0.0, 0.1, 0.5)))),
+        )
+    lookahead = data.draw(st.sampled_from((None, 1)))
+    world = grid_world_model(v2_spec(grid, moves, stay, slip).world)
+    result = compile_safety(world, rules, lookahead)
+    report = cross_check(world, rules, lookahead, safe=result.safe, winning=result.winning, pmin=result.pmin)
+    assert report.ok, report.format()
+    assert report.checks
