@@ -123,7 +123,7 @@ def test_with_history_wraps_only_specs_with_history(monkeypatch: pytest.MonkeyPa
     env = world_env()
     assert with_history(spec, env) is env
     monkeypatch.setattr(product_env, "has_history", lambda spec: True)
-    monkeypatch.setattr(product_env, "product_of", lambda spec: (product, None))
+    monkeypatch.setattr(product_env, "product_of", lambda spec: (product, None, None))
     wrapped = with_history(spec, env)
     assert isinstance(wrapped, ProductEnv) and int(wrapped.observation_space.n) == product.n_states
 

@@ -12,9 +12,10 @@ agent learns a policy that may depend on the history the rules care about:
     info["violation_rule"]  the rule's index in the spec's safety rules (-1 none)
 
 A rule over time is judged by running its monitor (the product map's `update`, and `violated`
-per monitor state), never by reading the shield's tables: it counts at the step whose position
-first violates it (LANGUAGE.md, "Time"), that is, when the monitor moves into a state that
-violates a rule it did not violate before. A `once` reward is paid from the product world's
+per monitor state, or each rule's own flag when the compiler's `Product` is at hand), never by
+reading the shield's tables: it counts at the step whose position violates it when the
+position before did not (LANGUAGE.md, "Time": a rule is violated at the first position where
+it is false), rule by rule. A `once` reward is paid from the product world's
 rewards, which pay it the first time only. Everything else (terminated, truncated, the world
 env's info) is the world env's.
 """
@@ -39,14 +40,22 @@ class ProductEnv(gymnasium.Wrapper[Any, Any, Any, Any]):
     """`env` (observing world states), observing the product states of `product`.
 
     `rewards`: the product world (`WorldModel` over product states) whose rewards replace the
-    world env's, for `once` rewards; None keeps the world env's rewards.
+    world env's, for `once` rewards; None keeps the world env's rewards. `flags`: bool [M, R],
+    monitor states x safety rules, the rules each monitor state's position breaks (default:
+    the product map's `violated`, one rule per monitor state).
     """
 
     #: Environments that observe product states say so: `ShieldWrapper` then reads the
     #: observation instead of tracking the monitor itself.
     observes_product = True
 
-    def __init__(self, env: gymnasium.Env[Any, Any], product: ProductMap, rewards: WorldModel | None = None) -> None:
+    def __init__(
+        self,
+        env: gymnasium.Env[Any, Any],
+        product: ProductMap,
+        rewards: WorldModel | None = None,
+        flags: np.ndarray | None = None,
+    ) -> None:
         super().__init__(env)
         if not isinstance(env.observation_space, spaces.Discrete) or int(env.observation_space.n) != product.n_world_states:
             raise TypeError(
@@ -54,7 +63,14 @@ class ProductEnv(gymnasium.Wrapper[Any, Any, Any, Any]):
             )
         self.product = product
         self._lists = ProductLists(product)
-        self._violated: list[int] = np.asarray(product.violated).tolist()
+        violated = np.asarray(product.violated)
+        if flags is None:
+            rules = max(int(violated.max()) + 1, 0) if violated.size else 0
+            flags = np.zeros((violated.shape[0], rules), dtype=bool)
+            flags[np.flatnonzero(violated >= 0), violated[violated >= 0]] = True
+        flags = np.asarray(flags, dtype=bool)
+        # one bit per rule, per monitor state: a step breaks the rules whose bit rises
+        self._flags: list[int] = [sum(1 << int(r) for r in np.flatnonzero(row)) for row in flags]
         self.observation_space = spaces.Discrete(product.n_states)
         self._rewards = rewards
         self._state: int | None = None
@@ -89,10 +105,10 @@ class ProductEnv(gymnasium.Wrapper[Any, Any, Any, Any]):
             )
         self._state = state
         info = self._info(dict(info), w, state)
-        rule = self._violated[monitor]
-        if rule >= 0 and rule != self._violated[previous]:
+        rising = self._flags[monitor] & ~self._flags[previous]
+        if rising:
             if not info.get("violation"):
-                info["violation_rule"] = rule
+                info["violation_rule"] = (rising & -rising).bit_length() - 1  # the lowest rule broken
             info["violation"] = True
         if self._rewards is not None:
             reward = self._reward(before, a, state, reward)
@@ -128,28 +144,25 @@ def with_history(spec: Spec, env: gymnasium.Env[Any, Any]) -> gymnasium.Env[Any,
     """`env` itself for a spec without history, else a `ProductEnv` over it (what `make_env` returns)."""
     if not has_history(spec):
         return env
-    product, rewards = product_of(spec)
-    if product is None:
+    built = product_of(spec)
+    if built is None:
         return env
+    product, rewards, flags = built
     once = bool(getattr(spec.world, "once_rewards", None))
-    return ProductEnv(env, product, rewards if once else None)
+    return ProductEnv(env, product, rewards if once else None, flags)
 
 
-def product_of(spec: Spec) -> tuple[ProductMap | None, WorldModel | None]:
-    """The spec's product map and product world: from the compiler's product construction
-    (`shieldlang.synthesis.product.build_product`), else from compiling the spec."""
+def product_of(spec: Spec) -> tuple[ProductMap, WorldModel, np.ndarray] | None:
+    """The spec's product map, product world and per-rule flags [M, R] (the compiler's product
+    construction, `shieldlang.synthesis.product.build_product`), or None without history."""
     from shieldlang.synthesis.compiler import world_model
+    from shieldlang.synthesis.product import build_product
 
-    try:
-        from shieldlang.synthesis.product import build_product  # type: ignore[import-not-found,unused-ignore]
-    except ImportError:
-        build_product = None
-    if build_product is not None:
-        built = build_product(spec, world_model(spec))
-        if built is None:
-            return None, None
-        return built.map, built.world
-    from shieldlang.synthesis.compiler import compile_tables
-
-    result = compile_tables(spec)
-    return result.tables.product, result.world if result.tables.product is not None else None
+    built = build_product(spec, world_model(spec))
+    if built is None:
+        return None
+    n_rules = len(spec.safety_rules)
+    flags = np.zeros((built.map.n_monitor_states, n_rules), dtype=bool)
+    for rule in range(n_rules):
+        flags[:, rule] = built.monitor.rule_flag(rule)
+    return built.map, built.world, flags
