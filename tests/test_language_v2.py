@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
-import pytest
-from hypothesis import given
+import sys
+from pathlib import Path
 
-from shieldlang.errors import SpecError
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shieldlang.errors import Diagnostic, SpecError
 from shieldlang.lang import syntax as ast
+from shieldlang.lang.checker import formula_states_bound, monitor_states_bound
+from shieldlang.lang.limits import MAX_TEMPORAL_BOUND
+from shieldlang.lang.loading import loads
 from shieldlang.lang.parser import parse
 from shieldlang.lang.printer import format_formula, format_preference_rule, format_region_expr, format_safety_rule
+from shieldlang.lang.spec import AgentSpec, GridLayout
 from shieldlang.lang.syntax import Direction as D
 from tests.strategies import formula_trees, region_exprs
 
@@ -310,3 +318,224 @@ def test_canonical_safety_text_is_a_fixed_point(line: str) -> None:
 )
 def test_canonical_preference_text_is_a_fixed_point(line: str) -> None:
     assert format_preference_rule(preference(line)) == line
+
+
+# ------------------------------------------------------------------ checking
+
+
+def layout_of(lines: str, rest: str = "") -> GridLayout:
+    spec = loads(MAP + lines + "\n}\n" + rest)
+    assert isinstance(spec.world, GridLayout)
+    return spec.world
+
+
+def codes_of(text: str) -> list[str]:
+    with pytest.raises(SpecError) as info:
+        loads(text)
+    return list(info.value.codes)
+
+
+def test_v1_grids_keep_their_defaults() -> None:
+    layout = layout_of("")
+    assert (layout.moves, layout.stay, layout.slip, layout.agents, layout.once_rewards) == (4, False, 0.0, (), frozenset())
+    assert layout.directions == D.cardinal()
+
+
+def test_motion_fills_the_layout() -> None:
+    layout = layout_of("moves 8 with stay\nslip 0.25")
+    assert (layout.moves, layout.stay, layout.slip) == (8, True, 0.25)
+    assert layout.directions == (*D.moves(8), D.STAY)
+
+
+def test_once_rewards() -> None:
+    layout = layout_of("reward charger 5 once\nreward kitchen -2")
+    assert layout.once_rewards == frozenset({"charger"})
+    assert layout.rewards["charger"] == 5.0 and layout.rewards["kitchen"] == -2.0
+
+
+def test_a_route_is_turned_to_begin_at_the_start() -> None:
+    layout = layout_of("agent person starts (2, 1) walks (2, 0), (2, 1), (2, 2), (2, 1)")
+    (person,) = layout.agents
+    assert person == AgentSpec("person", (2, 1), route=((2, 1), (2, 2), (2, 1), (2, 0)))
+
+
+def test_a_route_may_pause_and_a_single_cell_stands_still() -> None:
+    layout = layout_of("agent p starts (2, 0) walks (2, 0), (2, 0), (2, 1)\nagent q starts (0, 1) walks (0, 1)")
+    assert [agent.route for agent in layout.agents] == [((2, 0), (2, 0), (2, 1)), ((0, 1),)]
+
+
+def test_a_wanderer_gets_its_region_mask() -> None:
+    layout = layout_of("region hall rows 2..2 cols 0..3\nagent dog starts (2, 1) wanders in the hall")
+    (dog,) = layout.agents
+    assert dog.route is None and dog.region_label == "hall" and dog.region is not None
+    assert dog.region.tolist() == layout.labels["hall"].tolist()
+
+
+def test_agent_names_are_labels_of_rules_and_transitions() -> None:
+    spec = loads(
+        MAP + "agent person starts (2, 0) walks (2, 0), (2, 1)\n}\n"
+        "safety {\n  never enter the person\n  never come within 1 moves of persons\n  always not in person\n}\n"
+    )
+    assert [getattr(rule, "label", None) for rule in spec.safety_rules[:2]] == ["person", "person"]
+    assert "person" not in spec.world.labels  # type: ignore[union-attr]  # where it is depends on the step
+
+
+def test_region_algebra_masks() -> None:
+    layout = layout_of("region hall rows 2..2 cols 0..3\nregion wet = kitchens or charger\nregion dry = hall and not (wet or goal)")
+    labels = layout.labels
+    assert labels["wet"].tolist() == (labels["kitchen"] | labels["charger"]).tolist()
+    assert labels["dry"].tolist() == (labels["hall"] & ~(labels["wet"] | labels["goal"])).tolist()
+
+
+def test_a_region_may_use_one_defined_after_it() -> None:
+    layout = layout_of("region r = q or kitchen\nregion q = charger")
+    assert layout.labels["r"].tolist() == (layout.labels["kitchen"] | layout.labels["charger"]).tolist()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_region_algebra_agrees_with_a_cell_by_cell_reading(data: st.DataObject) -> None:
+    names = st.sampled_from(["kitchen", "charger", "goal", "obstacle", "free", "start"])
+    expr = data.draw(
+        st.recursive(
+            st.builds(ast.RegionName, names),
+            lambda inner: st.one_of(
+                st.builds(ast.RegionNot, inner), st.builds(ast.RegionAnd, inner, inner), st.builds(ast.RegionOr, inner, inner)
+            ),
+            max_leaves=6,
+        )
+    )
+    layout = layout_of(f"region r = {format_region_expr(expr)}")
+
+    def holds(e: ast.RegionExpr, cell: tuple[int, int]) -> bool:
+        if isinstance(e, ast.RegionName):
+            return bool(layout.labels[e.name][cell])
+        if isinstance(e, ast.RegionNot):
+            return not holds(e.operand, cell)
+        if isinstance(e, ast.RegionAnd):
+            return holds(e.left, cell) and holds(e.right, cell)
+        return holds(e.left, cell) or holds(e.right, cell)
+
+    expected = [[holds(expr, (r, c)) for c in range(layout.cols)] for r in range(layout.rows)]
+    assert layout.labels["r"].tolist() == expected
+
+
+def test_labels_of_rules_over_time_resolve_with_plurals() -> None:
+    spec = loads(
+        MAP + "}\nsafety {\n  never enter kitchens before visiting the chargers\n"
+        "  after visiting kitchens reach goals within 3 steps\n  always in kitchens implies once in chargers\n}\n"
+    )
+    before, reach, always = spec.safety_rules
+    assert before == ast.NeverEnterVisiting("kitchen", "charger")
+    assert reach == ast.ReachWithin("kitchen", "goal", 3)
+    assert always == ast.Always(ast.FormulaBinary("implies", IN("kitchen"), U("once", IN("charger"))))
+    assert spec.temporal_rules == (before, reach, always)
+
+
+def test_preference_labels_resolve_and_towards_goals_is_the_goal_rule() -> None:
+    spec = loads(
+        MAP + "}\npreferences {\n  prefer going towards chargers until visiting kitchens\n"
+        "  prefer going towards the goals after visiting charger\n}\n"
+    )
+    towards, goal = spec.preference_rules
+    assert towards == ast.PreferTowards("charger", visit=ast.VisitScope("kitchen"))
+    assert goal == ast.PreferTowardsGoal(visit=ast.VisitScope("charger", after=True))
+
+
+def test_directions_must_be_moves_of_the_grid() -> None:
+    rules = "safety {\n  never go north-east in kitchen\n  always did stay implies true\n}\n"
+    assert codes_of(MAP + "}\n" + rules) == ["direction-not-in-world", "direction-not-in-world"]
+    assert codes_of(MAP + "moves 8\n}\n" + rules) == ["direction-not-in-world"]
+    loads(MAP + "moves 8 with stay\n}\n" + rules)
+
+
+def test_bounds_at_the_limit_check() -> None:
+    loads(MAP + f"}}\nsafety {{\n  never stay in kitchen for more than {MAX_TEMPORAL_BOUND} steps\n}}\n")
+    too_many = MAP + f"}}\nsafety {{\n  never stay in kitchen for more than {MAX_TEMPORAL_BOUND + 1} steps\n}}\n"
+    assert codes_of(too_many) == ["temporal-bound-too-large"]
+
+
+def test_monitor_bounds_are_products() -> None:
+    rule = formula("once within 3 in kitchen since previously in charger")
+    assert formula_states_bound(rule) == 5 * 2 * 2
+    assert monitor_states_bound(ast.NeverEnterMoreThan("k", 2)) == 8
+
+
+def test_regions_of_a_gym_world_resolve_over_its_labels() -> None:
+    spec = loads(
+        'world gym "FrozenLake-v1" {\n  label hole = tile "H"\n  label goal = tile "G"\n  region bad = holes or not goal\n}\n'
+        "safety {\n  never enter bad\n}\n"
+    )
+    assert isinstance(spec.world, ast.GymWorld)
+    region = spec.world.items[-1]
+    assert region == ast.RegionAlgebra("bad", ast.RegionOr(ast.RegionName("hole"), ast.RegionNot(ast.RegionName("goal"))))
+    assert codes_of('world gym "FrozenLake-v1" {\n  label hole = tile "H"\n  region bad = hol\n}\n') == ["unknown-label"]
+
+
+def test_a_minigrid_world_is_checked_by_its_own_module(monkeypatch: pytest.MonkeyPatch) -> None:
+    import types
+
+    seen = []
+
+    def check_minigrid_world(world: ast.MinigridWorld, source: str, filename: str) -> tuple[frozenset[str], list[Diagnostic]]:
+        seen.append((world.env_id, filename))
+        return frozenset({"lava", "goal"}), []
+
+    module = types.ModuleType("shieldlang.lang.minigrid_check")
+    module.check_minigrid_world = check_minigrid_world  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "shieldlang.lang.minigrid_check", module)
+    spec = loads('world minigrid "X-v0" {\n  label lava = tile "lava"\n}\nsafety {\n  never enter lava\n}\n', "m.shield")
+    assert seen == [("X-v0", "m.shield")] and spec.safety_rules == (ast.NeverEnter("lava"),)
+    assert codes_of('world minigrid "X-v0" { }\nsafety {\n  never enter lavva\n}\n') == ["unknown-label"]
+
+
+def test_a_world_whose_checker_is_missing_is_a_clean_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "shieldlang.lang.prism_check", None)  # import raises ImportError
+    with pytest.raises(SpecError) as info:
+        loads('world prism "m.prism" {\n  label bad = "crash"\n}\n')
+    assert "not available" in str(info.value)
+
+
+# ------------------------------------------------------------------ the command line
+
+
+V2_SPEC = """\
+world grid {
+  map \"\"\"
+    S . . K
+    . # . C
+    . . . G
+  \"\"\"
+  legend K = kitchen
+  legend C = charger
+  moves 8 with stay
+  agent person starts (2, 0) walks (2, 0), (2, 1)
+  reward charger 5 once
+  region wet = kitchen or charger
+}
+
+safety {
+  never enter obstacle
+  never enter kitchen before visiting charger
+  never come within 1 moves of person
+  always did stay implies not in wet
+}
+
+preferences {
+  prefer going towards charger until visiting charger
+  prefer going towards goal
+}
+"""
+
+
+def test_check_and_fmt_on_a_v2_spec(shieldlang_cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "v2.shield"
+    path.write_text(V2_SPEC.replace("within 1 moves", "within 1 move").replace("    S", "        S", 1))
+    result = shieldlang_cli("fmt", str(path))
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == V2_SPEC.replace("1 moves", "1 move")
+    bad = tmp_path / "bad.shield"
+    bad.write_text(V2_SPEC.replace("moves 8 with stay", "moves 6").replace("(2, 1)\n", "(2, 2)\n"))
+    result = shieldlang_cli("check", str(bad))
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert "not 6" in result.stderr and "cannot step from (2, 0) to (2, 2)" in result.stderr
