@@ -539,3 +539,11 @@ def test_check_and_fmt_on_a_v2_spec(shieldlang_cli, tmp_path: Path) -> None:  # 
     result = shieldlang_cli("check", str(bad))
     assert result.returncode == 1 and "Traceback" not in result.stderr
     assert "not 6" in result.stderr and "cannot step from (2, 0) to (2, 2)" in result.stderr
+
+
+def test_a_gym_world_model_has_the_masks_of_its_regions() -> None:
+    from shieldlang.worlds.gym import gym_world_model
+
+    spec = loads('world gym "FrozenLake-v1" {\n  label hole = tile "H"\n  label goal = tile "G"\n  region bad = holes or not goal\n}\n')
+    labels = gym_world_model(spec).state_labels
+    assert labels["bad"].tolist() == (labels["hole"] | ~labels["goal"]).tolist()

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError, SpecError, diagnostic_at, did_you_mean
-from shieldlang.lang.syntax import GymOption, GymWorld, OptionValue, RewardBelowLabel, Span, TileLabel
+from shieldlang.lang.syntax import GymOption, GymWorld, OptionValue, RegionAlgebra, RewardBelowLabel, Span, TileLabel
 from shieldlang.worlds.model import WorldModel
 
 #: One problem with a `world gym` block: where, what, and a hint (or None).
@@ -772,6 +772,14 @@ def gym_world_model(spec: Any, *, allow_import: bool = False) -> WorldModel:
         elif isinstance(item, RewardBelowLabel):
             transition_labels[item.name] = used & (table.reward < float(item.threshold))
     n_states, n_actions = table.next_state.shape[:2]
+    definitions = [item for item in node.items if isinstance(item, RegionAlgebra)]
+    if definitions:  # `region NAME = EXPR` over the state labels (names resolved by the checker)
+        from shieldlang.lang.region_algebra import resolve
+
+        empty = np.zeros(n_states, dtype=bool)
+        named = {name for d in definitions for name in _region_names(d)}
+        base = {name: state_labels.get(name, empty) for name in named} | state_labels
+        state_labels.update(resolve(definitions, base))
     return WorldModel(
         next_state=table.next_state,
         probability=table.probability,
@@ -786,6 +794,12 @@ def gym_world_model(spec: Any, *, allow_import: bool = False) -> WorldModel:
         description=_description(node, table.shape),
         display=_phrases(table),
     )
+
+
+def _region_names(definition: RegionAlgebra) -> list[str]:
+    from shieldlang.lang.region_algebra import names
+
+    return [used.name for used in names(definition.expr)]
 
 
 def _phrases(table: GymTable) -> dict[str, Any]:
