@@ -290,6 +290,9 @@ def run_one(task: Task) -> RunResult:
     world = world_model(spec)
     goals = goal_states(world)
     budget = shortest_safe_path(world, spec.safety_rules, goals)
+    product = getattr(env, "product", None)
+    if product is not None:  # a spec with history: the env observes product states
+        goals = goals[np.asarray(product.world_state)]
     eval_rng = np.random.default_rng(eval_seed)
     evaluated: list[int] = []
     steps: list[int] = []
