@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from collections import Counter
 
+import gymnasium
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -66,6 +67,7 @@ def test_v1_world_is_unchanged() -> None:
     world = grid_world_model(v2_spec(grid).world)
     ref = reference.grid_world(grid)
     assert world.n_successors == 1 and world.probability.strides == (0, 0, 0)
+    assert world.bump is not None
     for s in range(world.n_states):
         for a in range(4):
             assert world.next_state[s, a, 0] == ref.succ[s][a][0][0]
@@ -77,7 +79,7 @@ def test_slip_along_a_wall() -> None:
     0.9), the right slip goes east (0.1); the move bumps."""
     grid = reference.grid_from_rows(["S..", "...", "..G"])
     world = grid_world_model(v2_spec(grid, slip=0.2).world)
-    assert world.n_successors == 3
+    assert world.n_successors == 3 and world.bump is not None
     assert outcome_sets(world, 0, 0) == pytest.approx({0: 0.9, 1: 0.1})
     assert outcome_sets(world, 4, 0) == pytest.approx({1: 0.8, 5: 0.1, 3: 0.1})
     assert bool(world.bump[0, 0]) and not bool(world.bump[4, 0])
@@ -107,7 +109,7 @@ def test_transitions_match_the_reference(case) -> None:  # type: ignore[no-untyp
     grid, moves, stay, slip = case
     world = grid_world_model(v2_spec(grid, moves, stay, slip).world)
     ref = grid_world_v2(grid, moves, stay, slip)
-    assert world.action_names == ref.actions
+    assert world.action_names == ref.actions and world.bump is not None
     np.testing.assert_allclose(world.probability.sum(axis=2), 1.0)
     for s in range(ref.n_states):
         for a in range(ref.n_actions):
@@ -346,7 +348,7 @@ def test_env_is_reproducible_under_a_seed() -> None:
     assert run(5) == run(5)
     assert run(5) != run(6)
     env = GridWorldEnv(spec)
-    assert env.action_space.n == 9
+    assert env.action_space == gymnasium.spaces.Discrete(9)
 
 
 def test_env_without_slip_draws_nothing() -> None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from shieldlang.lang.syntax import (
     NeverTake,
     SafetyRule,
 )
+from shieldlang.synthesis.monitors import is_temporal, temporal_consequence, temporal_hazard
 from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
 from shieldlang.worlds.graph import FORCED_NEVER, forcing_levels
@@ -69,6 +71,14 @@ class SafetyResult:
     witness_next: np.ndarray | None = None
 
 
+class HistoryRules(Protocol):
+    """The rules a product world decides itself (`synthesis/product.py`, `ProductRules`)."""
+
+    def handles(self, rule: SafetyRule) -> bool: ...
+
+    def bad_states(self, index: int, rule: SafetyRule, ctx: _Context) -> np.ndarray: ...
+
+
 class _Context:
     """Where rule errors point (spec source), and which labels are regions (for wording)."""
 
@@ -89,9 +99,12 @@ def compile_safety(
     regions: AbstractSet[str] | None = None,
     source: str = "",
     filename: str = "<spec>",
+    history: HistoryRules | None = None,
 ) -> SafetyResult:
     """The safe table, winning region and violation tables of `rules` over `world`
-    (`regions`, the labels worded as areas, default to the world's own)."""
+    (`regions`, the labels worded as areas, default to the world's own). Over a product
+    world (`synthesis/product.py`), `history` gives the bad states of the rules it handles:
+    the rules over time, and those that need the world's geometry."""
     regions = world.regions if regions is None else regions
     agents = frozenset(getattr(world, "agent_names", ()))  # a grid's moving agents (worlds.agents)
     ctx = _Context(source, filename, regions)
@@ -107,7 +120,11 @@ def compile_safety(
     # Entry rules: forbidden pairs whose violation happens in the entered state.
     entry_hits: list[tuple[int, np.ndarray, np.ndarray]] = []
     for index, rule in enumerate(rules):
-        if isinstance(rule, NeverEnter) and rule.probability is not None:
+        if history is not None and history.handles(rule):
+            states = history.bad_states(index, rule, ctx)
+            bad |= states
+            rule_hits.append((index, states, None))
+        elif isinstance(rule, NeverEnter) and rule.probability is not None:
             prob_rules.append((index, rule, _state_label(world, rule.label, rule, ctx)))
         elif isinstance(rule, (NeverEnter, NeverComeWithin)):
             states = bad_states(world, rule, ctx)
@@ -408,6 +425,8 @@ def consequence(rule: SafetyRule, regions: AbstractSet[str] = frozenset(), agent
             return f"run into {who} at {{cell}}"
         unit = (" move" if rule.distance == 1 else " moves") if rule.walking else ""
         return f"come within {rule.distance}{unit} of {who}, who may step to {{at:{rule.label}}}"
+    if is_temporal(rule):
+        return temporal_consequence(rule, frozenset(regions))  # type: ignore[arg-type]
     if isinstance(rule, NeverEnter):
         if rule.probability is not None:
             return f"risk entering {label_phrase(rule.label, regions)} with probability above {rule.probability:g}"
@@ -439,6 +458,8 @@ def winning_consequence(rules: Sequence[SafetyRule], regions: AbstractSet[str] =
             phrase = label_phrase(rule.label, regions)
             if phrase not in hazards:
                 hazards.append(phrase)
+        elif is_temporal(rule):
+            hazards.append(temporal_hazard(rule, frozenset(regions)))  # type: ignore[arg-type]
     if not hazards:
         return "lead to a place where breaking a safety rule can no longer be avoided"
     if len(hazards) == 1:
