@@ -15,7 +15,7 @@ from shieldlang.lang.checker import formula_states_bound, monitor_states_bound
 from shieldlang.lang.limits import MAX_TEMPORAL_BOUND
 from shieldlang.lang.loading import loads
 from shieldlang.lang.parser import parse
-from shieldlang.lang.printer import format_formula, format_preference_rule, format_region_expr, format_safety_rule
+from shieldlang.lang.printer import format_formula, format_preference_rule, format_region_expr, format_safety_rule, format_spec
 from shieldlang.lang.spec import AgentSpec, GridLayout
 from shieldlang.lang.syntax import Direction as D
 from tests.strategies import formula_trees, region_exprs
@@ -547,3 +547,38 @@ def test_a_gym_world_model_has_the_masks_of_its_regions() -> None:
     spec = loads('world gym "FrozenLake-v1" {\n  label hole = tile "H"\n  label goal = tile "G"\n  region bad = holes or not goal\n}\n')
     labels = gym_world_model(spec).state_labels
     assert labels["bad"].tolist() == (labels["hole"] | ~labels["goal"]).tolist()
+
+
+# ------------------------------------------------------------------ fuzzing the v2 forms
+
+_V2_PIECES = [
+    "always ", "not ", "once within 3 ", "since ", "implies ", "(", ")", "in kitchen ", "did stay ", "did ne ",
+    "agent p starts (0, 0) walks (0, 1)\n", "region r = not (kitchen or r)\n", "moves 8\n", "slip 1\n",
+    "reward charger 1 once\n", "until visiting ", "after visiting kitchen, reach goal within 999999 steps\n",
+    "never enter kitchen going stay\n", "north-east", "-", "(" * 150, "not " * 150,
+]  # fmt: skip
+
+
+@st.composite
+def mutated_v2_specs(draw: st.DrawFn) -> str:
+    text = V2_SPEC
+    for _ in range(draw(st.integers(1, 4))):
+        position = draw(st.integers(0, len(text)))
+        if draw(st.booleans()):
+            text = text[:position] + draw(st.sampled_from(_V2_PIECES)) + text[position:]
+        else:
+            text = text[:position] + text[position + draw(st.integers(1, 15)) :]
+    return text
+
+
+@settings(max_examples=300, deadline=None)
+@given(mutated_v2_specs())
+def test_mutated_v2_specs_load_or_raise_our_errors(text: str) -> None:
+    try:
+        spec = loads(text, "fuzz.shield", max_states=40_000)
+    except SpecError as error:
+        assert error.codes and all(d.line >= 1 for d in error.diagnostics)
+        return
+    tree = spec.tree
+    assert parse(format_spec(parse(text))) == parse(text)
+    assert tree is not None
