@@ -14,6 +14,7 @@ search explores histories up to a depth where every rule's memory has repeated (
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Sequence
 
 from shieldlang.lang.syntax import (
@@ -164,6 +165,7 @@ def history_key(rules: Sequence[object], trace: Trace, action_of: Callable[[obje
             )
         else:
             raise TypeError(rule)
+        key.append(violated_at(rule, trace, t, action_of))  # the history's own verdict
     return tuple(key)
 
 
@@ -194,11 +196,11 @@ class ReferenceGame:
         self.states: list[int] = []
         self.bad: list[bool] = []
         self.moves: list[list[int]] = []
-        work: list[int] = []
+        work: deque[int] = deque()
         for s in starts:
             work.append(self.node([(labels_of(s), None)], s))
-        while work:
-            n = work.pop()
+        while work:  # breadth first: each node's trace is a shortest history to it
+            n = work.popleft()
             if len(self.moves[n]) or self.terminal(self.states[n]):
                 continue
             row = []
@@ -230,15 +232,17 @@ class ReferenceGame:
             return found
         t = len(trace) - 1
         self.ids[key] = len(self.traces)
-        self.traces.append(trace)
+        self.traces.append(list(trace))
         self.states.append(state)
         self.bad.append(any(violated_at(r, trace, t, self.action_of) for r in self.rules))
         self.moves.append([])
         return len(self.traces) - 1
 
     def of(self, trace: list[Position], state: int) -> int:
-        """The node of a history (added if the search did not meet it)."""
-        return self.node(trace, state)
+        """The node of a history (the search met every history from every start)."""
+        found = self.ids.get((state, history_key(self.rules, trace, self.action_of)))
+        assert found is not None, "a history the search did not meet"
+        return found
 
     def safe(self, n: int) -> set[int]:
         """The full shield at node n: moves into winning nodes (where n is winning), else the

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,6 +27,9 @@ from shieldlang.tables.artifact import spec_blocks
 from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
 from shieldlang.worlds.graph import forward_reachable
 from shieldlang.worlds.model import WorldModel
+
+if TYPE_CHECKING:
+    from shieldlang.synthesis.product import Product
 
 #: How many cells a warning names before "and N more".
 #: The stable code of every compile warning (docs/compiling.md lists them; tests key on them).
@@ -54,6 +57,9 @@ class CompileResult:
     diagnostics: list[Diagnostic] = field(default_factory=list)
     safety: SafetyResult | None = None
     preferences: PreferenceResult | None = None
+    #: A spec with history: the product (`world` is then `product.world`, the world itself
+    #: `product.base`); None otherwise.
+    product: Product | None = None
 
 
 def world_model(spec: Spec) -> WorldModel:
@@ -77,9 +83,20 @@ def world_model(spec: Spec) -> WorldModel:
     raise TypeError(f"not a world: {spec.world!r}")
 
 
-def compile_tables(spec: Spec) -> CompileResult:
-    """Compile a checked spec into `CompiledTables`, with warnings about what it means."""
-    world = world_model(spec)
+def compile_tables(spec: Spec, *, max_states: int | None = None) -> CompileResult:
+    """Compile a checked spec into `CompiledTables`, with warnings about what it means.
+
+    A spec with history (rules over time, `until/after visiting`, `once` rewards) is compiled
+    over the product of its world and monitors (`synthesis/product.py`): the tables are over
+    product states and carry the `ProductMap`; `max_states` bounds the product's states
+    (default: the limit the spec was loaded with). Any other spec compiles as it always has."""
+    base = world_model(spec)
+    from shieldlang.synthesis.product import build_product
+
+    product = build_product(spec, base, max_states=max_states)
+    if product is not None:
+        return _compile_product(spec, product)
+    world = base
     safety = compile_safety(world, spec.safety_rules, spec.lookahead, source=spec.source, filename=spec.filename)
     prefs = compile_preferences(world, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)
     tables = CompiledTables(
@@ -97,6 +114,39 @@ def compile_tables(spec: Spec) -> CompileResult:
     )
     diagnostics = _Warnings(spec, world, safety, prefs).all()
     return CompileResult(tables=tables, world=world, diagnostics=diagnostics, safety=safety, preferences=prefs)
+
+
+def _compile_product(spec: Spec, product: Product) -> CompileResult:
+    """The tables of a spec with history: safety and preferences over the product world."""
+    from shieldlang.synthesis.preferences import compile_product_preferences
+
+    world = product.world
+    safety = compile_safety(
+        world,
+        spec.safety_rules,
+        spec.lookahead,
+        regions=product.base.regions,
+        source=spec.source,
+        filename=spec.filename,
+        history=product.rules,
+    )
+    prefs = compile_product_preferences(product, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)
+    tables = CompiledTables(
+        safe=safety.safe,
+        winning=safety.winning,
+        preferred=prefs.preferred,
+        preference_rule=prefs.preference_rule,
+        violation=safety.violation,
+        violation_state=safety.violation_state,
+        terminal=np.asarray(world.terminal, dtype=bool).copy(),
+        meta=build_meta(spec, product.base, safety),
+        forced_in=safety.forced_in,
+        witness_action=safety.witness_action,
+        witness_next=safety.witness_next,
+        product=product.map,
+    )
+    diagnostics = _Warnings(spec, world, safety, prefs).all()
+    return CompileResult(tables=tables, world=world, diagnostics=diagnostics, safety=safety, preferences=prefs, product=product)
 
 
 def strict_error(diagnostics: Sequence[Diagnostic]) -> SpecError:

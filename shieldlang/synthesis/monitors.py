@@ -59,7 +59,7 @@ from shieldlang.lang.syntax import (
 
 #: The most states one monitor, or all of a spec's monitors together, may have. Checked before
 #: the tables are built (a bound like `within 1000000 steps` is refused up front).
-MAX_MONITOR_STATES = 65_536
+MAX_MONITOR_STATES = 131_072
 
 #: The most entries `[M, L, A]` one monitor table may have (4 bytes each: 256 MB).
 MAX_TABLE_ENTRIES = 64_000_000
@@ -716,7 +716,8 @@ def rule_bound(rule: TemporalRule) -> int:
         return rule.steps + 2
     total = 2
     for node in _temporal_nodes(rule.formula):
-        total *= 2 if node.within is None else node.within + 2
+        within = getattr(node, "within", None)
+        total *= 2 if within is None else within + 2
         if total > 1 << 62:
             return 1 << 62
     return total

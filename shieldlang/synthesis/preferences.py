@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from shieldlang.lang.syntax import (
     PreferAwayFrom,
     PreferDirection,
     PreferenceRule,
+    PreferTowards,
     PreferTowardsGoal,
     Rotation,
 )
@@ -126,6 +128,8 @@ def rule_actions(
         return towards_goal(world, safe)
     if isinstance(rule, PreferAwayFrom):
         return away_from(world, _label(world, rule.label, rule, source, filename))
+    if isinstance(rule, PreferTowards):
+        return towards_label(world, safe, _label(world, rule.label, rule, source, filename))
     raise TypeError(f"not a preference rule: {rule!r}")
 
 
@@ -228,3 +232,65 @@ def _label(world: WorldModel, name: str, rule: PreferenceRule, source: str, file
             )
         )
     return np.asarray(label, dtype=bool)
+
+
+# ---------------------------------------------------------------- towards a label, and history
+
+
+def towards_label(world: WorldModel, safe: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """`prefer going towards LABEL`: the safe action whose successor is nearest a `target`
+    state along safe moves (expected distance when a move has several outcomes, all of which
+    must reach the target); ties by action index. Nothing in a target state (it is there), nor
+    where no target can be reached that way. `goal` keeps `towards_goal`."""
+    target = np.asarray(target, dtype=bool)
+    moving = ~np.asarray(world.terminal, dtype=bool)
+    mask = (world.probability > 0) & (np.asarray(safe, dtype=bool) & moving[:, None])[:, :, None]
+    distance = backward_levels(PredecessorIndex.build(world.next_state, mask), target, world.n_states)
+    possible = world.probability > 0
+    succ = distance[world.next_state]
+    reachable = (~possible | (succ < UNREACHED)).all(axis=2)
+    expected = (np.where(possible, world.probability, 0.0) * np.where(possible, succ, 0)).sum(axis=2)
+    score = np.where(np.asarray(safe, dtype=bool) & reachable, expected, np.inf)
+    best = score.argmin(axis=1)
+    found = np.isfinite(score[np.arange(world.n_states), best]) & ~target
+    return np.where(found, best, -1).astype(np.int64)
+
+
+def compile_product_preferences(
+    product: Any,
+    rules: Sequence[PreferenceRule],
+    safe: np.ndarray,
+    *,
+    source: str = "",
+    filename: str = "<spec>",
+) -> PreferenceResult:
+    """The preferred actions of a shield with history (`synthesis/product.py`'s `Product`).
+
+    Rules that look only at the robot's cell are computed on the world and read at each product
+    state's world state; `towards goal` and `towards LABEL` are shortest safe paths in the
+    product itself (`safe` is the product's table: the path may have to fetch the charger
+    first). `until visiting L` keeps a rule to the states whose history has not visited L,
+    `after visiting L` to those whose history has. Otherwise as `compile_preferences`."""
+    world: WorldModel = product.world
+    base: WorldModel = product.base
+    eligible = eligible_states(world)
+    preferred = np.full(world.n_states, -1, dtype=np.int16)
+    chosen_by = np.full(world.n_states, -1, dtype=np.int16)
+    yields: list[np.ndarray] = []
+    anywhere = np.ones((base.n_states, base.n_actions), dtype=bool)
+    for index, rule in enumerate(rules):
+        if isinstance(rule, (PreferTowardsGoal, PreferTowards)):
+            candidate = rule_actions(world, rule, safe, source=source, filename=filename)
+        else:
+            candidate = product.lift(rule_actions(base, rule, anywhere, source=source, filename=filename))
+        where = eligible & (candidate >= 0)
+        if rule.scope is not None:
+            where &= _label(world, rule.scope, rule, source, filename)
+        if rule.visit is not None:
+            visited = product.visited(rule.visit.label)
+            where &= visited if rule.visit.after else ~visited
+        yields.append(where)
+        take = where & (preferred < 0)
+        preferred[take] = candidate[take]
+        chosen_by[take] = index
+    return PreferenceResult(preferred=preferred, preference_rule=chosen_by, yields=tuple(yields))

@@ -21,13 +21,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 
 from shieldlang.errors import SpecError, diagnostic_at
 from shieldlang.lang.limits import DEFAULT_MAX_STATES
-from shieldlang.synthesis.monitors import JointMonitor, spec_monitor
+from shieldlang.lang.syntax import NeverComeWithin
+from shieldlang.synthesis.monitors import JointMonitor, is_temporal, spec_monitor
 from shieldlang.tables.product_map import ProductMap
 from shieldlang.worlds.model import LazyReward, WorldModel
 
@@ -79,6 +80,31 @@ class Product:
     def lift(self, per_world_state: np.ndarray) -> np.ndarray:
         """A world-state array (first axis S) read at each product state's world state."""
         return np.asarray(per_world_state)[self.map.world_state]
+
+    @property
+    def rules(self) -> ProductRules:
+        """What `compile_safety` asks of the product (its `history`)."""
+        return ProductRules(self)
+
+
+class ProductRules:
+    """The safety rules a product decides itself: the rules over time (by the monitor's
+    flags) and the rules that need the world's geometry (`never come within`: computed on the
+    world, read at each product state's cell). Every other rule reads the lifted labels,
+    bumps and transitions of the product world directly."""
+
+    def __init__(self, product: Product) -> None:
+        self.product = product
+
+    def handles(self, rule: object) -> bool:
+        return is_temporal(rule) or isinstance(rule, NeverComeWithin)
+
+    def bad_states(self, index: int, rule: object, ctx: Any) -> np.ndarray:
+        if is_temporal(rule):
+            return self.product.rule_bad(index)
+        from shieldlang.synthesis.safety import bad_states
+
+        return self.product.lift(bad_states(self.product.base, rule, ctx))  # type: ignore[arg-type]
 
 
 def build_product(spec: object, world: WorldModel, *, max_states: int | None = None) -> Product | None:
@@ -148,7 +174,7 @@ def product_world(
         if codes.size == 0:
             break
         codes = np.unique(codes)
-        if count + codes.size > max_states:
+        if count + codes.size > max_states or count > max_states:
             total = _finish_count(index, codes, count, next_state, terminal, possible, letter, update, n_monitor)
             raise ProductSizeError(
                 f"the product of the world ({n_world:,} states) and the rules' monitors ({n_monitor:,} states) "

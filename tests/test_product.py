@@ -1,0 +1,212 @@
+"""The product shield against a brute force over histories.
+
+For random small grids and random rules over time, `tests/temporal_reference.ReferenceGame`
+solves the safety game over histories with no monitor (each rule read off the trace), and
+along random runs the product shield's winning flag and safe set at the run's product state
+equal the brute force's at the run's history. Also: the product's structure (a world start is
+its own product start, the map's `start`/`step` follow the transitions, terminal states loop)
+and the size limits.
+"""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from shieldlang.errors import SpecError
+from shieldlang.lang import syntax as ast
+from shieldlang.lang.loading import loads
+from shieldlang.lang.printer import format_safety_rule
+from shieldlang.synthesis.compiler import compile_tables, world_model
+from shieldlang.synthesis.product import build_product
+from tests import temporal_reference as ref
+from tests.strategies import temporal_rules
+
+LABELS = ("red", "blue", "green")
+
+
+@st.composite
+def small_grids(draw: st.DrawFn) -> str:
+    """A grid world block of at most 3 x 3 cells with regions red, blue, green (possibly overlapping)."""
+    rows, cols = draw(st.integers(1, 3)), draw(st.integers(2, 3))
+    cells = [(r, c) for r in range(rows) for c in range(cols)]
+    start = draw(st.sampled_from(cells))
+    rest = [c for c in cells if c != start]
+    goal = draw(st.sampled_from(rest))
+    obstacles = draw(st.lists(st.sampled_from([c for c in rest if c != goal]), max_size=1, unique=True)) if len(rest) > 1 else []
+    lines = [f"world grid {rows} by {cols} {{", f"  start ({start[0]}, {start[1]})", f"  goal ({goal[0]}, {goal[1]})"]
+    if obstacles:
+        lines.append("  obstacle " + ", ".join(f"({r}, {c})" for r, c in obstacles))
+    for label in LABELS:
+        chosen = draw(st.lists(st.sampled_from(cells), min_size=1, max_size=3, unique=True))
+        lines.append(f"  region {label} cells " + ", ".join(f"({r}, {c})" for r, c in chosen))
+    lines.append("}")
+    return "\n".join(lines)
+
+
+def spec_text(world: str, rules: list[ast.SafetyRule], lookahead: bool = False) -> str:
+    body = "\n".join(f"  {format_safety_rule(r)}" for r in rules)
+    head = "  lookahead 1\n" if lookahead else ""
+    return f'shield "t"\n\n{world}\n\nsafety {{\n{head}{body}\n}}\n'
+
+
+def check_runs(text: str, seed: int, runs: int = 6, length: int = 12) -> None:
+    spec = loads(text, "<t>")
+    base = world_model(spec)
+    result = compile_tables(spec)
+    tables, pmap = result.tables, result.tables.product
+    assert pmap is not None
+    action_names = base.action_names
+
+    def action_of(direction: object) -> int:
+        assert isinstance(direction, ast.Direction)
+        found = base.action_of(direction)
+        assert found is not None
+        return found
+
+    labels = {name: np.asarray(base.state_labels[name]) for name in LABELS}
+
+    def labels_of(s: int) -> frozenset[str]:
+        return frozenset(name for name in LABELS if labels[name][s])
+
+    nxt = np.asarray(base.next_state)[:, :, 0]
+    terminal = np.asarray(base.terminal)
+    rules = list(spec.temporal_rules)
+    lookahead = spec.lookahead == 1
+    game = ref.ReferenceGame(
+        lambda s, a: int(nxt[s, a]), len(action_names), labels_of, lambda s: bool(terminal[s]), range(base.n_states), rules, action_of
+    )
+    rng = random.Random(seed)
+    for _ in range(runs):
+        s = rng.randrange(base.n_states)
+        trace: list[ref.Position] = [(labels_of(s), None)]
+        p = pmap.start(s)
+        for _ in range(length):
+            node = game.of(trace, s)
+            assert int(pmap.world_state[p]) == s
+            if game.bad[node]:
+                # The shield's guarantee is about runs up to their first violation; after it the
+                # monitors go on in their own documented way (monitors.py), not compared here.
+                assert not tables.winning[p]
+                break
+            if terminal[s]:
+                break
+            safe = set(np.flatnonzero(tables.safe[p]).tolist())
+            if lookahead:
+                expected = {a for a, m in enumerate(game.moves[node]) if not game.bad[m]}
+                assert bool(tables.winning[p]) == (not game.bad[node])
+            else:
+                expected = game.safe(node)
+                assert bool(tables.winning[p]) == game.winning[node], (trace, s)
+            assert safe == expected, (trace, s)
+            a = rng.choice(sorted(safe)) if safe and rng.random() < 0.9 else rng.randrange(len(action_names))
+            s = int(nxt[s, a])
+            trace.append((labels_of(s), a))
+            p = pmap.step(p, a, s)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_grids(), st.lists(temporal_rules(LABELS, max_bound=2, formula_depth=2), min_size=1, max_size=2), st.integers(0, 10**6))
+def test_the_product_shield_is_the_brute_force_over_histories(world: str, rules: list[ast.SafetyRule], seed: int) -> None:
+    check_runs(spec_text(world, rules), seed)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_grids(), st.lists(temporal_rules(LABELS, max_bound=2, formula_depth=2), min_size=1, max_size=2), st.integers(0, 10**6))
+def test_lookahead_one_on_the_product_is_one_step_safety_over_histories(world: str, rules: list[ast.SafetyRule], seed: int) -> None:
+    check_runs(spec_text(world, rules, lookahead=True), seed)
+
+
+KITCHEN = """shield "kitchen"
+
+world grid {
+  map \"\"\"
+    S . . .
+    . # K .
+    C . . G
+  \"\"\"
+  legend K = kitchen
+  legend C = charger
+}
+
+safety {
+  never enter kitchen before visiting charger
+}
+"""
+
+
+def test_world_states_are_their_own_product_starts() -> None:
+    spec = loads(KITCHEN, "<k>")
+    base = world_model(spec)
+    product = build_product(spec, base)
+    assert product is not None
+    pmap = product.map
+    assert np.array_equal(pmap.world_state[: base.n_states], np.arange(base.n_states))
+    for s in range(base.n_states):
+        assert pmap.start(s) == s
+    # Every transition of the product is the world's, paired with the monitor's update.
+    ws, ms = pmap.world_state, pmap.monitor_state
+    nxt = product.world.next_state[:, :, 0]
+    for p in range(pmap.n_states):
+        for a in range(base.n_actions):
+            if base.terminal[ws[p]]:
+                assert nxt[p, a] == p
+            else:
+                assert nxt[p, a] == pmap.step(p, a, int(base.next_state[ws[p], a, 0]))
+    assert np.array_equal(product.world.cells(), ws)
+    assert product.world.n_states == len(set(zip(ws.tolist(), ms.tolist())))
+
+
+def test_the_kitchen_waits_for_the_charger() -> None:
+    result = compile_tables(loads(KITCHEN, "<k>"))
+    tables, pmap = result.tables, result.tables.product
+    assert pmap is not None
+    # (0, 2): going down enters the kitchen; before the charger that is unsafe, after it safe.
+    before = pmap.start(2)
+    p = pmap.start(8)  # the charger at (2, 0)
+    for a, cell in ((0, 4), (0, 0), (1, 1), (1, 2)):
+        p = pmap.step(p, a, cell)
+    assert not tables.safe[before, 2]
+    assert tables.safe[p, 2]
+    assert tables.meta.consequences[0] == "enter a kitchen before visiting a charger"
+    assert tables.violation[before, 2] == 0
+
+
+def test_a_product_too_large_is_refused_naming_its_size() -> None:
+    text = KITCHEN.replace("never enter kitchen before visiting charger", "never enter kitchen more than 1 time")
+    full = compile_tables(loads(text, "<k>")).tables.n_states
+    with pytest.raises(SpecError) as caught:
+        compile_tables(loads(text, "<k>"), max_states=full - 1)
+    message = str(caught.value)
+    assert full > 12 and f"has {full} states, more than the limit of {full - 1}" in message and f"--max-states {full}" in message
+    assert message.startswith("<k>:14:3: error:")
+
+
+def test_an_index_too_large_is_refused_before_it_is_allocated() -> None:
+    text = KITCHEN.replace("never enter kitchen before visiting charger", "never stay in kitchen for more than 60000 steps")
+    with pytest.raises(SpecError) as caught:
+        compile_tables(loads(text, "<k>"), max_states=20)
+    message = str(caught.value)
+    assert "would need an index of 720,024 pairs" in message and "--max-states 90003" in message
+
+
+def test_monitors_too_large_together_are_refused_naming_the_rules() -> None:
+    rules = "never stay in free for more than 500 steps\n  after visiting charger, reach kitchen within 500 steps"
+    text = KITCHEN.replace("never enter kitchen before visiting charger", rules)
+    with pytest.raises(SpecError) as caught:
+        compile_tables(loads(text, "<k>"))
+    message = str(caught.value)
+    assert ":14:3: error: the monitors of this spec's rules over time together would need more than 131,072 states" in message
+    assert "each alone: 502, 502" in message and "smaller bounds" in message
+
+
+def test_a_formula_too_deep_is_refused() -> None:
+    formula = "not " * 70 + "in kitchen"
+    text = KITCHEN.replace("never enter kitchen before visiting charger", f"always {formula}")
+    with pytest.raises(SpecError) as caught:
+        compile_tables(loads(text, "<k>"))
+    assert "nests 71 levels deep" in str(caught.value)
