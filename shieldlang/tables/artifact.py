@@ -177,7 +177,7 @@ def spec_blocks(spec: Any) -> dict[str, str]:
     preference rules, the explanation templates. Comments and layout are in none of them."""
     from shieldlang.lang.printer import format_gym_item, format_preference_rule, format_safety_rule
     from shieldlang.lang.spec import GridLayout
-    from shieldlang.lang.syntax import GridWorld, RegionCells, RegionRect
+    from shieldlang.lang.syntax import GridWorld, RegionAlgebra, RegionCells, RegionRect
 
     world = hashlib.sha256()
     if isinstance(spec.world, GridLayout):
@@ -187,7 +187,7 @@ def spec_blocks(spec: Any) -> dict[str, str]:
             world.update(f"{name}:".encode("utf-8", "surrogatepass") + np.packbits(np.asarray(mask, dtype=bool)).tobytes() + b"\n")
         tree_world = spec.tree.world
         if isinstance(tree_world, GridWorld):
-            regions = sorted(item.name for item in tree_world.items if isinstance(item, (RegionRect, RegionCells)))
+            regions = sorted(item.name for item in tree_world.items if isinstance(item, (RegionRect, RegionCells, RegionAlgebra)))
             world.update(("regions " + " ".join(regions)).encode("utf-8", "surrogatepass"))
     elif type(spec.world).__name__ == "PrismWorld":
         from shieldlang.worlds.prism import fingerprint
