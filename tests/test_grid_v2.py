@@ -13,7 +13,7 @@ from collections import Counter
 import gymnasium
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from shieldlang.envs.grid_env import GridWorldEnv
@@ -458,3 +458,33 @@ def test_storm_agrees_on_random_v2_grids(data) -> None:  # type: ignore[no-untyp
     report = cross_check(world, rules, lookahead, safe=result.safe, winning=result.winning, pmin=result.pmin)
     assert report.ok, report.format()
     assert report.checks
+
+
+# ---------------------------------------------------------------- end to end: the env under the shield
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_shielded_runs_never_violate_on_random_v2_grids(data) -> None:  # type: ignore[no-untyped-def]
+    """From a winning start, whatever the agent proposes and however the floor slips, the
+    shielded robot breaks no rule (the detector judges each drawn outcome from the rules)."""
+    from shieldlang.envs.wrapper import ShieldWrapper
+    from shieldlang.runtime.build import compile
+
+    grid, moves, stay, slip = data.draw(v2_grids())
+    # A crash counts as a violation even without a rule (the wrapper refuses a shield that allows one).
+    rules = (ast.NeverEnter("obstacle"), *data.draw(v2_safety_rules(moves, stay)))
+    spec = v2_spec(grid, moves, stay, slip, safety_rules=rules)
+    shield = compile(spec)
+    start = grid.state(grid.start)
+    if not shield.tables.winning[start] or shield.tables.terminal[start]:
+        return
+    event("shielded run")
+    env = ShieldWrapper(GridWorldEnv(spec, max_steps=60), shield, seed=1)
+    env.reset(seed=data.draw(st.integers(0, 1000)))
+    rng = np.random.default_rng(data.draw(st.integers(0, 1000)))
+    for _ in range(120):
+        _, _, terminated, truncated, info = env.step(int(rng.integers(env.action_space.n)))  # type: ignore[attr-defined]
+        assert not info["violation"], info
+        if terminated or truncated:
+            env.reset()
