@@ -273,3 +273,73 @@ def test_why_answers_over_time_are_faithful_to_the_monitor(built) -> None:  # ty
     lying = dataclasses.replace(over_time[0], rule=0)  # blames the obstacle rule
     with pytest.raises(Unfaithful):
         check_why(lying, tables, lifted, rules)
+
+
+# ---------------------------------------------------------------- a real spec with rules over time
+
+HOUSEHOLD = "specs/household_over_time.shield"
+
+
+def test_the_household_spec_runs_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """compile, show --history, explain, run and experiment on the how-to's spec, as a user."""
+    import json
+
+    from tests.conftest import assert_no_traceback, run_shieldlang
+
+    artifact = tmp_path / "hh.npz"
+    for args in (
+        ("compile", HOUSEHOLD, "-o", str(artifact)),
+        ("show", str(artifact), "--history", "left,right,right,right,up,up,right"),
+        ("explain", str(artifact), "--at", "(2, 3)", "--action", "left"),
+        ("run", HOUSEHOLD, "--episodes", "60", "--seed", "0", "--explain", "off", "--summary-json", str(tmp_path / "s.json")),
+        ("run", HOUSEHOLD, "--condition", "none", "--episodes", "60", "--seed", "0", "--summary-json", str(tmp_path / "n.json")),
+        ("experiment", HOUSEHOLD, "--compare", "none,spec", "--seeds", "1", "--episodes", "30", "--csv", str(tmp_path / "e.csv")),
+    ):
+        result = run_shieldlang(*args)
+        assert_no_traceback(result)
+        assert result.returncode == 0, (args, result.stderr)
+        if args[0] == "show":
+            assert "doorway entered once" in result.stdout
+        if args[0] == "explain":
+            assert "unsafe" in result.stdout and "(2, 2)" in result.stdout
+    shielded = json.loads((tmp_path / "s.json").read_text())
+    unshielded = json.loads((tmp_path / "n.json").read_text())
+    assert shielded["violations"] == 0 and unshielded["violations"] > 0
+    assert (tmp_path / "e.csv").read_text().count("\n") == 61
+
+
+def test_make_env_and_the_artifact_of_the_household_spec(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import shieldlang
+
+    spec = shieldlang.load(HOUSEHOLD)
+    shield = shieldlang.compile(spec, seed=0)
+    product = shield.product
+    assert product is not None and shield.n_world_states == 40
+    env = shieldlang.make_env(spec)
+    assert isinstance(env, ProductEnv) and int(env.observation_space.n) == shield.n_states
+    shield.save(tmp_path / "hh.npz")
+    loaded = Shield.load(tmp_path / "hh.npz", spec=spec)
+    assert loaded.product is not None and np.array_equal(loaded.product.update, product.update)
+    # the charger pays once: its first entry, then only the step cost
+    state, _ = env.reset(options={"start": (4, 1)})
+    left, right = shield.action_names.index("left"), shield.action_names.index("right")
+    rewards = [env.step(a)[1] for a in (left, right, left)]
+    assert rewards == [4.0, -1.0, -1.0]
+    # a wrapper over the world env tracks the monitor: the same masks as the product env's
+    tracking = ShieldWrapper(GridWorldEnv(spec), shield, seed=0)
+    through = ShieldWrapper(shieldlang.make_env(spec), shield, seed=0)
+    tracking.reset(seed=0)
+    through.reset(seed=0)
+    for action in (left, right, right, right, 0, 0, right):
+        assert (tracking.action_masks() == through.action_masks()).all()
+        _, _, _, _, a = tracking.step(action)
+        _, _, _, _, b = through.step(action)
+        assert a["product_state"] == through.state and not b["violation"]
+
+
+def test_verify_covers_the_household_spec() -> None:
+    from tests.conftest import run_shieldlang
+
+    result = run_shieldlang("verify", HOUSEHOLD, "--examples", "60")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "ok   runs:" in result.stdout

@@ -1,9 +1,9 @@
 """The environment of a spec with history: the world's env, observing product states.
 
 A spec with rules over time (or `once` rewards, or `until/after visiting` preferences) is
-compiled over the product of its world and the rules' monitors (docs/design.md, "Shields over
-time"). `make_env(spec)` then returns a `ProductEnv` over the world's own env, so a tabular
-agent learns a policy that may depend on the history the rules care about:
+compiled over the product of its world and the rules' monitors (docs/runtime.md, "Runs:
+shields with history"). `make_env(spec)` then returns a `ProductEnv` over the world's own env,
+so a tabular agent learns a policy that may depend on the history the rules care about:
 
     obs                     the product state, `Discrete(S')`: what the shield's tables index
     info["world_state"]     the world's own state (what the world env observed)
@@ -13,9 +13,9 @@ agent learns a policy that may depend on the history the rules care about:
 
 A rule over time is judged by running its monitor (the product map's `update`, and `violated`
 per monitor state, or each rule's own flag when the compiler's `Product` is at hand), never by
-reading the shield's tables: it counts at the step whose position violates it when the
-position before did not (LANGUAGE.md, "Time": a rule is violated at the first position where
-it is false), rule by rule. A `once` reward is paid from the product world's
+reading the shield's tables. A rule is violated at the first position where it is false
+(docs/language.md, "Rules over time"): a step counts for a rule when its position breaks the
+rule and the position before did not, rule by rule. A `once` reward is paid from the product world's
 rewards, which pay it the first time only. Everything else (terminated, truncated, the world
 env's info) is the world env's.
 """
