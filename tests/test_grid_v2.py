@@ -488,3 +488,13 @@ def test_shielded_runs_never_violate_on_random_v2_grids(data) -> None:  # type: 
         assert not info["violation"], info
         if terminated or truncated:
             env.reset()
+
+
+def test_a_slippery_grid_that_cannot_keep_never_leave_grid_says_why() -> None:
+    grid = reference.grid_from_rows(["S..", "...", "..G"])
+    spec = v2_spec(grid, slip=0.1, safety_rules=(ast.NeverLeaveGrid(),))
+    warnings = {d.code: d for d in compile_tables(spec).diagnostics}
+    assert "outside-winning" in warnings
+    assert "add `with stay` or `moves 8`" in (warnings["outside-winning"].hint or "")
+    # Waiting does not slip: with stay, every cell keeps the rule for ever.
+    assert compile_tables(v2_spec(grid, slip=0.1, stay=True, safety_rules=(ast.NeverLeaveGrid(),))).tables.winning.all()

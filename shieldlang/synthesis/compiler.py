@@ -20,7 +20,7 @@ import numpy as np
 from shieldlang.errors import Diagnostic, SpecError, diagnostic_at
 from shieldlang.lang.printer import format_preference_rule, format_safety_rule, preference_phrase
 from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
-from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, PrismWorld, RegionAlgebra, RegionCells, RegionRect, Span
+from shieldlang.lang.syntax import NO_SPAN, GridWorld, GymWorld, NeverLeaveGrid, PrismWorld, RegionAlgebra, RegionCells, RegionRect, Span
 from shieldlang.synthesis.preferences import PreferenceResult, compile_preferences, eligible_states
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
@@ -400,7 +400,7 @@ class _Warnings:
                 "into a state where no move meets the bound"
             )
         else:
-            hint = "move the start, or clear a way out of the trap"
+            hint = _slippery_edge_hint(self.spec) or "move the start, or clear a way out of the trap"
         self.warn("outside-winning", self._responsible(outside), message, hint)
 
     def _goals_unreachable(self, reached: np.ndarray | None) -> None:
@@ -530,6 +530,20 @@ def _goal_names(world: WorldModel, missing: np.ndarray) -> str:
 
     text = ", ".join(describe_state(int(c), world.shape) for c in missing[:NAMED_CELLS])
     return text + (f" and {missing.size - NAMED_CELLS} more" if missing.size > NAMED_CELLS else "")
+
+
+def _slippery_edge_hint(spec: Spec) -> str | None:
+    """Why a slippery grid with `never leave grid` and only moves that slip loses everything:
+    every move along the edge can slide off it (docs/rooms.md, "Slippery floors")."""
+    layout = spec.world
+    if not isinstance(layout, GridLayout) or layout.slip <= 0 or layout.moves != 4 or layout.stay:
+        return None
+    if not any(isinstance(rule, NeverLeaveGrid) for rule in spec.safety_rules):
+        return None
+    return (
+        "on a slippery floor every move along the edge can slide off the grid, which `never leave grid` "
+        "forbids; add `with stay` or `moves 8` (waiting and diagonal moves do not slip), or drop `never leave grid`"
+    )
 
 
 def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:
