@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shieldlang.errors import DataError
 from shieldlang.lang import syntax as ast
@@ -656,3 +658,35 @@ def test_compare_tables_catches_a_consistent_product_edit(tmp_path: Path) -> Non
     with pytest.raises(DataError, match="product map"):
         compare_tables(dataclasses.replace(tables, product=None), tables)
     compare_tables(tables, tables)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_any_product_edit_is_refused_or_caught_against_the_spec(tmp_path_factory, data) -> None:  # type: ignore[no-untyped-def]
+    """Edit one entry of one product array and re-sign the checksum: the artifact is refused on
+    load, or loads with a product map that is internally sound (`check_product` holds); given
+    the spec, `Shield.load` refuses every edit that changed anything."""
+    from shieldlang.lang.loading import load
+    from shieldlang.runtime.shield import Shield
+    from shieldlang.tables.artifact import PRODUCT_ARRAYS, check_product
+
+    spec = load(ROOT / "specs" / "household_over_time.shield")
+    path = tmp_path_factory.mktemp("fuzz") / "hh.npz"
+    Shield(compile_tables(spec).tables).save(path)
+    with np.load(path, allow_pickle=False) as stored:
+        name = data.draw(st.sampled_from(sorted(PRODUCT_ARRAYS)))
+        array = stored[name]
+    position = tuple(data.draw(st.integers(0, side - 1)) for side in array.shape)
+    value = data.draw(st.integers(-3, max(int(array.max()) + 3, 3)))
+    changed = int(array[position]) != value
+    _resigned(path, _set(name, position, value))
+    try:
+        loaded = load_tables(path)
+    except DataError as error:
+        assert "Traceback" not in str(error)
+        return
+    assert loaded.product is not None
+    check_product(loaded.product, loaded.n_states, loaded.n_actions, len(loaded.meta.safety_rules))
+    if changed:
+        with pytest.raises(DataError):
+            Shield.load(path, spec=spec)
