@@ -184,12 +184,12 @@ def bench_why(pairs: int = 20_000) -> list[dict[str, Any]]:
 
 
 def _product_shield() -> tuple[Any, Any]:
-    """A shield with history and its product world: the kitchen rule's hand-built product
-    (tests/product_helpers.py: 3 monitor states over a 3 x 4 grid)."""
-    from tests.product_helpers import product_tables
+    """A shield with history and its product world: specs/household_over_time.shield (three
+    rules over time, a `once` reward and an `until visiting` preference)."""
+    from shieldlang.synthesis.compiler import compile_tables
 
-    tables, lifted, _ = product_tables()
-    return shieldlang.Shield(tables, seed=0), lifted
+    result = compile_tables(shieldlang.load(Path(__file__).resolve().parent.parent / "specs" / "household_over_time.shield"))
+    return shieldlang.Shield(result.tables, seed=0), result.world
 
 
 def bench_run_step(number: int = 200_000) -> list[dict[str, Any]]:
