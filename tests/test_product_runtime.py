@@ -343,3 +343,19 @@ def test_verify_covers_the_household_spec() -> None:
     result = run_shieldlang("verify", HOUSEHOLD, "--examples", "60")
     assert result.returncode == 0, result.stdout + result.stderr
     assert "ok   runs:" in result.stdout
+
+
+def test_explain_in_a_monitor_state() -> None:
+    from tests.conftest import assert_no_traceback, run_shieldlang
+
+    after = run_shieldlang("explain", HOUSEHOLD, "--at", "(2, 3)", "--monitor", "4", "--action", "left")
+    assert after.returncode == 0, after.stderr
+    assert "left at (2, 3): safe" in after.stdout  # charged: the kitchen is open
+    before = run_shieldlang("explain", HOUSEHOLD, "--at", "(2, 3)", "--action", "left")
+    assert "left at (2, 3): unsafe" in before.stdout
+    for bad in ("99", "1"):
+        result = run_shieldlang("explain", HOUSEHOLD, "--at", "(2, 3)", "--monitor", bad)
+        assert_no_traceback(result)
+        assert result.returncode == 2 and "monitor state" in result.stderr or "out of range" in result.stderr
+    plain = run_shieldlang("explain", "specs/paper_clockwise.shield", "--at", "(3, 1)", "--monitor", "0")
+    assert plain.returncode == 2 and "no" in plain.stderr

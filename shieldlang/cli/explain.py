@@ -26,6 +26,7 @@ examples:
   shieldlang explain specs/paper_clockwise.shield --at "(3, 1)" --json
   shieldlang explain specs/paper_clockwise.shield --at "(3, 1)" --png why.png   draw the witnesses
   shieldlang explain specs/taxi.shield --at 314                             a world without a map
+  shieldlang explain specs/household_over_time.shield --at "(2, 3)" --monitor 4   after charging
 
 exit codes: 0 answered, 1 an error in the spec or artifact (reported), 2 a usage error (a cell
 outside the world, an unknown action, Q-values of the wrong length).
@@ -61,6 +62,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--q", type=q_list, metavar="Q,Q,...", help="the agent's Q-values of the state, one per action")
     parser.add_argument("--json", action="store_true", help="print the answers as JSON, for programs")
     parser.add_argument("--png", metavar="PATH", help="draw the grid with the witness paths (worlds with a map)")
+    parser.add_argument(
+        "--monitor",
+        type=int,
+        metavar="N",
+        help="a shield with rules over time: ask in monitor state N at CELL (default: a run's first position there)",
+    )
     arguments.add_allow_import(parser)
     arguments.add_max_states(parser)
 
@@ -85,6 +92,16 @@ def run(args: argparse.Namespace) -> int:
         if not (0 <= row < shape[0] and 0 <= col < shape[1]):
             return _usage(f"cell ({row}, {col}) is outside the {shape[0]} x {shape[1]} grid")
         state = shield.start(row * shape[1] + col).state
+        monitor = getattr(args, "monitor", None)
+        if monitor is not None:
+            product = tables.product
+            if product is None:
+                return _usage("--monitor applies to a shield with rules over time; this one has none")
+            if not 0 <= monitor < product.n_monitor_states:
+                return _usage(f"--monitor {monitor} is out of range (0..{product.n_monitor_states - 1})")
+            state = int(product.index[row * shape[1] + col, monitor])
+            if state < 0:
+                return _usage(f"no run is at ({row}, {col}) in monitor state {monitor}; `shieldlang show FILE` shows where each can be")
     else:
         state = args.at
         if not 0 <= state < shield.n_states:
