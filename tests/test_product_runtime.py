@@ -356,6 +356,7 @@ def test_explain_in_a_monitor_state() -> None:
     for bad in ("99", "1"):
         result = run_shieldlang("explain", HOUSEHOLD, "--at", "(2, 3)", "--monitor", bad)
         assert_no_traceback(result)
-        assert result.returncode == 2 and "monitor state" in result.stderr or "out of range" in result.stderr
+        assert result.returncode == 2
+        assert "monitor state" in result.stderr or "out of range" in result.stderr
     plain = run_shieldlang("explain", "specs/paper_clockwise.shield", "--at", "(3, 1)", "--monitor", "0")
     assert plain.returncode == 2 and "no" in plain.stderr
