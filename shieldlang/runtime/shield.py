@@ -127,9 +127,10 @@ class Decision:
         return self._shield.rule_text(self.kind, self.rule)
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-able record for logs, explanation text included."""
+        """A JSON-able record for logs, explanation text included; for a shield with history
+        also the world state and monitor state of `state` (a product state)."""
         names = self._shield.explainer
-        return {
+        record = {
             "state": self.state,
             "proposed": names.action_name(self.proposed),
             "action": names.action_name(self.action),
@@ -141,6 +142,11 @@ class Decision:
             "consequence": self.consequence,
             "explanation": self.explanation,
         }
+        product = self._shield.product
+        if product is not None:
+            record["world_state"] = int(product.world_state[self.state])
+            record["monitor_state"] = int(product.monitor_state[self.state])
+        return record
 
 
 @dataclass(frozen=True, eq=False)
@@ -475,8 +481,10 @@ class Shield:
 
     def __repr__(self) -> str:
         name = self.meta.name or "?"
+        product = self._tables.product
+        history = "" if product is None else f" ({product.n_world_states} world x {product.n_monitor_states} monitor states)"
         return (
-            f"Shield(name={name!r}, states={self._n_states}, actions={self._n_actions}, "
+            f"Shield(name={name!r}, states={self._n_states}{history}, actions={self._n_actions}, "
             f"preferences={self._preferences}, explanations={self._explanations})"
         )
 
