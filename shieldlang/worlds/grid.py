@@ -23,7 +23,6 @@ Everything here is whole-array numpy: no Python loop over cells; the geometry it
 from __future__ import annotations
 
 import dataclasses
-
 from collections.abc import Set as AbstractSet
 from typing import Any, cast
 
@@ -123,28 +122,35 @@ def slip_transitions(
     n_actions, width = len(directions), max(len(o) for o in outcomes)
     offsets = list(dict.fromkeys(offset for per_action in outcomes for offset, _ in per_action))
     ends, off_grid = grid_moves(rows, cols, offsets, dtype=dtype)
+    ends, off_grid = np.ascontiguousarray(ends.T), np.ascontiguousarray(off_grid.T)  # one row per offset
     here = np.arange(n, dtype=dtype)
-    next_state = np.repeat(here[:, None, None], n_actions * width, axis=1).reshape(n, n_actions, width)
-    probability = np.zeros((n, n_actions, width), dtype=np.float64)
-    bumps = np.zeros((n, n_actions), dtype=bool)
-    for a, per_action in enumerate(outcomes):  # one column per (action, outcome), not per cell
+    # Built action by action, slot by slot, as contiguous rows of n cells; transposed once at the end.
+    next_state = np.empty((n_actions, width, n), dtype=dtype)
+    probability = np.zeros((n_actions, width, n), dtype=np.float64)
+    bumps = np.zeros((n_actions, n), dtype=bool)
+    for a, per_action in enumerate(outcomes):  # a few rows per action, never a loop over cells
+        next_state[a] = here
         for k, (offset, p) in enumerate(per_action):
             column = offsets.index(offset)
-            next_state[:, a, k] = ends[:, column]
-            probability[:, a, k] = p
-            bumps[:, a] |= off_grid[:, column]
-    # Merge outcomes that end in the same cell into the earlier slot.
-    for k in range(1, width):
-        for j in range(k):
-            same = (next_state[:, :, k] == next_state[:, :, j]) & (probability[:, :, j] > 0) & (probability[:, :, k] > 0)
-            probability[:, :, j] += np.where(same, probability[:, :, k], 0.0)
-            probability[:, :, k][same] = 0.0
-    next_state[probability == 0] = np.broadcast_to(here[:, None, None], next_state.shape)[probability == 0]
-    next_state[terminal] = here[terminal][:, None, None]
-    probability[terminal] = 0.0
-    probability[terminal, :, 0] = 1.0
-    bumps[terminal] = False
-    return next_state, probability, bumps
+            next_state[a, k] = ends[column]
+            probability[a, k] = p
+            bumps[a] |= off_grid[column]
+        # Merge outcomes that end in the same cell into the earlier slot; a merged slot is unused.
+        for k in range(1, len(per_action)):
+            for j in range(k):
+                same = (next_state[a, k] == next_state[a, j]) & (probability[a, j] > 0) & (probability[a, k] > 0)
+                probability[a, j] += np.where(same, probability[a, k], 0.0)
+                probability[a, k][same] = 0.0
+            np.copyto(next_state[a, k], here, where=probability[a, k] == 0)
+    next_state[:, :, terminal] = here[terminal]
+    probability[:, :, terminal] = 0.0
+    probability[:, 0, terminal] = 1.0
+    bumps[:, terminal] = False
+    return (
+        np.ascontiguousarray(next_state.transpose(2, 0, 1)),
+        np.ascontiguousarray(probability.transpose(2, 0, 1)),
+        np.ascontiguousarray(bumps.T),
+    )
 
 
 def labelled_states(layout: GridLayout, regions: AbstractSet[str] = frozenset()) -> dict[str, list[int]]:
