@@ -17,6 +17,18 @@ The checks judge a decision against an independently compiled **reference** of t
 (not against the shield's own tables), so a shield whose tables or runtime were tampered with is
 caught. `verify(spec)` runs every standard property of docs/design.md; `shieldlang verify FILE` prints
 its report.
+
+A shield with rules over time decides over product states; its runs are checked too::
+
+    from shieldlang.testing import check_run, reference, run_inputs
+
+    spec = shieldlang.load("specs/household_over_time.shield")
+    shield = shieldlang.compile(spec)
+
+    @given(run_inputs(shield))
+    def test_household_runs(inputs):
+        start, proposals, q_values, seed = inputs
+        check_run(shield, reference(spec), start, proposals, q_values, seed)
 """
 
 from __future__ import annotations
@@ -163,6 +175,17 @@ def decision_inputs(shield: Shield, states: st.SearchStrategy[int] | None = None
     """(state, proposal, Q-values) for `shield`: any state, any action, tie-heavy Q-values."""
     state = states if states is not None else st.integers(0, shield.n_states - 1)
     return st.tuples(state, st.integers(0, shield.n_actions - 1), q_values(shield.n_actions))
+
+
+def run_inputs(shield: Shield, max_moves: int = 40) -> st.SearchStrategy[tuple[int, list[int], np.ndarray, int]]:
+    """(start world state, proposals, Q-values, seed) for `check_run`: a run of `shield` from
+    any world state (a shield with history starts in that state's product state)."""
+    return st.tuples(
+        st.integers(0, shield.n_world_states - 1),
+        st.lists(st.integers(0, shield.n_actions - 1), max_size=max_moves),
+        q_values(shield.n_actions),
+        st.integers(0, 2**32 - 1),
+    )
 
 
 # ------------------------------------------------------------------ the reference
@@ -633,18 +656,14 @@ def verify(
                 reseed(rng_seed)
             check_run(under_test, ref, start, proposals, q, rng_seed, risk=probabilistic)
 
-        run_inputs = st.tuples(
-            st.integers(0, n_world - 1),
-            st.lists(st.sampled_from(range(shield.n_actions)), max_size=40),
-            q_values(shield.n_actions),
-            st.integers(0, 2**32 - 1),
-        )
+        starts = st.integers(0, n_world - 1)
+        moves = st.lists(st.sampled_from(range(shield.n_actions)), max_size=40)
         report.results.append(
             _run_property(
                 "runs",
                 "runs follow the product: run.step lands where the product world goes, executed moves are safe, "
                 "runs from the winning region break no rule over time",
-                run_inputs,
+                st.tuples(starts, moves, q_values(shield.n_actions), st.integers(0, 2**32 - 1)),
                 runs,
                 examples,
                 seed,
@@ -718,6 +737,7 @@ __all__ = [
     "q_tables",
     "q_values",
     "reference",
+    "run_inputs",
     "safety_rules",
     "spec_texts",
     "specs",
