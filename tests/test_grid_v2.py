@@ -422,6 +422,8 @@ def test_warehouse_from_the_command_line(tmp_path) -> None:  # type: ignore[no-u
     import json
 
     assert json.loads((tmp_path / "run.json").read_text())["violations"] == 0
+    verified = run_shieldlang("verify", spec, "--examples", "100", "--seed", "3")
+    assert verified.returncode == 0, verified.stdout + verified.stderr
 
 
 def test_mopped_hall_from_the_command_line(tmp_path) -> None:  # type: ignore[no-untyped-def]
