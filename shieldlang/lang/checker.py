@@ -984,7 +984,7 @@ def check(
     assert world is not None
     resolved = dataclasses.replace(tree, world=resolved_world, safety=safety, preferences=preferences)
     name = tree.name or _stem(filename)
-    return Spec(resolved, name, filename, source, world, templates, _bidi_warnings(source, filename))
+    return Spec(resolved, name, filename, source, world, templates, _bidi_warnings(source, filename), max_states=max_states)
 
 
 def _bidi_warnings(source: str, filename: str) -> tuple[Diagnostic, ...]:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shieldlang.errors import Diagnostic
+from shieldlang.lang.limits import DEFAULT_MAX_STATES
 from shieldlang.lang.syntax import (
     Cell,
     Direction,
@@ -116,6 +117,9 @@ class Spec:
     templates: Mapping[TemplateKind, str] = field(default_factory=lambda: dict(DEFAULT_TEMPLATES))
     #: What the checker warns about without refusing the spec (a bidirectional-text mark).
     warnings: tuple[Diagnostic, ...] = ()
+    #: The limit on states it was loaded with (`--max-states`): the compiler holds the product
+    #: of a spec with history (synthesis/product.py) to it too.
+    max_states: int = DEFAULT_MAX_STATES
 
     @property
     def sha256(self) -> str:

@@ -231,6 +231,10 @@ def _preference_words(rule: Any) -> str:
 def name_states(world: WorldModel, states: np.ndarray, limit: int = NAMED_CELLS) -> str:
     """ "(0, 1), (2, 3) and 5 more": a capped list of places."""
     states = np.asarray(states).reshape(-1)
+    if world.cell_of is not None and world.shape is not None:
+        # States more than a cell (monitors, agents): name each cell once, in order.
+        cells = world.cells()[states]
+        states = states[np.sort(np.unique(cells, return_index=True)[1])]
     names = [world.state_name(int(s)) for s in states[:limit]]
     text = ", ".join(names)
     if states.size > limit:

@@ -842,7 +842,7 @@ def join(components: Sequence[Monitor], letters: Letters, limit: int = MAX_MONIT
     ruled = sorted((c.rule, k) for k, c in enumerate(components) if c.rule is not None)
     for rule, k in reversed(ruled):
         violated[components[k].flag[parts[:, k]]] = rule
-    names = tuple(", ".join(components[k].names[parts[m, k]] for k in range(len(components))) for m in range(codes.size))
+    names = tuple(", ".join(dict.fromkeys(components[k].names[parts[m, k]] for k in range(len(components)))) for m in range(codes.size))
     return JointMonitor(letters, tuple(components), update, initial, violated, parts, names)
 
 

@@ -127,7 +127,7 @@ def build_product(spec: object, world: WorldModel, *, max_states: int | None = N
     try:
         return product_world(world, monitor, max_states=limit, once=once)
     except ProductSizeError as too_big:
-        rules = [r for r in spec.safety_rules if r.span.line]
+        rules = [r for r in (*spec.temporal_rules, *spec.safety_rules) if r.span.line]
         span = rules[0].span if rules else spec.tree.span
         raise SpecError(diagnostic_at(spec.source, spec.filename, span, too_big.message, too_big.hint)) from None
 
@@ -150,62 +150,64 @@ def product_world(
             f"would need an index of {n_world * n_monitor:,} pairs, more than {INDEX_FACTOR} x the limit of {max_states:,}",
             f"raise the limit with `--max-states {-(-n_world * n_monitor // INDEX_FACTOR)}`, or use smaller bounds",
         )
-    letter = np.asarray(monitor.letters.letter, dtype=np.int64)
-    update = np.asarray(monitor.update, dtype=np.int32)
-    next_state = np.asarray(world.next_state)
+    small = n_world * n_monitor < 2**31 and update_entries(monitor) < 2**31
+    dtype = np.int32 if small else np.int64
+    letter = np.asarray(monitor.letters.letter, dtype=dtype)
     terminal = np.asarray(world.terminal, dtype=bool)
     possible = np.asarray(world.probability > 0)
+    search = _Search(np.asarray(world.next_state), possible, terminal, letter, np.asarray(monitor.update), dtype)
 
-    index = np.full(n_world * n_monitor, -1, dtype=np.int32 if n_world * n_monitor < 2**31 else np.int64)
-    first_monitor = np.asarray(monitor.initial, dtype=np.int64)[letter]
-    world_parts = [np.arange(n_world, dtype=np.int64)]
+    index = np.full(n_world * n_monitor, -1, dtype=dtype)
+    first_monitor = np.asarray(monitor.initial, dtype=dtype)[letter]
+    world_parts = [np.arange(n_world, dtype=dtype)]
     monitor_parts = [first_monitor]
-    index[world_parts[0] * n_monitor + first_monitor] = np.arange(n_world, dtype=index.dtype)
+    index[world_parts[0] * n_monitor + first_monitor] = np.arange(n_world, dtype=dtype)
     count = n_world
-    actions = np.arange(n_actions, dtype=np.int64)[None, :, None]
+    # Each level's successor codes [F, A, K], kept: after the search they are the product's
+    # transitions, one gather through the index (nothing is computed twice).
+    successor_parts: list[np.ndarray] = []
     frontier_world, frontier_monitor = world_parts[0], first_monitor
     while frontier_world.size:
-        moving = ~terminal[frontier_world]
-        fw, fm = frontier_world[moving], frontier_monitor[moving]
-        succ = next_state[fw].astype(np.int64)
-        after = update[fm[:, None, None], letter[succ], actions].astype(np.int64)
-        codes = (succ * n_monitor + after)[possible[fw]]
-        codes = codes[index[codes] < 0]
+        successors = search.successors(frontier_world, frontier_monitor)
+        successor_parts.append(successors)
+        codes = search.fresh(successors, frontier_world, index)
         if codes.size == 0:
             break
-        codes = np.unique(codes)
         if count + codes.size > max_states or count > max_states:
-            total = _finish_count(index, codes, count, next_state, terminal, possible, letter, update, n_monitor)
+            total = search.count_all(index, codes, count)
             raise ProductSizeError(
                 f"the product of the world ({n_world:,} states) and the rules' monitors ({n_monitor:,} states) "
                 f"has {total:,} states, more than the limit of {max_states:,}",
                 f"raise the limit with `--max-states {total}` (the tables need about {_bytes(total * (8 * n_actions + 24))}), "
                 "or use smaller bounds",
             )
-        index[codes] = np.arange(count, count + codes.size, dtype=index.dtype)
+        index[codes] = np.arange(count, count + codes.size, dtype=dtype)
         count += codes.size
-        frontier_world, frontier_monitor = codes // n_monitor, codes % n_monitor
+        frontier_world, frontier_monitor = np.divmod(codes, n_monitor)
         world_parts.append(frontier_world)
         monitor_parts.append(frontier_monitor)
 
-    world_state = np.concatenate(world_parts).astype(np.int32)
-    monitor_state = np.concatenate(monitor_parts).astype(np.int32)
+    world_state = np.concatenate(world_parts).astype(np.int32, copy=False)
+    monitor_state = np.concatenate(monitor_parts).astype(np.int32, copy=False)
     product_next = np.empty((count, n_actions, n_succ), dtype=np.int32)
-    for low in range(0, count, BLOCK):
-        high = min(count, low + BLOCK)
-        ws, ms = world_state[low:high], monitor_state[low:high].astype(np.int64)
-        succ = next_state[ws].astype(np.int64)
-        after = update[ms[:, None, None], letter[succ], actions].astype(np.int64)
-        target = index[succ * n_monitor + after]
-        own = np.arange(low, high, dtype=np.int32)[:, None, None]
-        stays = ~possible[ws] | terminal[ws][:, None, None]
-        product_next[low:high] = np.where(stays, own, target)
+    low = 0
+    for successors in successor_parts:
+        high = low + successors.shape[0]
+        ws = world_state[low:high]
+        stays = (
+            ~possible[ws] | terminal[ws][:, None, None]
+            if not search.certain
+            else np.broadcast_to(terminal[ws][:, None, None], successors.shape)
+        )
+        product_next[low:high] = np.where(stays, np.arange(low, high, dtype=np.int32)[:, None, None], index[successors])
+        low = high
+    del successor_parts
 
     pmap = ProductMap(
         world_state=world_state,
         monitor_state=monitor_state,
-        letter=letter.astype(np.int32),
-        update=update,
+        letter=letter.astype(np.int32, copy=False),
+        update=np.asarray(monitor.update, dtype=np.int32),
         initial=np.asarray(monitor.initial, dtype=np.int32),
         index=index.reshape(n_world, n_monitor).astype(np.int32, copy=False),
         violated=np.asarray(monitor.violated, dtype=np.int16),
@@ -215,32 +217,65 @@ def product_world(
     return Product(world=lifted, map=pmap, monitor=monitor, base=world)
 
 
-def _finish_count(
-    index: np.ndarray,
-    codes: np.ndarray,
-    count: int,
-    next_state: np.ndarray,
-    terminal: np.ndarray,
-    possible: np.ndarray,
-    letter: np.ndarray,
-    update: np.ndarray,
-    n_monitor: int,
-) -> int:
-    """How many states the product would have: the search goes on marking the index (already
-    allocated, bounded) without building anything else, so the message names the real size."""
-    n_actions = next_state.shape[1]
-    actions = np.arange(n_actions, dtype=np.int64)[None, :, None]
-    while codes.size:
-        index[codes] = 0
-        count += codes.size
-        fw, fm = codes // n_monitor, codes % n_monitor
-        moving = ~terminal[fw]
-        fw, fm = fw[moving], fm[moving]
-        succ = next_state[fw].astype(np.int64)
-        after = update[fm[:, None, None], letter[succ], actions].astype(np.int64)
-        found = (succ * n_monitor + after)[possible[fw]]
-        codes = np.unique(found[index[found] < 0])
-    return count
+def update_entries(monitor: JointMonitor) -> int:
+    return int(np.prod(monitor.update.shape))
+
+
+class _Search:
+    """One frontier of the product's breadth-first search: the successors of a batch of
+    product states as codes `s' * M + m'`, and those not yet in the index, each once. The
+    index itself is the scratch that drops repeats (no sort); int32 arithmetic where the codes
+    fit (half the memory traffic: the search is bound by it)."""
+
+    def __init__(
+        self, next_state: np.ndarray, possible: np.ndarray, terminal: np.ndarray, letter: np.ndarray, update: np.ndarray, dtype: type
+    ) -> None:
+        self.next_state = np.asarray(next_state, dtype=dtype)
+        self.certain = bool(possible.all())
+        self.possible = possible
+        self.terminal = terminal
+        self.letter = letter
+        n_monitor, n_letters, n_actions = update.shape
+        self.n_monitor = n_monitor
+        self.update = np.asarray(update, dtype=dtype).reshape(-1)
+        self.stride = n_letters * n_actions
+        self.n_actions = n_actions
+        self.action = np.arange(n_actions, dtype=dtype)[None, :, None]
+
+    def successors(self, world: np.ndarray, monitor: np.ndarray) -> np.ndarray:
+        """Codes [F, A, K] of every slot of every state in the batch (terminal ones too: the
+        caller keeps them out of the search and makes them loops)."""
+        succ = self.next_state[world]
+        slot = (monitor * self.stride)[:, None, None] + self.letter[succ] * self.n_actions + self.action
+        return succ * self.n_monitor + self.update[slot]
+
+    def fresh(self, successors: np.ndarray, world: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """The codes of `successors` (of non-terminal states, possible slots) not yet in the
+        index, without repeats."""
+        moving = ~self.terminal[world]
+        if self.certain:
+            codes = successors[moving].reshape(-1) if not moving.all() else successors.reshape(-1)
+        else:
+            codes = successors[self.possible[world] & moving[:, None, None]]
+        codes = codes[index[codes] < 0]
+        if codes.size < 2:
+            return codes
+        mark = -2 - np.arange(codes.size, dtype=index.dtype)
+        index[codes] = mark
+        codes = codes[index[codes] == mark]
+        index[codes] = -1
+        return codes
+
+    def count_all(self, index: np.ndarray, codes: np.ndarray, count: int) -> int:
+        """How many states the product would have: the search goes on marking the index
+        (already allocated, bounded) without building anything else, so the message names
+        the real size."""
+        while codes.size:
+            index[codes] = 0
+            count += codes.size
+            world, monitor = np.divmod(codes, self.n_monitor)
+            codes = self.fresh(self.successors(world, monitor), world, index)
+        return count
 
 
 def _bytes(n: int) -> str:
