@@ -5,19 +5,26 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
+from shieldlang.envs.grid_env import make_env
 from shieldlang.errors import DataError
-from shieldlang.lang.spec import AgentSpec, GridLayout
+from shieldlang.lang.loading import load
+from shieldlang.lang.spec import AgentSpec, GridLayout, Spec
 from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverLeaveGrid, SafetyRule
+from shieldlang.runtime.build import compile as compile_shield
+from shieldlang.runtime.shield import Shield
 from shieldlang.synthesis.safety import compile_safety
 from shieldlang.worlds.agents import AgentWorldModel, agent_world_model, joint_size, manhattan_layers, walking_layers
 from shieldlang.worlds.geometry import manhattan_distance, walking_distance
 from shieldlang.worlds.grid import grid_world_model
 from tests import agents_reference as ref
+from tests.conftest import ROOT, assert_no_traceback, run_shieldlang
 from tests.strategies import agent_layouts
 
 
@@ -230,3 +237,94 @@ def test_a_world_too_big_is_refused_before_it_is_built() -> None:
     message = str(caught.value)
     assert "40,000 cells x 1,000,000,000,000 agent positions" in message
     assert "--max-states" in (caught.value.hint or "")
+
+
+# ---------------------------------------------------------------- end to end: env, shield, CLI
+
+HOUSEHOLD = ROOT / "specs" / "household_person.shield"
+
+
+def _episode(spec: Spec, shield: Shield | None, seed: int, steps: int = 150, env: Any = None) -> tuple[int, list[int]]:
+    """Collisions with a moving agent (a `never enter NAME` rule broken) in one seeded run of
+    random proposals, and the states visited."""
+    env = make_env(spec) if env is None else env
+    obs, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    agent_rules = {i for i, r in enumerate(spec.safety_rules) if isinstance(r, NeverEnter) and r.label in ("person", "cat")}
+    collisions, states = 0, [obs]
+    for _ in range(steps):
+        action = int(rng.integers(env.action_space.n))  # type: ignore[attr-defined]
+        if shield is not None:
+            action = shield.decide(obs, action).action
+        obs, _, terminated, truncated, info = env.step(action)
+        states.append(obs)
+        collisions += int(info["violation_rule"] in agent_rules)
+        assert set(info["agents"]) == {"person", "cat"}
+        if terminated or truncated:
+            break
+    return collisions, states
+
+
+def test_the_shielded_robot_never_runs_into_a_moving_person() -> None:
+    spec = load(HOUSEHOLD)
+    shield = compile_shield(spec)
+    env = make_env(spec)
+    shielded = [_episode(spec, shield, seed, env=env)[0] for seed in range(50)]
+    unshielded = [_episode(spec, None, seed, env=env)[0] for seed in range(50)]
+    assert sum(shielded) == 0
+    assert sum(unshielded) > 0
+
+
+def test_make_env_is_reproducible_with_a_seed() -> None:
+    spec = load(HOUSEHOLD)
+    assert _episode(spec, None, 3)[1] == _episode(spec, None, 3)[1]
+    env = make_env(spec, render_mode="ansi")
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.n == 70 * 224  # type: ignore[attr-defined]  # every joint state
+    assert info["cell"] == (0, 0) and info["agents"] == {"person": (5, 2), "cat": (1, 1)}
+    text = str(env.render())
+    assert text.splitlines()[0].split()[0] == "R" and "P" in text.splitlines()[5] and "C" in text.splitlines()[1]
+    picture = make_env(spec, render_mode="rgb_array")
+    picture.reset(seed=0)
+    image = np.asarray(picture.render())
+    assert image.shape == (7 * 32, 10 * 32, 3)
+    assert (image[5 * 32 + 16, 2 * 32 + 16] == (40, 90, 200)).all()  # the person, drawn in its cell
+
+
+def test_explanations_say_where_the_person_may_step() -> None:
+    spec = load(HOUSEHOLD)
+    shield = compile_shield(spec)
+    agents = shield.tables.agents
+    assert agents is not None
+    start_config = agents.config(int(shield.tables.meta.start[0]))
+    state = int(agents.states_of(start_config)[6 * 10 + 2])  # (6, 2), the person at (5, 2)
+    texts = {a: shield.decide(state, a).explanation for a in range(shield.tables.n_actions)}
+    assert "would run into the person at (5, 2)" in (texts[0] or "")
+    after = int(agents.states_of(start_config)[6 * 10 + 4])  # (6, 4): going left ends next to the person's next cell
+    text = shield.decide(after, 3).explanation or ""
+    assert "come within 1 of the person, who may step to (5, 3)" in text, text
+
+
+def test_cli_check_compile_show_explain_verify(tmp_path: Path) -> None:
+    spec = str(HOUSEHOLD)
+    out = tmp_path / "household_person.npz"
+    for args in (("check", spec), ("compile", spec, "-o", str(out)), ("show", str(out)), ("verify", spec)):
+        result = run_shieldlang(*args, cwd=ROOT)
+        assert_no_traceback(result)
+        assert result.returncode == 0, (args, result.stdout, result.stderr)
+    shown = run_shieldlang("show", str(out), cwd=ROOT).stdout
+    assert "7 x 10 grid with 2 moving agents" in shown
+    assert "P person at (5, 2), walks (5, 2), (5, 3)" in shown
+    assert "would run into the cat at (0, 1)" in shown
+    png = tmp_path / "household.png"
+    result = run_shieldlang("show", str(out), "--png", str(png), cwd=ROOT)
+    assert result.returncode == 0, result.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_size_limit_names_the_joint_states(tmp_path: Path) -> None:
+    result = run_shieldlang("compile", "tests/errors/agents_too_large.shield", cwd=ROOT)
+    assert_no_traceback(result)
+    assert result.returncode != 0
+    assert "joint states, more than the limit of 4,000,000" in result.stderr
+    assert "--max-states" in result.stderr

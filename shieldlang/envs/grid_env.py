@@ -141,7 +141,11 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         # slots, and every slot's successor, reward, code and bump (a step draws one slot).
         self._outcomes: list[list[tuple[list[float], list[int], list[float], list[int], list[bool]]]] | None = None
         if self.world.n_successors > 1:
-            self._outcomes = _outcome_lists(self.world, table.code)
+            # A grid with moving agents has many joint states and a run visits few: their
+            # lists are built on a state's first visit.
+            # So has a big slippery grid (a list per slot would take gigabytes).
+            lazy = self.world.cell_of is not None or self.world.next_state.size > _EAGER_SLOTS
+            self._outcomes = _LazyOutcomes(self.world, table.code) if lazy else _outcome_lists(self.world, table.code)  # type: ignore[assignment]
         self._start = int(self.world.start[0])
         # A grid with moving agents (worlds.agents): a state is the robot's cell and where every
         # agent is; the cell and the agents' cells of each state, as plain lists.
@@ -333,6 +337,31 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
                 raise DataError(f"start state {value} is out of range (0..{self.rows * self.cols - 1})")
             return int(value)
         raise DataError(f"start must be a state index or a (row, col) cell, got {value!r}")
+
+
+#: Above this many slots (S * A * K) a world's outcome lists are built per state, on its first visit.
+_EAGER_SLOTS = 2_000_000
+
+
+class _LazyOutcomes:
+    """`_outcome_lists`, one state's row at a time, built when a run first visits the state."""
+
+    def __init__(self, world: WorldModel, code: np.ndarray) -> None:
+        from shieldlang.envs.violations import bump_slots
+
+        possible = world.possible
+        bumps = bump_slots(world)
+        bump = np.zeros(possible.shape, dtype=bool) if bumps is None else np.broadcast_to(bumps, possible.shape)
+        cumulative = np.cumsum(np.where(possible, world.probability, 0.0), axis=2)
+        self._columns = (cumulative, world.next_state, np.asarray(world.reward, dtype=np.float64), code, bump)
+        self._rows: dict[int, list[tuple[list[float], list[int], list[float], list[int], list[bool]]]] = {}
+
+    def __getitem__(self, state: int) -> list[tuple[list[float], list[int], list[float], list[int], list[bool]]]:
+        row = self._rows.get(state)
+        if row is None:
+            lists = [column[state].tolist() for column in self._columns]
+            row = self._rows[state] = [tuple(pair) for pair in zip(*lists)]  # type: ignore[misc]
+        return row
 
 
 def _outcome_lists(world: WorldModel, code: np.ndarray) -> list[list[tuple[list[float], list[int], list[float], list[int], list[bool]]]]:

@@ -29,7 +29,7 @@ from shieldlang.lang.syntax import (
     SafetyRule,
 )
 from shieldlang.runtime.why import Why
-from shieldlang.synthesis.safety import bad_states, forbidden_pairs
+from shieldlang.synthesis.safety import bad_states, forbidden_pairs, moving_into
 from shieldlang.tables.compiled import CompiledTables
 from shieldlang.worlds.model import WorldModel
 
@@ -93,6 +93,9 @@ def _check_witness(why: Why, tables: CompiledTables, world: WorldModel, rules: S
             continue
         if isinstance(rule, NeverComeWithin) or (isinstance(rule, NeverEnter) and rule.probability is None):
             bad |= bad_states(world, rule)
+            into = moving_into(world, rule)  # a moving agent: moving into its cell counts too
+            if into is not None:
+                forbidden |= into.any(axis=2)
         elif not isinstance(rule, NeverEnter):
             forbidden |= forbidden_pairs(world, rule)
     last = len(why.actions) - 1
@@ -113,7 +116,9 @@ def _check_witness(why: Why, tables: CompiledTables, world: WorldModel, rules: S
         if over_time is None or there not in successors or int(over_time[there]) != why.rule:
             _fail(why, world, f"the last move does not reach a position where `{format_safety_rule(rule)}` is broken")
     elif isinstance(rule, (NeverEnter, NeverComeWithin)):
-        if there not in successors or not bad_states(world, rule)[there]:
+        into = moving_into(world, rule)
+        moved_into = into is not None and bool(into[here, move][world.next_state[here, move] == there].any())
+        if there not in successors or not (bad_states(world, rule)[there] or moved_into):
             _fail(why, world, f"the last move does not enter a state `{format_safety_rule(rule)}` forbids")
     elif not forbidden_pairs(world, rule)[here, move]:
         _fail(why, world, f"the last move is not one `{format_safety_rule(rule)}` forbids")

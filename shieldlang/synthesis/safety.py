@@ -130,11 +130,11 @@ def compile_safety(
             states = bad_states(world, rule, ctx)
             bad |= states
             rule_hits.append((index, states, None))
-            if isinstance(rule, NeverEnter) and rule.label in world.transition_labels:
-                # An agent's name: also the moves into its cell before it moves (a swap).
-                slots = possible & np.asarray(world.transition_labels[rule.label], dtype=bool)
-                forbidden |= slots.any(axis=2)
-                entry_hits.append((index, slots.any(axis=2), _first_slot(next_state, slots)))
+            slots = moving_into(world, rule)
+            if slots is not None:  # an agent's name: also the moves into its cell (a swap)
+                into = np.asarray(slots.any(axis=2))
+                forbidden |= into
+                entry_hits.append((index, into, _first_slot(next_state, slots)))
         elif isinstance(rule, NeverEnterGoing):
             slots = entry_slots(world, rule, ctx)
             pairs = np.asarray(slots.any(axis=2))
@@ -287,6 +287,19 @@ def bad_states(world: WorldModel, rule: NeverEnter | NeverComeWithin, ctx: _Cont
     if rule.walking:
         return world.walking_distance_to(label, limit=rule.distance) <= rule.distance
     return world.distance_to(label) <= rule.distance
+
+
+def moving_into(world: WorldModel, rule: SafetyRule) -> np.ndarray | None:
+    """bool [S, A, K]: the possible transitions that enter moving agent `rule.label` without
+    ending in its cell (the robot's move ends where the agent is before the agent moves: it
+    moved into it, or they swap; `worlds.agents`); None for rules and labels of other kinds.
+    `never enter NAME` forbids these as well as the states it names."""
+    if not isinstance(rule, NeverEnter) or rule.probability is not None:
+        return None
+    label = world.transition_labels.get(rule.label)
+    if label is None or rule.label not in world.state_labels:
+        return None
+    return np.asarray(label, dtype=bool) & (world.probability > 0)
 
 
 def forbidden_pairs(world: WorldModel, rule: SafetyRule, ctx: _Context | None = None) -> np.ndarray:

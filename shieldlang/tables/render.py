@@ -345,6 +345,12 @@ def png_bytes(tables: CompiledTables, *, title: str | None = None, paths: Sequen
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
+    agent_view: tuple[AgentLayout, int] | None = None
+    if tables.agents is not None and tables.shape is None:
+        # A grid with moving agents: drawn with the agents where they start, paths by cell.
+        tables, layout, slice_states = agent_slice(tables)
+        paths = [[layout.cell(s) for s in path] for path in paths]
+        agent_view = (layout, layout.config(int(slice_states[0])))
     shape = tables.shape
     if shape is None:
         raise DataError("only worlds with rows and columns can be drawn", "use `shieldlang show FILE` without --png")
@@ -411,6 +417,8 @@ def png_bytes(tables: CompiledTables, *, title: str | None = None, paths: Sequen
             ax.set_yticks(np.arange(-0.5, rows, 1), minor=True)
             ax.grid(which="minor", color="#bbbbbb", linewidth=0.5)
             ax.tick_params(which="minor", length=0)
+        if agent_view is not None:
+            handles.extend(_draw_agents(ax, agent_view[0], agent_view[1], font))
         if paths:
             handles.append(_draw_paths(ax, paths, cols, font))
         ax.set_title(title or tables.meta.name or "shield")
@@ -455,6 +463,40 @@ def _draw_paths(ax: Any, paths: Sequence[Sequence[int]], cols: int, font: float)
             dx = -0.28 if stays else 0.28
             ax.text(xs[step] + dx, ys[step] - 0.28, str(step), fontsize=font, color=colour, ha="center", va="center", zorder=7)
     return Line2D([], [], color=colour, linewidth=2.4, marker="X", label="witness: the forced run, its moves numbered")
+
+
+#: Agents' colours, in turn (dark, to stand out from the label tints).
+_AGENT_COLOURS = ("#1b3a8a", "#7a1f5c", "#2d6a2d", "#8a4b00")
+
+
+def _draw_agents(ax: Any, agents: AgentLayout, config: int, font: float) -> list[Any]:
+    """Each agent where it is in `config` (a dot with its initial), a walker's closed route as
+    a dotted loop through the cell centres, a wanderer's reachable cells outlined dotted.
+    Returns the legend entries."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+
+    rows, cols = agents.shape
+    handles: list[Any] = []
+    for i, name in enumerate(agents.names):
+        colour = _AGENT_COLOURS[i % len(_AGENT_COLOURS)]
+        path = list(agents.paths[i])
+        if agents.kinds[i] == "walks" and len(path) > 1:
+            ys, xs = np.divmod(np.asarray(path + path[:1], dtype=np.int64), cols)
+            ax.plot(xs, ys, color=colour, linewidth=1.6, linestyle=":", alpha=0.9, zorder=4)
+            how = "; dotted: its route"
+        elif path:
+            mask = np.zeros(rows * cols, dtype=bool)
+            mask[path] = True
+            ax.add_collection(LineCollection(_outline(mask.reshape(rows, cols)), colors=colour, linewidths=1.6, linestyles=":"))
+            how = "; dotted: where it roams"
+        else:
+            how = ""
+        y, x = divmod(int(agents.cells[i, config]), cols)
+        ax.plot(x, y, "o", color=colour, markersize=max(8.0, font * 1.8), markeredgecolor="white", zorder=7)
+        ax.text(x, y, name[:1].upper(), color="white", fontsize=font, ha="center", va="center", fontweight="bold", zorder=8)
+        handles.append(Line2D([], [], color=colour, marker="o", linestyle=":", label=f"{name} (moving agent{how})"))
+    return handles
 
 
 def _rgb(colour: str) -> tuple[float, float, float]:
