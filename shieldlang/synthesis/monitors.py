@@ -297,30 +297,11 @@ def temporal_hazard(rule: TemporalRule, regions: frozenset[str] = frozenset()) -
     raise TypeError(f"not a rule over time: {rule!r}")
 
 
-_BINDING = {"implies": 0, "or": 1, "and": 2, "since": 3}
+def format_formula(formula: Formula) -> str:
+    """A formula as the language's printer writes it (canonical words and parentheses)."""
+    from shieldlang.lang.printer import format_formula as canonical
 
-
-def format_formula(formula: Formula, context: int = 0) -> str:
-    """A formula as the language writes it, with the parentheses its precedence needs."""
-    if isinstance(formula, FormulaConst):
-        return "true" if formula.value else "false"
-    if isinstance(formula, FormulaIn):
-        return f"in {formula.label}"
-    if isinstance(formula, FormulaDid):
-        return f"did {formula.direction.word}"
-    if isinstance(formula, FormulaNot):
-        return f"not {format_formula(formula.operand, 4)}"
-    if isinstance(formula, FormulaUnary):
-        within = f" within {formula.within}" if formula.within is not None else ""
-        return f"{formula.op}{within} {format_formula(formula.operand, 4)}"
-    if isinstance(formula, FormulaBinary):
-        level = _BINDING[formula.op]
-        if formula.op == "implies":  # right-associative
-            text = f"{format_formula(formula.left, level + 1)} implies {format_formula(formula.right, level)}"
-        else:
-            text = f"{format_formula(formula.left, level)} {formula.op} {format_formula(formula.right, level + 1)}"
-        return f"({text})" if level < context else text
-    raise TypeError(f"not a formula: {formula!r}")
+    return canonical(formula)
 
 
 # ---------------------------------------------------------------- the friendly forms
