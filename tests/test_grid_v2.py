@@ -159,6 +159,26 @@ def test_walking_distance_matches_the_reference(case, label: str) -> None:  # ty
         assert (FAR if expected is None else expected) == distance[s], s
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from((4, 8)), st.integers(1, 3), st.one_of(st.none(), st.integers(0, 6)))
+def test_walking_distance_on_larger_grids_matches_the_reference(seed: int, moves: int, people: int, limit: int | None) -> None:
+    """A 24 x 24 grid with a few targets: the search steps small frontiers as lists of cells
+    and large ones as whole-grid masks; both agree with the plain BFS."""
+    rng = np.random.default_rng(seed)
+    rows = ["".join("#" if rng.random() < 0.2 else "." for _ in range(24)) for _ in range(24)]
+    targets = {(int(r), int(c)) for r, c in rng.integers(0, 24, size=(people, 2))}
+    grid = reference.grid_from_rows(rows)
+    grid.labels["human"] = targets
+    ref = grid_world_v2(grid, moves)
+    world = grid_world_model(v2_spec(grid, moves).world)
+    distance = world.walking_distance_to(world.state_labels["human"], limit=limit)
+    for s in range(ref.n_states):
+        expected = walking_to(ref, s, "human")
+        if expected is None or (limit is not None and expected > limit):
+            expected = int(FAR)
+        assert distance[s] == expected, s
+
+
 # ---------------------------------------------------------------- entry directions
 
 

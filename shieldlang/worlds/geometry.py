@@ -76,6 +76,10 @@ def shift(mask: np.ndarray, offset: Cell) -> np.ndarray:
     return padded[abs(dr) + dr : abs(dr) + dr + rows, abs(dc) + dc : abs(dc) + dc + cols]
 
 
+#: A frontier with more than cells / this many candidates is stepped as whole-grid masks.
+_SPARSE_FACTOR = 16
+
+
 def walking_distance(
     target: np.ndarray,
     passable: np.ndarray,
@@ -87,25 +91,46 @@ def walking_distance(
     be (an obstacle may be the target). `FAR` where no such walk exists, or it is longer
     than `limit`.
 
-    A breadth-first search from the targets, one level per numpy step: the frontier is
-    shifted by every move (backwards: the walk's last move goes from the new cell into the
-    frontier). Moves that stay put (`None`, `stay`) are ignored.
+    A breadth-first search backwards from the targets, one numpy step per level. A small
+    frontier is stepped as a list of cells (the cells one move back from each, deduplicated),
+    so a search from a few people costs what it reaches, however large the grid; a larger
+    frontier is stepped as whole-grid masks (one shift per move: a bool array shifts about 16
+    times faster per cell than a list of cells is gathered). Either way the levels up to `limit` only. Moves that stay put (`None`, `stay`) are
+    ignored.
     """
     target = np.asarray(target, dtype=bool)
-    passable = np.asarray(passable, dtype=bool)
-    distance = np.where(target, np.int64(0), FAR)
+    rows, cols = target.shape
+    n = rows * cols
+    passable_grid = np.asarray(passable, dtype=bool)
+    passable = passable_grid.reshape(-1)
+    distance = np.where(target.reshape(-1), np.int64(0), FAR)
     offsets = list(dict.fromkeys(m for m in moves if m is not None and m != (0, 0)))
-    frontier = target.copy()
+    frontier = np.flatnonzero(target)
     level = 0
-    while frontier.any() and (limit is None or level < limit):
+    while frontier.size and offsets and (limit is None or level < limit):
         level += 1
-        reached = np.zeros_like(frontier)
-        for dr, dc in offsets:
-            # A cell whose move (dr, dc) ends in the frontier.
-            reached |= shift(frontier, (dr, dc))
-        frontier = reached & passable & (distance == FAR)
+        if frontier.size * len(offsets) * _SPARSE_FACTOR > n:
+            # Whole-grid step: the cells whose move (dr, dc) ends in the frontier.
+            mask = np.zeros(n, dtype=bool)
+            mask[frontier] = True
+            grid = mask.reshape(rows, cols)
+            reached = np.zeros((rows, cols), dtype=bool)
+            for offset in offsets:
+                reached |= shift(grid, offset)
+            fresh = reached.reshape(-1) & passable & (distance == FAR)
+            frontier = np.flatnonzero(fresh)
+        else:
+            r, c = np.divmod(frontier, cols)
+            found = []
+            for dr, dc in offsets:
+                # The cells whose move (dr, dc) ends in the frontier: one step back from it.
+                fr, fc = r - dr, c - dc
+                inside = (fr >= 0) & (fr < rows) & (fc >= 0) & (fc < cols)
+                found.append(fr[inside] * cols + fc[inside])
+            candidates = np.concatenate(found)
+            frontier = np.unique(candidates[passable[candidates] & (distance[candidates] == FAR)])
         distance[frontier] = level
-    return distance
+    return distance.reshape(rows, cols)
 
 
 def action_of(direction: Direction, action_names: Sequence[str]) -> int | None:
