@@ -94,9 +94,10 @@ def bench_walking(folder: Path) -> list[dict[str, Any]]:
     world = world_model(spec)
     human = world.state_labels["human"]
     rows = [_row(f"{side}x{side} map, 10 people", "Manhattan distance (whole grid)", bench.best(lambda: world.distance_to(human)), "s", "")]
-    for limit in (2, 10):
+    for limit in (2, 10, None):
         seconds = bench.best(lambda limit=limit: world.walking_distance_to(human, limit=limit))
-        rows.append(_row(f"{side}x{side} map, 8 moves, 10 people", f"walking distance up to {limit} moves", seconds, "s", ""))
+        reach = f"up to {limit} moves" if limit is not None else "to every cell"
+        rows.append(_row(f"{side}x{side} map, 8 moves, 10 people", f"walking distance {reach}", seconds, "s", ""))
     return rows
 
 
