@@ -119,7 +119,7 @@ def test_friendly_monitors_are_small(rule: ast.TemporalRule, states: int) -> Non
 def test_the_counter_counts_entries_not_positions() -> None:
     rule = ast.NeverEnterMoreThan("a", 1)
     monitor = build_monitor(rule, 0, LETTERS)
-    a, none = frozenset({"a"}), frozenset()
+    a, none = frozenset({"a"}), frozenset[str]()
     # In a for three positions is one entry; out and back in is the second: the violation.
     trace = [(a, None), (a, 0), (a, 0), (none, 0), (a, 0)]
     assert flags(monitor, trace) == [False, False, False, False, True]
@@ -128,7 +128,7 @@ def test_the_counter_counts_entries_not_positions() -> None:
 
 def test_a_deadline_counts_from_every_visit_and_resets_on_the_target() -> None:
     monitor = build_monitor(ast.ReachWithin("a", "b", 2), 0, LETTERS)
-    a, b, none = frozenset({"a"}), frozenset({"b"}), frozenset()
+    a, b, none = frozenset({"a"}), frozenset({"b"}), frozenset[str]()
     assert flags(monitor, [(a, None), (none, 0), (none, 0)]) == [False, False, True]
     assert flags(monitor, [(a, None), (none, 0), (b, 0), (none, 0), (none, 0)]) == [False] * 5
     # A visit to the target at the trigger itself discharges it at once.
@@ -138,7 +138,7 @@ def test_a_deadline_counts_from_every_visit_and_resets_on_the_target() -> None:
 def test_did_reads_the_move_into_the_position() -> None:
     rule = ast.Always(ast.FormulaNot(ast.FormulaDid(Direction.DOWN)))
     monitor = build_monitor(rule, 0, LETTERS)
-    none = frozenset()
+    none = frozenset[str]()
     assert flags(monitor, [(none, None), (none, 0), (none, 2)]) == [False, False, True]
 
 

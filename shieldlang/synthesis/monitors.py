@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -848,7 +849,7 @@ def spec_history(spec: object) -> History:
     from shieldlang.lang.spec import GridLayout, Spec
 
     assert isinstance(spec, Spec)
-    rules = tuple((i, r) for i, r in enumerate(spec.safety_rules) if is_temporal(r))
+    rules = tuple((i, cast(TemporalRule, r)) for i, r in enumerate(spec.safety_rules) if is_temporal(r))
     tracked: list[str] = []
     for rule in spec.preference_rules:
         visit = getattr(rule, "visit", None)

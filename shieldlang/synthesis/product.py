@@ -230,17 +230,17 @@ class _Search:
     def __init__(
         self, next_state: np.ndarray, possible: np.ndarray, terminal: np.ndarray, letter: np.ndarray, update: np.ndarray, dtype: type
     ) -> None:
-        self.next_state = np.asarray(next_state, dtype=dtype)
+        self.next_state: np.ndarray = np.asarray(next_state, dtype=dtype)
         self.certain = bool(possible.all())
         self.possible = possible
         self.terminal = terminal
         self.letter = letter
         n_monitor, n_letters, n_actions = update.shape
         self.n_monitor = n_monitor
-        self.update = np.asarray(update, dtype=dtype).reshape(-1)
+        self.update: np.ndarray = np.asarray(update, dtype=dtype).reshape(-1)
         self.stride = n_letters * n_actions
         self.n_actions = n_actions
-        self.action = np.arange(n_actions, dtype=dtype)[None, :, None]
+        self.action: np.ndarray = np.arange(n_actions, dtype=dtype)[None, :, None]
 
     def successors(self, world: np.ndarray, monitor: np.ndarray) -> np.ndarray:
         """Codes [F, A, K] of every slot of every state in the batch (terminal ones too: the
