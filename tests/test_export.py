@@ -102,8 +102,8 @@ def check_export(spec_text_or_spec: object) -> None:
         for name, mask in world.state_labels.items():
             assert (model.label_names[name] in labels) == bool(mask[s]), (name, s)
         if world.shape is not None:
-            row, col = divmod(s, world.shape[1])
-            assert parsed.valuation[s] == f"row={row} & col={col}"
+            row, col = divmod(int(world.cells()[s]), world.shape[1])
+            assert parsed.valuation[s].startswith(f"row={row} & col={col}")  # then the agents' own, if any
         offered = [a for a in range(A) if world.available is None or world.available[s, a] or world.terminal[s]]
         assert [c[0] for c in parsed.choices[s]] == [world.action_names[a] for a in offered]
         for a, (_, _, succ) in zip(offered, parsed.choices[s]):

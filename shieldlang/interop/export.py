@@ -253,8 +253,23 @@ def spec_model(spec: Spec) -> ExportedModel:
 
 def world_variables(spec: Spec, world: WorldModel) -> dict[str, np.ndarray] | None:
     """A PRISM world's own variables (name -> value per state) when its states are the
-    model's (not a grid, which reads as row and col anyway); None for every other world."""
+    model's (not a grid, which reads as row and col anyway); a grid with moving agents' row
+    and col of the robot, then each walker's step on its route (`NAME_step`) and each
+    wanderer's cell (`NAME_row`, `NAME_col`); None for every other world."""
     from shieldlang.lang.syntax import PrismWorld
+
+    motion = getattr(world, "motion", None)  # worlds.agents.AgentMotion
+    if motion is not None and world.shape is not None:
+        cols = world.shape[1]
+        config = np.arange(world.n_states, dtype=np.int64) // (world.shape[0] * cols)
+        cells = world.cells()
+        variables: dict[str, np.ndarray] = {"row": cells // cols, "col": cells % cols}
+        for index, name in enumerate(motion.names):
+            if motion.kinds[index] == "walks":
+                variables[f"{name}_step"] = motion.positions[index][config]
+            else:
+                variables[f"{name}_row"], variables[f"{name}_col"] = np.divmod(motion.cells[index][config], cols)
+        return variables
 
     if not isinstance(spec.world, PrismWorld) or world.shape is not None:
         return None
@@ -396,7 +411,7 @@ def _drn_valuation(model: ExportedModel, states: np.ndarray) -> np.ndarray:
     states), `//[sink=forbidden]` under a sink."""
     n = states.size
     world = states < model.n_world
-    if model.variables and model.shape is None:
+    if model.variables:
         inside = np.where(world, states, 0)
         parts: list[np.ndarray] = [T.const("//[", n)]
         for i, (name, values) in enumerate(model.variables.items()):
