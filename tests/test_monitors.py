@@ -107,7 +107,7 @@ def test_the_joint_monitor_reports_the_lowest_rule_broken(rules: list[ast.Tempor
     [
         (ast.NeverEnterVisiting("a", "b"), 3),
         (ast.NeverEnterVisiting("a", "b", after=True), 3),
-        (ast.NeverEnterMoreThan("a", 2), 8),
+        (ast.NeverEnterMoreThan("a", 2), 6),
         (ast.NeverStayFor("a", 3), 5),
         (ast.ReachWithin("a", "b", 20), 22),
     ],

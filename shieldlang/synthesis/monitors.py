@@ -15,8 +15,8 @@ Each rule's monitor is explored from its initial states (reachable states only);
 of a spec are then joined into one (`join`), again over reachable combinations only, and that
 joint table is what the product (`synthesis/product.py`) pairs with the world.
 
-What a flag means, per form (LANGUAGE.md's table, at *every* position, so the shield keeps
-guarding a rule that a run without the shield already broke):
+What a flag means, per form (the table of docs/language.md, "safety over time", at *every*
+position, so the shield keeps guarding a rule that a run without the shield already broke):
 
 - `never enter X before visiting Y`: in X, and no position `0..t` in Y;
 - `never enter X after visiting Y`: in X, and some position `0..t-1` in Y;
@@ -342,8 +342,9 @@ def _after(rule: NeverEnterVisiting, index: int, letters: Letters, regions: froz
 
 
 def _more_than(rule: NeverEnterMoreThan, index: int, letters: Letters, regions: frozenset[str], limit: int) -> Monitor:
-    # code = 4 * entries + 2 * flag + inside; entries saturate at N + 1.
-    x, cap = letters.has(rule.label), rule.times + 1
+    # code = 4 * entries + 2 * flag + inside. Entries saturate at N: every entry from there on
+    # is flagged, so a count past N would tell nothing more (and would add a state per cell).
+    x, cap = letters.has(rule.label), rule.times
 
     def step(prev: np.ndarray | None, letter: np.ndarray, action: np.ndarray) -> np.ndarray:
         count = np.zeros(letter.shape, dtype=np.int64) if prev is None else prev // 4
@@ -360,7 +361,7 @@ def _more_than(rule: NeverEnterMoreThan, index: int, letters: Letters, regions: 
         count, flag, inside = code // 4, (code // 2) % 2, code % 2
         if flag:
             return f"entering {where} a {ordinal(rule.times + 1)} time (at most {rule.times})"
-        text = f"{where} entered {_times(count)}" if count <= rule.times else f"{where} entered more than {_times(rule.times)}"
+        text = f"{where} entered {_times(count)}"
         if count == 0:
             text = f"{where} not entered yet"
         return text + (", inside" if inside else "")

@@ -19,7 +19,7 @@ environments: `make_env` simulates a product run with `Product.world`'s rewards,
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -298,8 +298,8 @@ def _lift_world(
         product_probability = np.broadcast_to(probability.reshape(-1)[0], (count, *probability.shape[1:]))
     else:
         product_probability = probability[ws]
-    labels: Mapping[str, np.ndarray] = {name: np.asarray(mask, dtype=bool)[ws] for name, mask in world.state_labels.items()}
-    transition_labels = {name: np.asarray(mask, dtype=bool)[ws] for name, mask in world.transition_labels.items()}
+    labels = Lifted(world.state_labels, ws)
+    transition_labels = Lifted(world.transition_labels, ws)
 
     def reward() -> np.ndarray:
         base = np.asarray(world.reward)[ws]
@@ -332,3 +332,29 @@ def _lift_world(
         display=world.display,
         cell_of=world.cells()[ws],
     )
+
+
+class Lifted(Mapping[str, np.ndarray]):
+    """A world's labels read at each product state's world state, each lifted when first
+    asked for (a product has several states per cell, and most passes read a few labels)."""
+
+    def __init__(self, labels: Mapping[str, np.ndarray], world_state: np.ndarray) -> None:
+        self._labels = labels
+        self._world_state = world_state
+        self._lifted: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        found = self._lifted.get(name)
+        if found is None:
+            found = np.asarray(self._labels[name], dtype=bool)[self._world_state]
+            self._lifted[name] = found
+        return found
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._labels)
+
+    def __len__(self) -> int:
+        return len(self._labels)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._labels
