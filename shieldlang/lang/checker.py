@@ -967,7 +967,7 @@ def check(
             directions = world.directions
         kind = "grid"
     else:
-        state, transition = _check_other_world(context, tree.world, source, filename, allow_import)
+        state, transition = _check_other_world(context, tree.world, source, filename, allow_import, max_states)
         labels = _Labels(context, state, transition)
         is_grid = False
         kind = "gym" if isinstance(tree.world, ast.GymWorld) else "minigrid" if isinstance(tree.world, ast.MinigridWorld) else "prism"
@@ -1005,7 +1005,12 @@ _BIDI = re.compile("[" + "".join(sorted(BIDI_MARKS)) + "]")
 
 
 def _check_other_world(
-    context: _Context, world: ast.GymWorld | ast.MinigridWorld | ast.PrismWorld, source: str, filename: str, allow_import: bool
+    context: _Context,
+    world: ast.GymWorld | ast.MinigridWorld | ast.PrismWorld,
+    source: str,
+    filename: str,
+    allow_import: bool,
+    max_states: int = DEFAULT_MAX_STATES,
 ) -> tuple[list[str], list[str]]:
     """A gym, minigrid or prism world: its state and transition label names, problems reported.
     Minigrid and prism worlds are checked by their own modules, imported only when used."""
@@ -1020,11 +1025,11 @@ def _check_other_world(
         if isinstance(world, ast.MinigridWorld):
             from shieldlang.lang.minigrid_check import check_minigrid_world
 
-            names, diagnostics = check_minigrid_world(world, source, filename)
+            names, diagnostics = check_minigrid_world(world, source, filename, allow_import=allow_import)
         else:
             from shieldlang.lang.prism_check import check_prism_world
 
-            names, diagnostics = check_prism_world(world, source, filename)
+            names, diagnostics = check_prism_world(world, source, filename, max_states=max_states)
     except ImportError as error:
         kind = "minigrid" if isinstance(world, ast.MinigridWorld) else "prism"
         missing = getattr(error, "name", None) or "?"
