@@ -34,7 +34,7 @@ class Rule:
 
 
 def robot_outcomes(layout: GridLayout, cell: Cell, direction: Direction) -> list[tuple[Cell, bool]]:
-    """Where the robot may end, and whether that outcome bumped the edge (LANGUAGE.md:
+    """Where the robot may end, and whether that outcome bumped the edge (docs/rooms.md:
     a cardinal move slips to either perpendicular side with P / 2)."""
     dr, dc = direction.offset
     offsets = [(dr, dc)]
