@@ -328,3 +328,11 @@ def test_a_size_limit_names_the_joint_states(tmp_path: Path) -> None:
     assert result.returncode != 0
     assert "joint states, more than the limit of 4,000,000" in result.stderr
     assert "--max-states" in result.stderr
+
+
+def test_explain_at_a_cell_means_the_agents_where_they_start() -> None:
+    result = run_shieldlang("explain", "specs/household_person.shield", "--at", "(6, 2)", "--action", "right", cwd=ROOT)
+    assert_no_traceback(result)
+    assert result.returncode == 0, result.stderr
+    assert "right at (6, 2): unsafe (`never come within 1 of person`)" in result.stdout
+    assert "who may step to (5, 3)" in result.stdout

@@ -85,13 +85,21 @@ def run(args: argparse.Namespace) -> int:
     tables = load_any(args.file, allow_import=args.allow_import, max_states=args.max_states)
     shield = Shield(tables)
     shape = tables.world_shape  # a shield with history: a cell means its run's first position there
+    agents = tables.agents  # a grid with moving agents: a cell means the robot there, the agents at their start
+    if agents is not None:
+        shape = agents.shape
     if isinstance(args.at, tuple):
         if shape is None:
             return _usage(f"this world has no rows and columns: give a state number 0..{shield.n_states - 1}, not a cell")
         row, col = args.at
         if not (0 <= row < shape[0] and 0 <= col < shape[1]):
             return _usage(f"cell ({row}, {col}) is outside the {shape[0]} x {shape[1]} grid")
-        state = shield.start(row * shape[1] + col).state
+        world_state = row * shape[1] + col
+        if agents is not None:
+            first = int(tables.meta.start[0]) if tables.meta.start else 0
+            first = tables.world_state(first) if tables.product is not None and first < tables.n_states else first
+            world_state = int(agents.states_of(agents.config(first))[world_state])
+        state = shield.start(world_state).state
         monitor = getattr(args, "monitor", None)
         if monitor is not None:
             product = tables.product
@@ -99,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
                 return _usage("--monitor applies to a shield with rules over time; this one has none")
             if not 0 <= monitor < product.n_monitor_states:
                 return _usage(f"--monitor {monitor} is out of range (0..{product.n_monitor_states - 1})")
-            state = int(product.index[row * shape[1] + col, monitor])
+            state = int(product.index[world_state, monitor])
             if state < 0:
                 return _usage(f"no run is at ({row}, {col}) in monitor state {monitor}; `shieldlang show FILE` shows where each can be")
     else:
