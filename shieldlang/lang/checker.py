@@ -763,9 +763,11 @@ def _check_monitors(context: _Context, safety: ast.Safety, rules: Sequence[ast.S
     if any(error.code == "temporal-bound-too-large" for error in context.errors):
         return  # that bound is the problem to fix first
     total = 1
+    seen: set[ast.SafetyRule] = set()
     for rule in rules:
-        if not isinstance(rule, ast.TemporalRule.__args__):  # type: ignore[attr-defined]
-            continue
+        if not isinstance(rule, ast.TemporalRule.__args__) or rule in seen:  # type: ignore[attr-defined]
+            continue  # a repeated rule's monitor moves in step with the first one's
+        seen.add(rule)
         size = monitor_states_bound(rule)
         if size > MAX_MONITOR_STATES:
             context.error(
@@ -776,13 +778,15 @@ def _check_monitors(context: _Context, safety: ast.Safety, rules: Sequence[ast.S
             )
             return
         total *= size
-    if total > MAX_MONITOR_STATES:
-        context.error(
-            "monitor-too-large",
-            safety.span,
-            f"the rules over time of this block need up to {total:,} monitor states together, more than the limit of {MAX_MONITOR_STATES:,}",
-            "each rule multiplies the count: use smaller bounds or fewer rules over time",
-        )
+        if total > MAX_MONITOR_STATES:
+            context.error(
+                "monitor-too-large",
+                safety.span,
+                f"the rules over time of this block need up to {total:,} monitor states together (counting up to "
+                f"`{_short(format_safety_rule(rule), 40)}`, line {rule.span.line}), more than the limit of {MAX_MONITOR_STATES:,}",
+                "each rule multiplies the count: use smaller bounds or fewer rules over time",
+            )
+            return
 
 
 def _short(text: str, width: int = 60) -> str:
