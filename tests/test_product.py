@@ -24,7 +24,7 @@ from shieldlang.lang.printer import format_safety_rule
 from shieldlang.synthesis.compiler import compile_tables, world_model
 from shieldlang.synthesis.product import build_product
 from tests import temporal_reference as ref
-from tests.strategies import temporal_rules
+from tests.strategies import mdps, temporal_rules
 
 LABELS = ("red", "blue", "green")
 
@@ -210,3 +210,70 @@ def test_a_formula_too_deep_is_refused() -> None:
     with pytest.raises(SpecError) as caught:
         compile_tables(loads(text, "<k>"))
     assert "nests 71 levels deep" in str(caught.value)
+
+
+def plain_product(world, joint):  # type: ignore[no-untyped-def]
+    """The product by a plain worklist over pairs (s, m), from every world state with its
+    initial monitor: {(s, m): [(action, slot, probability, (s', m'))]} (terminal pairs: none)."""
+    from collections import deque
+
+    letter = joint.letters.letter
+    pairs: dict[tuple[int, int], list[tuple[int, int, float, tuple[int, int]]]] = {}
+    work = deque((s, int(joint.initial[letter[s]])) for s in range(world.n_states))
+    while work:
+        pair = work.popleft()
+        if pair in pairs:
+            continue
+        s, m = pair
+        moves: list[tuple[int, int, float, tuple[int, int]]] = []
+        pairs[pair] = moves
+        if world.terminal[s]:
+            continue
+        for a in range(world.n_actions):
+            for k in range(world.n_successors):
+                p = float(world.probability[s, a, k])
+                if p > 0:
+                    t = int(world.next_state[s, a, k])
+                    nxt = (t, int(joint.update[m, letter[t], a]))
+                    moves.append((a, k, p, nxt))
+                    work.append(nxt)
+    return pairs
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    mdps(max_states=6, max_actions=3, max_slots=3),
+    st.lists(temporal_rules(("a", "b"), max_bound=2, formula_depth=2), min_size=1, max_size=2),
+    st.data(),
+)
+def test_the_product_is_the_plain_worklist_product(mdp, rules, data) -> None:  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    from shieldlang.synthesis.monitors import Letters, build_monitor, join, tracker
+    from shieldlang.synthesis.product import product_world
+
+    world, _, _ = mdp
+    masks = {name: np.array(data.draw(st.lists(st.booleans(), min_size=world.n_states, max_size=world.n_states))) for name in ("a", "b")}
+    world = dataclasses.replace(world, state_labels=masks)
+    letters = Letters.of(masks, ("a", "b"), world.n_states, world.action_names)
+    cardinal = list(ast.Direction.cardinal())
+    parts = [build_monitor(r, i, letters, action_of=lambda d: cardinal.index(d) % world.n_actions) for i, r in enumerate(rules)]
+    joint = join([*parts, tracker("b", letters)], letters)
+    product = product_world(world, joint)
+    pmap, pworld = product.map, product.world
+    expected = plain_product(world, joint)
+    got = {(int(pmap.world_state[p]), int(pmap.monitor_state[p])): p for p in range(pmap.n_states)}
+    assert set(got) == set(expected)
+    assert len(got) == pmap.n_states
+    for pair, p in got.items():
+        assert pmap.index[pair] == p
+        assert bool(pworld.terminal[p]) == bool(world.terminal[pair[0]])
+        assert int(pworld.cells()[p]) == pair[0]
+        if world.terminal[pair[0]]:
+            assert (pworld.next_state[p] == p).all()
+        for a, k, prob, nxt in expected[pair]:
+            assert pworld.next_state[p, a, k] == got[nxt]
+            assert pworld.probability[p, a, k] == prob
+        assert bool(pmap.violated[pair[1]] >= 0) == any(part.flag[joint.parts[pair[1], i]] for i, part in enumerate(parts))
+    for s in range(world.n_states):
+        assert pmap.start(s) == s
