@@ -17,6 +17,14 @@ runtime needs to follow a run without the spec:
     violated      int16 [M]        the safety rule a position in this monitor state violates, -1 none
     monitor_names tuple[str, ...]  a short description of each monitor state, for `show` and
                                    explanations ("charger not visited yet, doorway entered 1 time")
+
+How the compiler builds it (synthesis/product.py, docs/compiling.md "Rules over time: the
+product"): the product holds the pairs runs reach from *every* world state with its initial
+monitor, numbered breadth first with those initial pairs first, so product state `s < S` is world
+state `s` at a run's first position (`start(s) == s`). A terminal world state's product states
+loop on themselves. `violated[m]` is the lowest rule whose condition holds at a position in
+monitor state `m`, at every position of a run (not only its first violation), so a run that
+went on after breaking a rule is still tracked, and guarded.
 """
 
 from __future__ import annotations
