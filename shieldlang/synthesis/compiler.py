@@ -551,7 +551,7 @@ def _slippery_edge_hint(spec: Spec) -> str | None:
 
 
 def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:
-    from shieldlang.lang.syntax import PreferAvoiding, PreferAwayFrom, PreferTowardsGoal
+    from shieldlang.lang.syntax import PreferAvoiding, PreferAwayFrom, PreferTowards, PreferTowardsGoal
 
     if isinstance(rule, PreferAvoiding):
         if not world.has_geometry:
@@ -559,10 +559,16 @@ def _never_applies_hint(rule: Any, world: WorldModel) -> str | None:
         return "no free cell touches an obstacle"
     if isinstance(rule, PreferTowardsGoal):
         return "no goal can be reached by safe moves"
+    if isinstance(rule, PreferTowards):
+        return f"no `{rule.label}` state can be reached by safe moves from a state outside it"
     if isinstance(rule, PreferAwayFrom):
         if not world.has_geometry:
             return "staying away needs a world with rows and columns"
         return f"no move ends farther from {rule.label} than where it starts (is the label empty?)"
     if rule.scope is not None:
         return f"`{rule.scope}` holds no free cell"
+    visit = getattr(rule, "visit", None)
+    if visit is not None:
+        when = "after" if visit.after else "until"
+        return f"no run reaches a free cell where the rule would apply {when} visiting `{visit.label}`"
     return None
