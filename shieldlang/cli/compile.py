@@ -104,6 +104,8 @@ def summary(result: object, source: str, output: str, seconds: float, *, signed:
     free = int(eligible.sum())
     covered = int((tables.preferred[eligible] >= 0).sum())
     size = f"{world.shape[0]} x {world.shape[1]} grid, " if world.shape else ""
+    if tables.agents is not None:  # a grid with moving agents: one copy of it per placement of them
+        size = size.replace(" grid, ", f" grid x {tables.agents.n_configs} agent positions, ")
     rows = [
         ("states", f"{n} ({size}{int(tables.terminal.sum())} terminal)"),
         ("actions", f"{a}: {', '.join(tables.action_names)}"),
