@@ -890,6 +890,10 @@ def _wrong_form_hint(token: Token, expected: set[str], source_line: str) -> str 
             return f"write `visiting {token.value}`"
     if expected == {"VISITING"}:
         return "`before`, `after` and `until` are followed by `visiting LABEL`"
+    if token.type == "EQUALS" and "IMPLIES" in expected:
+        return "write `implies` (`always in kitchen implies once in charger`)"
+    if expected == {"FOR"}:
+        return "write `never stay in LABEL for more than K steps`"
     return None
 
 
@@ -923,7 +927,10 @@ def _syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError
                 got = "end of line"
                 hint = hint or "the statement on this line is incomplete"
             if hint is None and len(expected & _DIRECTIONS) > 1:
-                hint = "a direction is north, east, south or west (or up, right, down, left)"
+                hint = (
+                    "a direction is north, east, south or west (or up, right, down, left); "
+                    "a grid with `moves 8` also has north-east, south-east, south-west and north-west"
+                )
             if hint is None and token.type in ("INT", "SIGNED_NUMBER") and "INT" in expected:
                 hint = "a whole number is needed here (no sign, no decimal point)"
         message = f"unexpected {got}; expected {_expected_list(expected)}"
@@ -945,6 +952,8 @@ def _syntax_error(error: UnexpectedInput, text: str, filename: str) -> SpecError
             shown = char if char.isprintable() else f"U+{ord(char):04X}" if char else "?"
             code, message = "unexpected-character", f"unexpected character `{shown}`"
             hint = "names are letters, digits and `_`; text goes in double quotes"
+            if char in "&|!-<>~" and re.match(r"\s*(always|region)\b", _line(text, line)):
+                hint = "formulas and regions use words: `and`, `or`, `not`, `implies` (formulas only)"
         return SpecError(Diagnostic(filename, line, column, message, hint, "error", _line(text, line), 1, code))
     line, column = getattr(error, "line", 1) or 1, getattr(error, "column", 1) or 1
     return SpecError(Diagnostic(filename, line, column, "the spec could not be parsed", None, "error", _line(text, line), 1, "syntax"))
