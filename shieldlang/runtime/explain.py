@@ -22,6 +22,7 @@ through the product's world state, so an explanation says "(1, 2)", never "state
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 from shieldlang.errors import DataError
@@ -97,16 +98,28 @@ class Explainer:
         self.preference_phrases: tuple[str, ...] = meta.preference_phrases or tuple(
             r.removeprefix("prefer ") for r in meta.preference_rules
         )
-        # Plain lists: rendering indexes one cell at a time, numpy scalars would be slower.
-        self._violation: list[list[int]] = tables.violation.tolist()
-        self._violation_state: list[list[int]] = tables.violation_state.tolist()
-        self._preference_rule: list[int] = tables.preference_rule.tolist()
         self._tables = tables
         self._witnesses: WhyExplainer | None = None
         # Phrases a world gives its actions and states (Taxi's), when the meta holds them.
         self._action_phrases = _phrases(meta.extra.get("action_phrases"), tables.n_actions)
         n_world = tables.n_states if product is None else product.n_world_states
         self._state_phrases = _phrases(meta.extra.get("state_phrases"), n_world)
+
+    # Plain lists: rendering indexes one cell at a time, numpy scalars would be slower. Built
+    # on the first explanation, not with the shield (a million-state product's lists take
+    # seconds, and most shields explain only a few states).
+
+    @cached_property
+    def _violation(self) -> list[list[int]]:
+        return self._tables.violation.tolist()  # type: ignore[no-any-return]
+
+    @cached_property
+    def _violation_state(self) -> list[list[int]]:
+        return self._tables.violation_state.tolist()  # type: ignore[no-any-return]
+
+    @cached_property
+    def _preference_rule(self) -> list[int]:
+        return self._tables.preference_rule.tolist()  # type: ignore[no-any-return]
 
     # ------------------------------------------------------------------ pieces
 

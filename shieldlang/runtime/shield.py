@@ -223,7 +223,7 @@ class Shield:
         # The per-call path reads only Python objects (no numpy scalars): per state, built on
         # first visit, one *plan* per proposal (`_plan_row`), and the Decisions made so far,
         # by outcome (state, proposal, action, Q-values given).
-        self._safe_actions: list[tuple[int, ...]] = [tuple(np.flatnonzero(row).tolist()) for row in safe]
+        self._safe_actions: list[tuple[int, ...]] = _safe_action_tuples(safe)
         self._preferred_list: list[int] = preferred.tolist()
         self._plans: list[list[Any] | None] = [None] * self._n_states
         self._plans_without_q: list[list[Any] | None] = [None] * self._n_states
@@ -233,11 +233,21 @@ class Shield:
         # For decide_batch: per-pair tables packed into int32 words (see `_pair_tables`).
         act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
         self._batch_action_type = act
-        self._n_safe_np = safe.sum(axis=1).astype(np.int32)
-        order = np.argsort(~safe, axis=1, kind="stable")  # safe actions first, in index order
-        self._kth_safe_flat = order.astype(np.int32).ravel()
-        self._pair_info, self._outcome = self._pair_tables(safe, preferred)
+        self._batch: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # built by the first decide_batch
         self.reseed(seed)
+
+    def _batch_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(pair info, outcomes, safe count per state, safe actions first per state): what
+        `decide_batch` gathers from, built on its first call (seconds for a million-state
+        product, which a shield used step by step never needs)."""
+        batch = self._batch
+        if batch is None:
+            safe = self._safe_np
+            n_safe = safe.sum(axis=1).astype(np.int32)
+            order = np.argsort(~safe, axis=1, kind="stable")  # safe actions first, in index order
+            info, outcome = self._pair_tables(safe, self._preferred_np)
+            batch = self._batch = (info, outcome, n_safe, order.astype(np.int32).ravel())
+        return batch
 
     def _pair_tables(self, safe: np.ndarray, preferred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per (state, proposal) pair: `info` = ok | some_safe << 1 | p_safe << 2 | (p + 1) << 8,
@@ -683,18 +693,19 @@ class Shield:
         # Everything that depends only on (state, proposal) is precomputed per pair and packed
         # into int32 words, so a row costs two `take`s from pair tables plus the two Q-value
         # reads; selections are arithmetic, not boolean masks (those are slow on random data).
+        pair_info, outcomes, n_safe, kth_safe = self._batch_tables()
         pair = np.multiply(s, n_actions, dtype=np.int32, casting="unsafe")
         np.add(pair, a, out=pair, casting="unsafe")
-        info = self._pair_info.take(pair)
+        info = pair_info.take(pair)
         action0 = a.astype(np.int32)
         rows = np.flatnonzero((info & 3) == 2)  # unsafe proposal, some safe action exists
         if rows.size:
             pick = self._rng.random(rows.size)
-            pick *= self._n_safe_np.take(s[rows])
+            pick *= n_safe.take(s[rows])
             first = pair.take(rows)
             first -= action0.take(rows)  # = state * n_actions
             first += pick.astype(np.int32)
-            action0[rows] = self._kth_safe_flat.take(first)
+            action0[rows] = kth_safe.take(first)
         np.multiply(pair, 2, out=pair)
         if q is None:
             p = np.full(n, -1, dtype=np.int32)
@@ -722,7 +733,7 @@ class Shield:
             step *= swap
             action0 += step  # action0 + swap * (p - action0)
             action = action0
-        out = self._outcome.take(pair).view(_OUTCOME)
+        out = outcomes.take(pair).view(_OUTCOME)
         kind = np.ascontiguousarray(out["kind"])
         explanation = np.ascontiguousarray(out["explanation"])
         rule = np.ascontiguousarray(out["rule"])
@@ -868,6 +879,23 @@ def _described(value: Any) -> str:
 def _dtype_words(dtype: np.dtype[Any]) -> str:
     words = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes", "O": "Python objects"}
     return f"{words.get(dtype.kind, 'values')} ({dtype})"
+
+
+def _safe_action_tuples(safe: np.ndarray) -> list[tuple[int, ...]]:
+    """Per state, its safe actions as a tuple: one tuple per distinct row of `safe` (a few
+    dozen at most in practice), shared by every state with that row, so a shield of a million
+    (product) states builds the list without a Python loop per state."""
+    n_states, n_actions = safe.shape
+    if n_actions <= 62:
+        codes = safe.astype(np.int64) @ (np.int64(1) << np.arange(n_actions, dtype=np.int64))
+        distinct, inverse = np.unique(codes, return_inverse=True)
+        rows = [tuple(a for a in range(n_actions) if int(code) >> a & 1) for code in distinct.tolist()]
+    else:
+        distinct_rows, inverse = np.unique(safe, axis=0, return_inverse=True)
+        rows = [tuple(np.flatnonzero(row).tolist()) for row in distinct_rows]
+    shared = np.empty(len(rows), dtype=object)
+    shared[:] = rows
+    return shared[np.asarray(inverse).reshape(-1)].tolist()  # type: ignore[no-any-return]
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
