@@ -16,7 +16,7 @@ from shieldlang.envs.grid_env import make_env
 from shieldlang.errors import DataError
 from shieldlang.lang.loading import load
 from shieldlang.lang.spec import AgentSpec, GridLayout, Spec
-from shieldlang.lang.syntax import NeverComeWithin, NeverEnter, NeverLeaveGrid, SafetyRule
+from shieldlang.lang.syntax import Direction, NeverComeWithin, NeverEnter, NeverLeaveGrid, SafetyRule
 from shieldlang.runtime.build import compile as compile_shield
 from shieldlang.runtime.shield import Shield
 from shieldlang.synthesis.safety import compile_safety
@@ -336,3 +336,44 @@ def test_explain_at_a_cell_means_the_agents_where_they_start() -> None:
     assert result.returncode == 0, result.stderr
     assert "right at (6, 2): unsafe (`never come within 1 of person`)" in result.stdout
     assert "who may step to (5, 3)" in result.stdout
+
+
+def test_agents_choose_uniformly_and_slips_multiply() -> None:
+    # The dog in a corner of its 2-cell yard has 2 moves (stay, step): each 1/2; the robot's
+    # slip 0.2 going down from (0, 0): 0.8 down, 0.1 right, 0.1 left (a bump): 6 outcomes.
+    dog = AgentSpec("dog", (0, 4), region=np.array([[False, False, False, True, True]] * 2), region_label="yard")
+    layout = layout_of("S . . . .\n. . . . G", (dog,), slip=0.2)
+    world = joint(layout)
+    state = world.joint_state(0)
+    outcomes: dict[tuple[int, tuple[int, int]], float] = {}
+    for t, p in zip(world.next_state[state, 2], world.probability[state, 2]):
+        if p > 0:
+            key = (int(t) % 10, world.agent_cells(int(t))["dog"])
+            outcomes[key] = outcomes.get(key, 0.0) + float(p)
+    dog_moves = [(0, 4), (0, 3), (1, 4)]
+    assert set(outcomes) == {(cell, d) for cell in (5, 1, 0) for d in dog_moves}
+    for (cell, _), p in outcomes.items():
+        robot = {5: 0.8, 1: 0.1, 0: 0.1}[cell]
+        assert p == pytest.approx(robot / 3)
+
+
+def test_cell_preferences_read_the_robots_cell_in_every_configuration() -> None:
+    from shieldlang.lang.syntax import PreferAvoiding, PreferDirection, Rotation
+    from shieldlang.synthesis.preferences import compile_preferences
+
+    text = """
+    S . . . .
+    . # . # .
+    . . . . .
+    . . # . G
+    """
+    person = AgentSpec("person", (2, 0), route=((2, 0), (2, 1), (2, 2), (2, 1)))
+    layout = layout_of(text, (person,))
+    world = joint(layout)
+    alone = grid_world_model(dataclasses.replace(layout, agents=()))
+    rules = [PreferAvoiding(Rotation.CLOCKWISE), PreferDirection(Direction.RIGHT)]
+    together = compile_preferences(world, rules, np.ones((world.n_states, world.n_actions), dtype=bool))
+    single = compile_preferences(alone, rules, np.ones((alone.n_states, alone.n_actions), dtype=bool))
+    cells = world.cells()
+    assert (together.preferred == single.preferred[cells]).all()
+    assert (together.preference_rule == single.preference_rule[cells]).all()
