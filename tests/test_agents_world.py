@@ -358,7 +358,7 @@ def test_agents_choose_uniformly_and_slips_multiply() -> None:
 
 
 def test_cell_preferences_read_the_robots_cell_in_every_configuration() -> None:
-    from shieldlang.lang.syntax import PreferAvoiding, PreferDirection, Rotation
+    from shieldlang.lang.syntax import PreferAvoiding, PreferDirection, PreferenceRule, Rotation
     from shieldlang.synthesis.preferences import compile_preferences
 
     text = """
@@ -371,7 +371,7 @@ def test_cell_preferences_read_the_robots_cell_in_every_configuration() -> None:
     layout = layout_of(text, (person,))
     world = joint(layout)
     alone = grid_world_model(dataclasses.replace(layout, agents=()))
-    rules = [PreferAvoiding(Rotation.CLOCKWISE), PreferDirection(Direction.RIGHT)]
+    rules: list[PreferenceRule] = [PreferAvoiding(Rotation.CLOCKWISE), PreferDirection(Direction.RIGHT)]
     together = compile_preferences(world, rules, np.ones((world.n_states, world.n_actions), dtype=bool))
     single = compile_preferences(alone, rules, np.ones((alone.n_states, alone.n_actions), dtype=bool))
     cells = world.cells()
