@@ -360,3 +360,15 @@ def test_explain_in_a_monitor_state() -> None:
         assert "monitor state" in result.stderr or "out of range" in result.stderr
     plain = run_shieldlang("explain", "specs/paper_clockwise.shield", "--at", "(3, 1)", "--monitor", "0")
     assert plain.returncode == 2 and "no" in plain.stderr
+
+
+def test_the_studio_draws_world_cells_of_a_spec_with_history() -> None:
+    import shieldlang
+    from shieldlang.studio.training import TrainingRequest, run_training
+
+    spec = shieldlang.load(HOUSEHOLD)
+    events: list[dict] = []  # type: ignore[type-arg]
+    summary = run_training(TrainingRequest(spec, episodes=15), events.append)
+    paths = [event["path"] for event in events if "path" in event]
+    assert paths and all(0 <= s < 40 for path in paths for s in path)  # cells, not product states
+    assert summary["violations"] == 0

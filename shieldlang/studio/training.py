@@ -58,7 +58,8 @@ def request_from_json(spec: Any, data: dict[str, Any]) -> TrainingRequest:
 
 
 class _Recorder(gymnasium.Wrapper):  # type: ignore[type-arg]
-    """Notes the states of the current episode (reset, then one per step), nothing else."""
+    """Notes the states of the current episode (reset, then one per step), nothing else: the
+    world's states, also for a spec with history, whose env observes product states."""
 
     def __init__(self, env: Any) -> None:
         super().__init__(env)
@@ -66,12 +67,12 @@ class _Recorder(gymnasium.Wrapper):  # type: ignore[type-arg]
 
     def reset(self, **kwargs: Any) -> Any:
         observation, info = self.env.reset(**kwargs)
-        self.path = [int(observation)]
+        self.path = [int(info.get("world_state", observation))]
         return observation, info
 
     def step(self, action: Any) -> Any:
         result = self.env.step(action)
-        self.path.append(int(result[0]))
+        self.path.append(int(result[4].get("world_state", result[0])))
         return result
 
 
