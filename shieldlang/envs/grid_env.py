@@ -14,6 +14,14 @@ obstacle), rewards from the spec's `reward` lines, `terminated` on reaching a go
 generator (`reset(seed=...)` makes runs reproducible); a world whose every move is certain
 draws nothing.
 
+A grid with moving agents (`agent` lines, `shieldlang.worlds.agents`) observes the joint state
+(`Discrete(rows * cols * agent positions)`: the robot's cell and where every agent is); the
+agents move after the robot, each step drawn from their uniform choices with the same generator;
+`info["cell"]` is the robot's cell, `info["agents"]` each agent's (name -> (row, col)) and
+`info["world_state"]` the joint state. `render()` draws the agents (their initials in "ansi",
+blue dots in "rgb_array"), and `reset(options={"start": (r, c)})` puts the robot there with the
+agents at their starts.
+
 `info["violation"]` is true when the move crashed into an obstacle, or broke one of the spec's
 safety rules: ended in a cell a `never enter` or `never come within` rule forbids, bumped the
 edge under `never leave grid`, or was a move a `never go` rule forbids; `info["violation_rule"]`

@@ -34,7 +34,7 @@ dilation of a rows x cols mask per step of the region's diameter.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -505,11 +505,3 @@ def agents_meta(motion: AgentMotion) -> dict[str, Any]:
         "cells": motion.cells.tolist(),
         "paths": [list(p) for p in motion.paths],
     }
-
-
-def agents_from_meta(meta: Mapping[str, Any] | None) -> tuple[tuple[str, ...], np.ndarray] | None:
-    """The agents' names and cells `[n_agents, Q]` of a `meta["agents"]`, or None."""
-    if not isinstance(meta, Mapping) or not isinstance(meta.get("names"), list):
-        return None
-    cells = np.asarray(meta.get("cells", []), dtype=np.int64).reshape(len(meta["names"]), -1)
-    return tuple(str(n) for n in meta["names"]), cells
