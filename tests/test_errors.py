@@ -81,7 +81,35 @@ def _unreadable(tmp: Path) -> str:
     return "secret.shield"
 
 
+_PRISM_MODEL = "mdp\nmodule m\n  x : [0..3] init 0;\n  [a] x<3 -> (x'=x+1);\nendmodule\n"
+
+
+def _prism_syntax(tmp: Path) -> None:
+    """A PRISM syntax error is reported at the model file's own line and column."""
+    (tmp / "model.prism").write_text(_PRISM_MODEL.replace("(x'=x+1);", "(x'=x+1;"))
+    (tmp / "robot.shield").write_text('world prism "model.prism" { }\n')
+    load("robot.shield")
+
+
+def _prism_without_stormpy(tmp: Path) -> None:
+    import sys
+
+    (tmp / "model.prism").write_text(_PRISM_MODEL)
+    (tmp / "robot.shield").write_text('world prism "model.prism" { }\n')
+    saved = sys.modules.get("stormpy")
+    sys.modules["stormpy"] = None  # type: ignore[assignment]  # `import stormpy` now fails
+    try:
+        load("robot.shield")
+    finally:
+        if saved is None:
+            del sys.modules["stormpy"]
+        else:
+            sys.modules["stormpy"] = saved
+
+
 SPECIAL: dict[str, Callable[[Path], object]] = {
+    "prism_syntax": _prism_syntax,
+    "prism_no_stormpy": _prism_without_stormpy,
     "data_no_such_file": lambda tmp: load("missing.shield"),
     "data_directory": lambda tmp: load("."),
     "data_fifo": lambda tmp: load(_fifo(tmp)),

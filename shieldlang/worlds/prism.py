@@ -154,21 +154,31 @@ def _import_stormpy() -> Any:
 
 @contextlib.contextmanager
 def _storm_quiet() -> Iterator[list[str]]:
-    """Storm logs its errors to the process's stderr (file descriptor 2) from C++: capture them
-    while stormpy runs, so a user sees shieldlang's message once, not Storm's log line too."""
+    """Storm logs its errors from C++ straight to the process's stdout and stderr (file
+    descriptors 1 and 2): capture them while stormpy runs, so a user sees shieldlang's message
+    once, not Storm's log lines too."""
+    import sys
+
     captured: list[str] = []
-    try:
-        saved = os.dup(2)
-    except OSError:  # no stderr at all: nothing to hide
-        yield captured
-        return
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    saved: list[tuple[int, int]] = []
     with tempfile.TemporaryFile() as sink:
-        os.dup2(sink.fileno(), 2)
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+                os.dup2(sink.fileno(), fd)
+            except OSError:  # no such descriptor: nothing to hide
+                continue
         try:
             yield captured
         finally:
-            os.dup2(saved, 2)
-            os.close(saved)
+            for fd, copy in saved:
+                os.dup2(copy, fd)
+                os.close(copy)
             sink.seek(0)
             captured.append(sink.read().decode("utf-8", "replace"))
 
@@ -185,7 +195,7 @@ def read_model_text(path: Path) -> str:
     try:
         info = path.stat()
     except FileNotFoundError:
-        raise PrismWorldError(f"no PRISM model at `{path}`", "the path is relative to the spec file's folder", code="prism-no-file") from None
+        raise PrismWorldError(f"no PRISM model at `{path}`", _near_files(path), code="prism-no-file") from None
     except OSError as exc:
         raise PrismWorldError(f"cannot read the PRISM model `{path}`: {exc.strerror or exc}", code="prism-no-file") from None
     import stat
@@ -207,6 +217,17 @@ def read_model_text(path: Path) -> str:
         raise PrismWorldError(f"the PRISM model `{path}` is not UTF-8 text (byte {exc.start})", code="prism-no-file") from None
 
 
+def _near_files(path: Path) -> str:
+    """The hint of a missing model: a PRISM file of a similar name in that folder, if any."""
+    try:
+        names = sorted(p.name for p in path.parent.glob("*.prism"))[:200] if path.parent.is_dir() else []
+    except OSError:
+        names = []
+    found = did_you_mean(path.name, names)
+    where = "the path is relative to the spec file's folder"
+    return f"{found} ({where})" if found else where
+
+
 def _parse(stormpy: Any, text: str) -> Any:
     """Storm's `PrismProgram` of `text`; PrismWorldError with the line and column of a parse error."""
     with tempfile.TemporaryDirectory(prefix="shieldlang-prism-") as tmp:
@@ -214,7 +235,7 @@ def _parse(stormpy: Any, text: str) -> Any:
         path.write_text(text, encoding="utf-8")
         with _storm_quiet():
             try:
-                return stormpy.parse_prism_program(str(path))
+                return stormpy.parse_prism_program(str(path), prism_compatibility=True)
             except Exception as exc:
                 message = _storm_message(exc)
         found = _PARSE_ERROR.search(message)
@@ -470,6 +491,7 @@ def _build_table(path: Path, constants: Sequence[ConstantDecl], labels: Sequence
 
 def _build(stormpy: Any, program: Any) -> Any:
     options = stormpy.BuilderOptions(build_full=True)
+    options.set_exploration_checks(True)  # an update out of its variable's range is an error
     with _storm_quiet():
         try:
             return stormpy.build_model(program, options=options)
