@@ -348,7 +348,14 @@ def test_verify_covers_the_household_spec() -> None:
 def test_explain_in_a_monitor_state() -> None:
     from tests.conftest import assert_no_traceback, run_shieldlang
 
-    after = run_shieldlang("explain", HOUSEHOLD, "--at", "(2, 3)", "--monitor", "4", "--action", "left")
+    import shieldlang
+
+    shield = shieldlang.compile(shieldlang.load(HOUSEHOLD))
+    product = shield.product
+    assert product is not None
+    charged = int(product.monitor_state[product.start(4 * 8 + 0)])  # a run that starts on the charger
+    assert product.index[2 * 8 + 3, charged] >= 0
+    after = run_shieldlang("explain", HOUSEHOLD, "--at", "(2, 3)", "--monitor", str(charged), "--action", "left")
     assert after.returncode == 0, after.stderr
     assert "left at (2, 3): safe" in after.stdout  # charged: the kitchen is open
     before = run_shieldlang("explain", HOUSEHOLD, "--at", "(2, 3)", "--action", "left")
