@@ -26,7 +26,7 @@ examples:
   shieldlang explain specs/paper_clockwise.shield --at "(3, 1)" --json
   shieldlang explain specs/paper_clockwise.shield --at "(3, 1)" --png why.png   draw the witnesses
   shieldlang explain specs/taxi.shield --at 314                             a world without a map
-  shieldlang explain specs/household_over_time.shield --at "(2, 3)" --monitor 1   in monitor state 1 (show lists them)
+  shieldlang explain specs/household_over_time.shield --at "(2, 3)" --monitor 4   in monitor state 4 (show lists them)
 
 exit codes: 0 answered, 1 an error in the spec or artifact (reported), 2 a usage error (a cell
 outside the world, an unknown action, Q-values of the wrong length).
