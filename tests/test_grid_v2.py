@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from shieldlang.envs.grid_env import GridWorldEnv
 from shieldlang.envs.violations import CRASH, NO_RULE, ViolationTable, bump_slots
+from shieldlang.errors import SpecError
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.region_algebra import definition_order, evaluate, names, resolve
 from shieldlang.synthesis.compiler import compile_tables
@@ -520,3 +521,21 @@ def test_a_slippery_grid_that_cannot_keep_never_leave_grid_says_why() -> None:
     assert "add `with stay` or `moves 8`" in (warnings["outside-winning"].hint or "")
     # Waiting does not slip: with stay, every cell keeps the rule for ever.
     assert compile_tables(v2_spec(grid, slip=0.1, stay=True, safety_rules=(ast.NeverLeaveGrid(),))).tables.winning.all()
+
+
+def test_a_slippery_grid_too_big_for_the_limit_is_refused_before_building() -> None:
+    from shieldlang.errors import DataError
+    from shieldlang.lang.loading import loads
+
+    grid = reference.grid_from_rows(["S...", "....", "...G"])
+    layout = v2_spec(grid, moves=8, stay=True, slip=0.1).world
+    assert layout.transition_slots == 12 * 9 * 3
+    with pytest.raises(DataError, match=r"324 transitions") as raised:
+        grid_world_model(layout, max_states=20)
+    assert "--max-states 27" in (raised.value.hint or "")
+    assert grid_world_model(layout, max_states=27).n_states == 12
+    assert grid_world_model(v2_spec(grid, moves=8, stay=True).world, max_states=12).n_states == 12, "certain moves: 9 per cell fit"
+    text = "world grid 3 by 4 {\n  start (0, 0)\n  goal (2, 3)\n  moves 8 with stay\n  slip 0.1\n}\n"
+    with pytest.raises(SpecError, match="on a slippery floor"):
+        loads(text, "big.shield", max_states=20)
+    assert loads(text, "big.shield", max_states=27).world.slip == 0.1

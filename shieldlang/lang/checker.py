@@ -19,7 +19,7 @@ from shieldlang.errors import BIDI_MARKS, Diagnostic, SpecError, diagnostic_at, 
 from shieldlang.lang import region_algebra
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.codes import register
-from shieldlang.lang.limits import DEFAULT_MAX_STATES, MAX_MONITOR_STATES, MAX_TEMPORAL_BOUND
+from shieldlang.lang.limits import DEFAULT_MAX_STATES, MAX_MONITOR_STATES, MAX_TEMPORAL_BOUND, SLOTS_PER_STATE
 from shieldlang.lang.parser import STRING_ESCAPES
 from shieldlang.lang.spec import BUILTIN_LABELS, BUILTIN_LETTERS, DEFAULT_REWARDS, DEFAULT_TEMPLATES, AgentSpec, GridLayout, Spec
 from shieldlang.lang.syntax import Span
@@ -285,9 +285,32 @@ def _check_grid(context: _Context, world: ast.GridWorld, max_states: int) -> Gri
     layout = GridLayout(
         rows, cols, start, obstacles, goals, all_labels, rewards, moves=moves, stay=stay, slip=slip, agents=agents, once_rewards=once
     )
+    if not _slots_fit(context, world, layout, max_states):
+        return None
     if agents and not _agents_fit(context, layout, agent_items, max_states):
         return None
     return layout
+
+
+def _slots_fit(context: _Context, world: ast.GridWorld, layout: GridLayout, max_states: int) -> bool:
+    """Whether a slippery grid's transitions fit the limit (`limits.SLOTS_PER_STATE` per state),
+    known before any array exists; reported at the `slip` line."""
+    slots = layout.transition_slots
+    if slots <= max_states * SLOTS_PER_STATE:
+        return True
+    where = next((item.span for item in world.items if isinstance(item, ast.SlipDecl)), world.keyword_span)
+    needed = -(-slots // SLOTS_PER_STATE)
+    context.error(
+        "grid-too-large",
+        where,
+        f"on a slippery floor this grid has {slots:,} transitions ({layout.n_states:,} cells x "
+        f"{len(layout.directions)} actions x 3 outcomes), more than the limit of {max_states:,} states allows "
+        f"({SLOTS_PER_STATE} transitions per state)",
+        f"if the size is meant, raise the limit: `--max-states {needed}` on the command line, "
+        f"`load(..., max_states={needed})` in Python (compiling needs about {_bytes(slots * 50)}); or make the "
+        "grid smaller, or drop `stay` and the diagonals",
+    )
+    return False
 
 
 def _agents_fit(context: _Context, layout: GridLayout, items: Sequence[ast.AgentDecl], max_states: int) -> bool:

@@ -22,3 +22,8 @@ MAX_TEMPORAL_BOUND = 100_000
 #: The most monitor states all rules over time of a spec may need together (the product of each
 #: rule's): the product world has this many copies of the world's states.
 MAX_MONITOR_STATES = 1_000_000
+
+#: Transition slots (states x actions x outcomes) a grid may have per state of the limit on
+#: states: a slippery 4-move grid (4 actions x 3 outcomes) as large as the limit allows. Only a
+#: slippery grid comes near it (`moves 8 with stay` and `slip`: 27 per cell).
+SLOTS_PER_STATE = 12

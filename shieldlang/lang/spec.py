@@ -98,6 +98,13 @@ class GridLayout:
     def n_states(self) -> int:
         return self.rows * self.cols
 
+    @property
+    def transition_slots(self) -> int:
+        """Cells x actions x outcomes: the size of the world model's arrays (a cardinal move on
+        a slippery floor has up to 3 outcomes), known before any array exists."""
+        outcomes = 3 if self.slip > 0 and any(d.is_cardinal for d in self.directions) else 1
+        return self.n_states * len(self.directions) * outcomes
+
     def state(self, cell: Cell) -> int:
         return cell[0] * self.cols + cell[1]
 

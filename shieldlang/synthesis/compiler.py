@@ -71,7 +71,7 @@ def world_model(spec: Spec) -> WorldModel:
     if isinstance(spec.world, GridLayout):
         from shieldlang.worlds.grid import grid_world_model
 
-        return grid_world_model(spec.world, region_names(spec))
+        return grid_world_model(spec.world, region_names(spec), max_states=spec.max_states)
     if isinstance(spec.world, GymWorld):
         from shieldlang.worlds.gym import gym_world_model
 

@@ -28,18 +28,27 @@ from typing import Any, cast
 
 import numpy as np
 
+from shieldlang.errors import DataError
+from shieldlang.lang.limits import SLOTS_PER_STATE
 from shieldlang.lang.spec import BUILTIN_LABELS, DEFAULT_REWARDS, GridLayout
 from shieldlang.lang.syntax import Cell, Direction
 from shieldlang.worlds.geometry import grid_moves, slip_outcomes
 from shieldlang.worlds.model import LazyReward, WorldModel
 
 
-def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()) -> WorldModel:
+def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset(), *, max_states: int | None = None) -> WorldModel:
     """Build the arrays of `layout`'s world: successors, rewards, terminals, labels, bumps.
 
     `regions` are the labels the spec declared as regions (areas, for wording and drawing).
     A layout with agents gets the joint game of the robot and them (`worlds.agents`).
+    `max_states` (the spec's limit) refuses, before allocating, a slippery grid whose
+    transitions are more than `limits.SLOTS_PER_STATE` per state of the limit (`size_problem`).
     """
+    if max_states is not None:
+        problem = size_problem(layout, max_states)
+        if problem is not None:
+            message, hint = problem
+            raise DataError(message, hint=hint, code="grid-too-large")
     if layout.agents:
         from shieldlang.worlds.agents import agent_world_model
 
@@ -105,6 +114,31 @@ def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()
         description={"kind": "grid", "rows": rows, "cols": cols},
         display={"cells": grid_cells(layout), "labels": labelled_states(layout, regions), "regions": region_states(layout, regions)},
     )
+
+
+#: Bytes per slot a compile of a slippery grid needs at its peak (successor, probability, their
+#: transposed copies, the safety pass's masks), measured at 500 x 500 x 9 x 3: 334 MB.
+_BYTES_PER_SLOT = 50
+
+
+def size_problem(layout: GridLayout, max_states: int) -> tuple[str, str] | None:
+    """Why the grid is too big to build under `max_states` (message, hint), or None: more
+    transition slots than `limits.SLOTS_PER_STATE` per state of the limit (the checker
+    refuses such a spec first; this guards layouts built in code)."""
+    slots = layout.transition_slots
+    if slots <= max_states * SLOTS_PER_STATE:
+        return None
+    needed = -(-slots // SLOTS_PER_STATE)
+    message = (
+        f"this {layout.rows} x {layout.cols} grid has {slots:,} transitions (about "
+        f"{slots * _BYTES_PER_SLOT / 1e9:.1f} GB to compile), more than the limit of {max_states:,} states "
+        f"allows ({SLOTS_PER_STATE} transitions per state)"
+    )
+    hint = (
+        f"if the machine has the memory, raise the limit (`--max-states {needed}` on the command line, "
+        f"`load(..., max_states={needed})` in Python); or make the grid smaller, or drop `stay` and the diagonals"
+    )
+    return message, hint
 
 
 def slip_transitions(
