@@ -700,12 +700,14 @@ def _check_direction(context: _Context, direction: ast.Direction, directions: Se
 
 
 def _check_bound(context: _Context, value: int, where: Span, what: str) -> None:
+    """A count or step bound within `MAX_TEMPORAL_BOUND`: the monitor keeps a state per value."""
     if value > MAX_TEMPORAL_BOUND:
         context.error(
             "temporal-bound-too-large",
             where,
-            f"{what} {value:,} is more than the limit of {MAX_TEMPORAL_BOUND:,}",
-            "a rule over time counts up to its bound in its monitor: use a smaller one",
+            f"{what} {value:,} is above the limit of {MAX_TEMPORAL_BOUND:,}: the rule's monitor would keep a state "
+            f"per count, {value:,} of them",
+            f"a rule over time keeps one state per count: use a bound up to {MAX_TEMPORAL_BOUND:,}",
         )
 
 
