@@ -83,7 +83,8 @@ class WhyExplainer:
         meta = tables.meta
         self._safety_rules = meta.safety_rules
         self._preference_rules = meta.preference_rules
-        self._geometry = _Geometry(meta.cells, tables.world_shape)
+        agents = tables.agents  # a grid with moving agents: its world states are cells x placements
+        self._geometry = _Geometry(meta.cells, tables.world_shape if agents is None else agents.shape)
 
     # ------------------------------------------------------------ the witness
 
@@ -211,7 +212,7 @@ class _Geometry:
     def around(self, state: int, phrase: str) -> str:
         if self._shape is None:
             return ""
-        row, col = divmod(state, self._shape[1])
+        row, col = divmod(state % (self._shape[0] * self._shape[1]), self._shape[1])
         for word, verb in (("obstacle", "circling the obstacle at"), ("goal", "heading for the goal at")):
             places = self._places.get(word)
             if word in phrase and places is not None and places.size:
