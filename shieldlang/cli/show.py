@@ -92,6 +92,13 @@ def run(args: argparse.Namespace) -> int:
         else:
             shown = [m for m in range(product.n_monitor_states) if int(product.violated[m]) < 0] or [0]
             views = [(monitor_view(tables, m), monitor_title(tables, m), _numbered(png, m)) for m in shown]
+            broken = product.n_monitor_states - len(shown)
+            print(
+                f"{tables.meta.name or 'shield'}: {product.n_states} product states, {product.n_monitor_states} monitor states "
+                f"(what the rules remember); drawn: the {len(shown)} in which no rule is broken"
+                + (f" ({broken} where one is: --monitor N)" if broken else "")
+                + "; --history MOVES draws the one a run reaches\n"
+            )
     texts = []
     for shown_tables, shown_title, target in views:
         if target is not None:
