@@ -14,7 +14,8 @@ A shield without history has one monitor state: then `run.state` is the world st
 `step` is a few reads of plain Python lists (the product map, converted once per shield and
 shared by all its runs): no numpy scalar on the per-step path. A world state the compiled
 product does not pair with the monitor's next state means the shield was compiled for another
-world: a `DataError`, never a silently wrong product state.
+world: a `DataError`, never a silently wrong product state. The run does not know the world's
+moves (only the artifact's tables): give `step` the state the world actually reached.
 """
 
 from __future__ import annotations
