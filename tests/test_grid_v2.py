@@ -21,6 +21,7 @@ from shieldlang.envs.violations import CRASH, NO_RULE, ViolationTable, bump_slot
 from shieldlang.errors import SpecError
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.region_algebra import definition_order, evaluate, names, resolve
+from shieldlang.lang.spec import GridLayout
 from shieldlang.synthesis.compiler import compile_tables
 from shieldlang.synthesis.preferences import compile_preferences
 from shieldlang.synthesis.safety import compile_safety, consequence
@@ -538,4 +539,5 @@ def test_a_slippery_grid_too_big_for_the_limit_is_refused_before_building() -> N
     text = "world grid 3 by 4 {\n  start (0, 0)\n  goal (2, 3)\n  moves 8 with stay\n  slip 0.1\n}\n"
     with pytest.raises(SpecError, match="on a slippery floor"):
         loads(text, "big.shield", max_states=20)
-    assert loads(text, "big.shield", max_states=27).world.slip == 0.1
+    fits = loads(text, "big.shield", max_states=27).world
+    assert isinstance(fits, GridLayout) and fits.slip == 0.1
