@@ -377,3 +377,24 @@ def test_cell_preferences_read_the_robots_cell_in_every_configuration() -> None:
     cells = world.cells()
     assert (together.preferred == single.preferred[cells]).all()
     assert (together.preference_rule == single.preference_rule[cells]).all()
+
+
+def test_a_probabilistic_rule_counts_moving_into_the_agent() -> None:
+    # Swapping with the person is certain: its risk is 1, though robot and person never share a
+    # cell after the step. A wanderer that may step away still counts: the robot moved into it.
+    person = AgentSpec("person", (0, 2), route=((0, 2), (0, 1)))
+    world = joint(layout_of(CORRIDOR, (person,)))
+    state = world.joint_state(1)
+    result = compile_safety(world, [NeverEnter(label="person", probability=0.5)])
+    assert not result.safe[state, 1]
+    assert result.violation[state, 1] == 0
+    assert result.pmin[0][state] < 1.0  # going left is no risk at all
+    dog = AgentSpec("dog", (0, 2), region=np.array([[False, True, True, True, False]]), region_label="yard")
+    world = joint(layout_of(CORRIDOR, (dog,)))
+    state = world.joint_state(3)  # the robot at (0, 3), the dog at (0, 2)
+    for threshold, safe in ((0.9, True), (0.2, False)):
+        result = compile_safety(world, [NeverEnter(label="dog", probability=threshold)])
+        # Going left into (0, 2): the dog is there when the robot arrives (risk 1 however it
+        # moves next); staying is a risk only when the dog steps in (1/3).
+        assert not result.safe[state, 3]
+        assert bool(result.safe[state, 0]) is safe  # `up` bumps: the robot stays, the dog may come

@@ -389,15 +389,19 @@ def _apply_probabilistic(
     terminal = np.asarray(world.terminal, dtype=bool)
     masks: list[tuple[int, np.ndarray, np.ndarray]] = []
     pmins: dict[int, np.ndarray] = {}
-    risks: list[tuple[int, float, np.ndarray]] = []
+    n_states = world.n_states
+    risks: list[tuple[int, float, np.ndarray, np.ndarray]] = []
     for index, rule, label in prob_rules:
         threshold = float(rule.probability)  # type: ignore[arg-type]
-        result = probabilistic_shield(world, label, qualitative.copy(), threshold)
-        pmin = np.asarray(result.pmin, dtype=np.float64)
+        rule_world, rule_label, allowed = _with_collisions(world, rule, label, qualitative)
+        result = probabilistic_shield(rule_world, rule_label, allowed, threshold)
+        full = np.asarray(result.pmin, dtype=np.float64)
+        slot_pmin = full[rule_world.next_state[:n_states]]  # per slot: a collision counts as 1
+        pmin = full[:n_states]
         pmins[index] = pmin
-        risk = (world.probability * pmin[next_state]).sum(axis=2)
-        risks.append((index, threshold, risk))
-        combined = safe & np.asarray(result.safe, dtype=bool)
+        risk = (world.probability * slot_pmin).sum(axis=2)
+        risks.append((index, threshold, risk, slot_pmin))
+        combined = safe & np.asarray(result.safe, dtype=bool)[:n_states]
         # A terminal state of the label has been entered already: nothing is safe there, as
         # under `never enter`. Elsewhere a state the rule empties keeps its least risky moves.
         combined[terminal & label] = False
@@ -406,15 +410,41 @@ def _apply_probabilistic(
             scored = np.where(safe, risk, np.inf)
             least = safe & (scored <= scored.min(axis=1, keepdims=True) + RISK_TOLERANCE)
             combined[emptied] = least[emptied]
-        winning &= np.asarray(result.winning, dtype=bool) & ~emptied
+        winning &= np.asarray(result.winning, dtype=bool)[:n_states] & ~emptied
         safe = combined
-    for index, threshold, risk in risks:
+    for index, threshold, risk, slot_pmin in risks:
         over = (risk > threshold + RISK_TOLERANCE) & ~safe
-        pmin = pmins[index]
-        riskiest = np.where(world.probability > 0, pmin[next_state], -1.0).argmax(axis=2)
+        riskiest = np.where(world.probability > 0, slot_pmin, -1.0).argmax(axis=2)
         where = np.take_along_axis(next_state, riskiest[:, :, None], axis=2)[:, :, 0]
         masks.append((index, over, where))
     return safe, winning, masks, pmins
+
+
+def _with_collisions(
+    world: WorldModel, rule: NeverEnter, label: np.ndarray, allowed: np.ndarray
+) -> tuple[WorldModel, np.ndarray, np.ndarray]:
+    """The world a probabilistic rule about a moving agent is judged in: its moves into the
+    agent's cell (`moving_into`, which do not end in the agent's cell) lead to one extra,
+    terminal state of the label, so the risk counts them as `never enter NAME` does. The world,
+    label and allowed pairs themselves for every other rule (a copy of `allowed`)."""
+    slots = moving_into(world, NeverEnter(rule.label))
+    if slots is None or not slots.any():
+        return world, label, allowed.copy()
+    n_states, n_actions, n_slots = world.next_state.shape
+    sink = np.full((1, n_actions, n_slots), n_states, dtype=np.int64)
+    sink_probability = np.zeros((1, n_actions, n_slots))
+    sink_probability[:, :, 0] = 1.0
+    next_state = np.concatenate([np.where(slots, n_states, world.next_state), sink])
+    probability = np.concatenate([np.asarray(world.probability, dtype=np.float64), sink_probability])
+    judged = WorldModel(
+        next_state=next_state,
+        probability=probability,
+        reward=np.broadcast_to(np.float64(0.0), next_state.shape),
+        terminal=np.append(np.asarray(world.terminal, dtype=bool), True),
+        start=np.asarray(world.start),
+        action_names=world.action_names,
+    )
+    return judged, np.append(label, True), np.concatenate([allowed, np.ones((1, n_actions), dtype=bool)])
 
 
 # ---------------------------------------------------------------- consequences
