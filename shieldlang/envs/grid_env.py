@@ -52,7 +52,7 @@ from gymnasium import spaces
 from shieldlang.envs.violations import NO_RULE, ViolationTable
 from shieldlang.errors import DataError
 from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
-from shieldlang.lang.syntax import GymWorld
+from shieldlang.lang.syntax import GymWorld, PrismWorld
 from shieldlang.worlds.grid import grid_world_model
 from shieldlang.worlds.model import WorldModel, describe_state
 
@@ -98,6 +98,10 @@ def make_env(
             ) from None
         env: gymnasium.Env[Any, Any] = gym_env.make_gym_env(spec, max_steps=max_steps, render_mode=render_mode, allow_import=allow_import)
         return with_history(spec, env)
+    if isinstance(spec.world, PrismWorld):
+        from shieldlang.envs.prism_env import make_prism_env
+
+        return with_history(spec, make_prism_env(spec, max_steps=max_steps, render_mode=render_mode))
     return with_history(spec, GridWorldEnv(spec, max_steps=max_steps, render_mode=render_mode))
 
 

@@ -123,6 +123,18 @@ def rule_actions(
             )
         return np.full(n_states, action, dtype=np.int64)
     if isinstance(rule, PreferAvoiding):
+        if not world.has_geometry:
+            what = "this PRISM model's states are" if world.kind == "prism" else "this world's states are"
+            raise SpecError(
+                diagnostic_at(
+                    source,
+                    filename,
+                    rule.span,
+                    f"`prefer avoiding obstacles` needs a grid: {what} not cells of one (no rows and columns)",
+                    hint="`prefer going towards LABEL` works on any world"
+                    + ("; a PRISM model over exactly the variables `row` and `col` is a grid" if world.kind == "prism" else ""),
+                )
+            )
         return around_obstacles(world, rule.rotation)
     if isinstance(rule, PreferTowardsGoal):
         return towards_goal(world, safe)

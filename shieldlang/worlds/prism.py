@@ -20,9 +20,10 @@ model into the arrays of `WorldModel`. Rules this module fixes (docs/storm.md re
 - **Labels** are the spec's: `label NAME = "TEXT"` is the model's own label TEXT when it has
   one, else the PRISM expression TEXT over the model's variables (Storm evaluates it in every
   state). The model's `init` states are the starts.
-- **Rewards** come from the model's first reward structure (in file order), if any: state
-  rewards are paid on leaving the state, state-action rewards on taking the action; transition
-  rewards are refused (no shieldlang world has them).
+- **Rewards** come from the model's first reward structure (in file order), if any: action
+  rewards (`[east] true : -1`) are paid on taking the action, state rewards (`x=5 : 10`) on the
+  move that enters the state, as a grid pays `reward goal` (PRISM counts a state reward on
+  leaving; a terminal goal would never pay it); transition rewards are refused.
 - **Constants** the file leaves undefined must be bound with `constant NAME VALUE`.
 - **Size.** Before Storm builds anything, the number of valuations of the variables (the
   product of their ranges) is compared with `max_states`: a typo in a constant must not take
@@ -567,7 +568,7 @@ def _table_from_model(stormpy: Any, program: Any, model: Any, path: Path, text: 
     next_state[bs, ba, slot[keep]] = target[keep]
     prob[bs, ba, slot[keep]] = probability[keep]
 
-    reward, reward_name = _rewards(model, program, n_states, n_actions, choice_state, choice_action_name, real, k_max)
+    reward, reward_name = _rewards(model, program, next_state, choice_state, choice_action_name, real)
     start = np.asarray(sorted(int(s) for s in model.initial_states), dtype=np.int64)
     variables = _valuations(model, program)
     state_labels: dict[str, np.ndarray] = {}
@@ -675,8 +676,11 @@ def _matrix_from_rows(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
 
 
 def _rewards(
-    model: Any, program: Any, n_states: int, n_actions: int, choice_state: np.ndarray, choice_action: np.ndarray, real: np.ndarray, k_max: int
+    model: Any, program: Any, next_state: np.ndarray, choice_state: np.ndarray, choice_action: np.ndarray, real: np.ndarray
 ) -> tuple[np.ndarray, str | None]:
+    """float [S, A, K] from the first reward structure: action rewards on taking the action,
+    state rewards on entering the state (the transition's successor)."""
+    n_states, n_actions, k_max = next_state.shape
     reward = np.zeros((n_states, n_actions, k_max), dtype=np.float64)
     names = [r.name for r in program.reward_models]
     if not names or not model.reward_models:
@@ -692,12 +696,13 @@ def _rewards(
             code="prism-model",
         )
     per_pair = np.zeros((n_states, n_actions), dtype=np.float64)
-    if structure.has_state_rewards:
-        per_pair += np.asarray(list(structure.state_rewards), dtype=np.float64)[:, None]
     if structure.has_state_action_rewards:
         values = np.asarray(list(structure.state_action_rewards), dtype=np.float64)
         per_pair[choice_state[real], choice_action[real]] += values[real]
     reward[:] = per_pair[:, :, None]
+    if structure.has_state_rewards:
+        # Paid on the move that enters the state, as a grid pays `reward goal`.
+        reward += np.asarray(list(structure.state_rewards), dtype=np.float64)[next_state]
     return reward, name or "reward"
 
 
@@ -819,7 +824,7 @@ def region_masks(node: PrismWorld, labels: Mapping[str, np.ndarray]) -> dict[str
 
     for item in node.items:
         if isinstance(item, RegionAlgebra) and item.name not in known:
-            known[item.name] = out[item.name] = value(item.expression)
+            known[item.name] = out[item.name] = value(item.expr)
     return out
 
 
