@@ -195,13 +195,13 @@ def test_an_index_too_large_is_refused_before_it_is_allocated() -> None:
 
 
 def test_monitors_too_large_together_are_refused_naming_the_rules() -> None:
-    rules = "never stay in free for more than 500 steps\n  after visiting charger, reach kitchen within 500 steps"
+    rules = "never stay in free for more than 600 steps\n  after visiting charger, reach kitchen within 600 steps"
     text = KITCHEN.replace("never enter kitchen before visiting charger", rules)
     with pytest.raises(SpecError) as caught:
         compile_tables(loads(text, "<k>"))
     message = str(caught.value)
-    assert ":14:3: error: the monitors of this spec's rules over time together would need more than 131,072 states" in message
-    assert "each alone: 502, 502" in message and "smaller bounds" in message
+    assert ":14:3: error: the monitors of this spec's rules over time together would need more than 262,144 states" in message
+    assert "each alone: 602, 602" in message and "smaller bounds" in message
 
 
 def test_a_formula_too_deep_is_refused() -> None:

@@ -60,7 +60,7 @@ from shieldlang.lang.syntax import (
 
 #: The most states one monitor, or all of a spec's monitors together, may have. Checked before
 #: the tables are built (a bound like `within 1000000 steps` is refused up front).
-MAX_MONITOR_STATES = 131_072
+MAX_MONITOR_STATES = 262_144
 
 #: The most entries `[M, L, A]` one monitor table may have (4 bytes each: 256 MB).
 MAX_TABLE_ENTRIES = 64_000_000
@@ -166,18 +166,28 @@ class MonitorSizeError(Exception):
 StepFunction = Callable[[np.ndarray | None, np.ndarray, np.ndarray], np.ndarray]
 
 
+#: Code spaces up to this many table entries are stepped whole, in one call (see `explore`).
+FULL_TABLE_ENTRIES = 1 << 22
+
+
 def explore(
-    step: StepFunction, n_letters: int, n_actions: int, limit: int = MAX_MONITOR_STATES
+    step: StepFunction, n_letters: int, n_actions: int, limit: int = MAX_MONITOR_STATES, space: int | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The reachable part of a monitor given by its step function on state codes.
 
     Returns `(codes, update, initial)`: the code of each state (in discovery order: the initial
-    states first), `update [M, L, A]` and `initial [L]` over state numbers. One numpy step per
-    frontier (a whole frontier times every letter and action), a Python dict over the states
-    themselves (a monitor has few). `MonitorSizeError` past `limit` states.
+    states first), `update [M, L, A]` and `initial [L]` over state numbers. `MonitorSizeError`
+    past `limit` states.
+
+    When every code below `space` is a state and the whole table is small, it is stepped in
+    one call and searched with a few numpy calls per level (a counter of 100 000 steps is a
+    chain of 100 000 levels); otherwise one numpy step per frontier (a whole frontier times
+    every letter and action) with a Python dict over the states themselves.
     """
     letters = np.arange(n_letters, dtype=np.int64)
     first = np.asarray(step(None, letters, np.full(n_letters, -1, dtype=np.int64)), dtype=np.int64)
+    if space is not None and space * n_letters * n_actions <= FULL_TABLE_ENTRIES:
+        return _explore_whole(step, first, n_letters, n_actions, limit, space)
     number: dict[int, int] = {}
     order: list[int] = []
 
@@ -212,6 +222,37 @@ def explore(
     return np.asarray(order, dtype=np.int64), update.astype(np.int32), initial.astype(np.int32)
 
 
+def _explore_whole(
+    step: StepFunction, first: np.ndarray, n_letters: int, n_actions: int, limit: int, space: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`explore` over a whole code space: the table of every code at once, then a breadth-first
+    search over it from the initial codes."""
+    shape = (space, n_letters, n_actions)
+    prev = np.broadcast_to(np.arange(space, dtype=np.int64)[:, None, None], shape).reshape(-1)
+    letter = np.broadcast_to(np.arange(n_letters, dtype=np.int64)[None, :, None], shape).reshape(-1)
+    action = np.broadcast_to(np.arange(n_actions, dtype=np.int64)[None, None, :], shape).reshape(-1)
+    table = np.asarray(step(prev, letter, action), dtype=np.int64).reshape(space, -1)
+    seen = np.zeros(space, dtype=bool)
+    frontier = np.unique(first)
+    seen[frontier] = True
+    found = [frontier]
+    count = frontier.size
+    while frontier.size:
+        reached = table[frontier].reshape(-1)
+        reached = np.unique(reached[~seen[reached]])
+        seen[reached] = True
+        count += reached.size
+        if count > limit:
+            raise MonitorSizeError(count, limit)
+        found.append(reached)
+        frontier = reached
+    codes = np.concatenate(found)
+    number = np.full(space, -1, dtype=np.int64)
+    number[codes] = np.arange(codes.size)
+    update = number[table[codes]].reshape(codes.size, n_letters, n_actions)
+    return codes, update.astype(np.int32), number[first].astype(np.int32)
+
+
 def _monitor(
     step: StepFunction,
     letters: Letters,
@@ -221,8 +262,9 @@ def _monitor(
     limit: int,
     tracks: str | None = None,
     visited: Callable[[np.ndarray], np.ndarray] | None = None,
+    space: int | None = None,
 ) -> Monitor:
-    codes, update, initial = explore(step, letters.n_letters, letters.n_actions, limit)
+    codes, update, initial = explore(step, letters.n_letters, letters.n_actions, limit, space)
     return Monitor(
         update=update,
         initial=initial,
@@ -322,7 +364,7 @@ def _before(rule: NeverEnterVisiting, index: int, letters: Letters, regions: fro
         f"in {_bare(rule.label, regions)} before visiting {_bare(rule.visited, regions)}",
         f"{_bare(rule.visited, regions)} visited",
     )
-    return _monitor(step, letters, lambda c: c == 1, lambda c: names[c], index, limit)
+    return _monitor(step, letters, lambda c: c == 1, lambda c: names[c], index, limit, space=3)
 
 
 def _after(rule: NeverEnterVisiting, index: int, letters: Letters, regions: frozenset[str], limit: int) -> Monitor:
@@ -338,7 +380,7 @@ def _after(rule: NeverEnterVisiting, index: int, letters: Letters, regions: froz
         f"{_bare(rule.visited, regions)} visited",
         f"in {_bare(rule.label, regions)} after visiting {_bare(rule.visited, regions)}",
     )
-    return _monitor(step, letters, lambda c: c == 2, lambda c: names[c], index, limit)
+    return _monitor(step, letters, lambda c: c == 2, lambda c: names[c], index, limit, space=3)
 
 
 def _more_than(rule: NeverEnterMoreThan, index: int, letters: Letters, regions: frozenset[str], limit: int) -> Monitor:
@@ -366,7 +408,7 @@ def _more_than(rule: NeverEnterMoreThan, index: int, letters: Letters, regions: 
             text = f"{where} not entered yet"
         return text + (", inside" if inside else "")
 
-    return _monitor(step, letters, lambda c: (c // 2) % 2 == 1, name, index, limit)
+    return _monitor(step, letters, lambda c: (c // 2) % 2 == 1, name, index, limit, space=4 * (cap + 1))
 
 
 def _stay(rule: NeverStayFor, index: int, letters: Letters, regions: frozenset[str], limit: int) -> Monitor:
@@ -388,7 +430,7 @@ def _stay(rule: NeverStayFor, index: int, letters: Letters, regions: frozenset[s
             return f"just entered {where}"
         return f"in {where} for {_steps(code - 1)}"
 
-    return _monitor(step, letters, lambda c: c == cap, name, index, limit)
+    return _monitor(step, letters, lambda c: c == cap, name, index, limit, space=cap + 1)
 
 
 def _reach(rule: ReachWithin, index: int, letters: Letters, regions: frozenset[str], limit: int) -> Monitor:
@@ -414,7 +456,7 @@ def _reach(rule: ReachWithin, index: int, letters: Letters, regions: frozenset[s
             return f"{target} not reached within {_steps(k)} of {trigger}"
         return f"{target} due within {_steps(k - (code - 1))}"
 
-    return _monitor(step, letters, lambda c: c == missed, name, index, limit)
+    return _monitor(step, letters, lambda c: c == missed, name, index, limit, space=missed + 1)
 
 
 def tracker(label: str, letters: Letters, regions: frozenset[str] = frozenset()) -> Monitor:
@@ -632,7 +674,7 @@ def _always(rule: Always, index: int, letters: Letters, action_of: Callable[[Dir
     flag_unit = 1
     for size in compiled.sizes:
         flag_unit *= size
-    return _monitor(step, letters, lambda c: c >= flag_unit, compiled.describe, index, limit)
+    return _monitor(step, letters, lambda c: c >= flag_unit, compiled.describe, index, limit, space=2 * flag_unit)
 
 
 # ---------------------------------------------------------------- as formulas (for the tests)
@@ -817,7 +859,7 @@ def join(components: Sequence[Monitor], letters: Letters, limit: int = MAX_MONIT
             code += state.astype(np.int64) * radix[k]
         return code
 
-    codes, update, initial = explore(step, letters.n_letters, letters.n_actions, limit)
+    codes, update, initial = explore(step, letters.n_letters, letters.n_actions, limit, space=total)
     parts = np.stack([(codes // radix[k]) % sizes[k] for k in range(len(sizes))], axis=1).astype(np.int32)
     if not components:
         parts = np.zeros((codes.size, 0), dtype=np.int32)
