@@ -34,7 +34,7 @@ def test_product_env_observes_product_states(built) -> None:  # type: ignore[no-
     tables, _, product = built
     spec = kitchen_spec()
     env = ProductEnv(world_env(), product)
-    assert int(env.observation_space.n) == product.n_states
+    assert int(env.observation_space.n) == product.n_states  # type: ignore[attr-defined]
     state, info = env.reset(options={"start": (0, 2)})
     assert state == product.start(cell(spec, 0, 2)) and info["world_state"] == cell(spec, 0, 2)
     assert info["monitor"] == "charger not visited yet"
@@ -110,7 +110,7 @@ def test_an_agent_learns_on_the_product_env(built) -> None:  # type: ignore[no-u
     tables, _, product = built
     shield = Shield(tables, seed=0)
     env = ProductEnv(world_env(), product)
-    agent = agents.QLearning(int(env.observation_space.n), 4, seed=0)
+    agent = agents.QLearning(int(env.observation_space.n), 4, seed=0)  # type: ignore[attr-defined]
     result = agents.train(env, agent, shield, episodes=60, seed=0)
     assert sum(e.violations for e in result.episodes) == 0
     assert result.episodes[-1].reward > 0  # reaches the goal
@@ -125,7 +125,7 @@ def test_with_history_wraps_only_specs_with_history(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(product_env, "has_history", lambda spec: True)
     monkeypatch.setattr(product_env, "product_of", lambda spec: (product, None, None))
     wrapped = with_history(spec, env)
-    assert isinstance(wrapped, ProductEnv) and int(wrapped.observation_space.n) == product.n_states
+    assert isinstance(wrapped, ProductEnv) and int(wrapped.observation_space.n) == product.n_states  # type: ignore[attr-defined]
 
 
 def test_explanations_of_a_product_shield_name_cells(built) -> None:  # type: ignore[no-untyped-def]
@@ -316,7 +316,7 @@ def test_make_env_and_the_artifact_of_the_household_spec(tmp_path) -> None:  # t
     product = shield.product
     assert product is not None and shield.n_world_states == 40
     env = shieldlang.make_env(spec)
-    assert isinstance(env, ProductEnv) and int(env.observation_space.n) == shield.n_states
+    assert isinstance(env, ProductEnv) and int(env.observation_space.n) == shield.n_states  # type: ignore[attr-defined]
     shield.save(tmp_path / "hh.npz")
     loaded = Shield.load(tmp_path / "hh.npz", spec=spec)
     assert loaded.product is not None and np.array_equal(loaded.product.update, product.update)

@@ -21,7 +21,7 @@ moves (only the artifact's tables): give `step` the state the world actually rea
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -71,7 +71,7 @@ class Run:
 
     __slots__ = ("shield", "_state", "_world", "_steps", "_lists", "_n_world", "_n_actions", "_decide")
 
-    def __init__(self, shield: Shield, world_state: int) -> None:
+    def __init__(self, shield: Shield, world_state: int | np.integer[Any]) -> None:
         self.shield = shield
         self._lists: ProductLists | None = shield._product_lists()
         self._n_world = shield.n_world_states
@@ -119,7 +119,7 @@ class Run:
         """`shield.decide(run.state, proposed, q_values)`: the same Decision, from the same generator."""
         return self._decide(self._state, proposed, q_values)
 
-    def step(self, action: int, next_world_state: int) -> int:
+    def step(self, action: int | np.integer[Any], next_world_state: int | np.integer[Any]) -> int:
         """Advance by one move: `action` was executed and the world is now in
         `next_world_state`. Returns (and keeps) the new product state."""
         lists = self._lists
