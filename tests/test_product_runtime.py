@@ -346,9 +346,8 @@ def test_verify_covers_the_household_spec() -> None:
 
 
 def test_explain_in_a_monitor_state() -> None:
-    from tests.conftest import assert_no_traceback, run_shieldlang
-
     import shieldlang
+    from tests.conftest import assert_no_traceback, run_shieldlang
 
     shield = shieldlang.compile(shieldlang.load(HOUSEHOLD))
     product = shield.product
