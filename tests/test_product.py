@@ -277,3 +277,48 @@ def test_the_product_is_the_plain_worklist_product(mdp, rules, data) -> None:  #
         assert bool(pmap.violated[pair[1]] >= 0) == any(part.flag[joint.parts[pair[1], i]] for i, part in enumerate(parts))
     for s in range(world.n_states):
         assert pmap.start(s) == s
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    small_grids(),
+    st.lists(temporal_rules(LABELS, max_bound=2, formula_depth=2), min_size=1, max_size=2),
+    st.sampled_from(LABELS + ("goal",)),
+)
+def test_towards_is_a_first_move_of_a_shortest_safe_path_in_the_product(world: str, rules: list[ast.SafetyRule], target: str) -> None:
+    from collections import deque
+
+    preference = "prefer going towards goal" if target == "goal" else f"prefer going towards {target} until visiting {target}"
+    text = spec_text(world, rules) + f"\npreferences {{\n  {preference}\n}}\n"
+    result = compile_tables(loads(text, "<t>"))
+    tables, pworld, product = result.tables, result.world, result.product
+    assert product is not None
+    goal = np.asarray(pworld.state_labels[target], dtype=bool)
+    # Shortest safe paths by a plain backward search over the product's certain moves.
+    n = pworld.n_states
+    distance = [None] * n
+    queue = deque(int(p) for p in np.flatnonzero(goal))
+    for p in queue:
+        distance[p] = 0
+    preds: list[list[int]] = [[] for _ in range(n)]
+    for p in range(n):
+        if pworld.terminal[p]:
+            continue
+        for a in np.flatnonzero(tables.safe[p]):
+            q = int(pworld.next_state[p, a, 0])
+            if q != p:
+                preds[q].append(p)
+    while queue:
+        q = queue.popleft()
+        for p in preds[q]:
+            if distance[p] is None:
+                distance[p] = distance[q] + 1
+                queue.append(p)
+    visited = product.visited(target) if target != "goal" else np.zeros(n, dtype=bool)
+    for p in range(n):
+        if pworld.terminal[p] or visited[p] or goal[p]:
+            continue
+        options = [(distance[int(pworld.next_state[p, a, 0])], a) for a in np.flatnonzero(tables.safe[p])]
+        options = [(d, a) for d, a in options if d is not None]
+        expected = min(options)[1] if options else -1
+        assert tables.preferred[p] == expected, (p, options)
