@@ -541,3 +541,34 @@ def test_a_slippery_grid_too_big_for_the_limit_is_refused_before_building() -> N
         loads(text, "big.shield", max_states=20)
     fits = loads(text, "big.shield", max_states=27).world
     assert isinstance(fits, GridLayout) and fits.slip == 0.1
+
+
+region_exprs = st.recursive(
+    st.sampled_from(("a", "b", "c")).map(ast.RegionName),
+    lambda inner: st.one_of(
+        inner.map(ast.RegionNot),
+        st.builds(ast.RegionAnd, inner, inner),
+        st.builds(ast.RegionOr, inner, inner),
+    ),
+    max_leaves=8,
+)
+
+
+def set_of(expr: ast.RegionExpr, sets: dict[str, set[int]], everything: set[int]) -> set[int]:
+    """The cells of `expr` by Python's set operations: the reference of `evaluate`."""
+    if isinstance(expr, ast.RegionName):
+        return sets[expr.name]
+    if isinstance(expr, ast.RegionNot):
+        return everything - set_of(expr.operand, sets, everything)
+    if isinstance(expr, ast.RegionAnd):
+        return set_of(expr.left, sets, everything) & set_of(expr.right, sets, everything)
+    assert isinstance(expr, ast.RegionOr)
+    return set_of(expr.left, sets, everything) | set_of(expr.right, sets, everything)
+
+
+@settings(max_examples=100, deadline=None)
+@given(region_exprs, st.lists(st.lists(st.booleans(), min_size=6, max_size=6), min_size=3, max_size=3))
+def test_region_algebra_matches_set_operations(expr: ast.RegionExpr, columns: list[list[bool]]) -> None:
+    masks = {name: np.array(column) for name, column in zip("abc", columns)}
+    sets = {name: {i for i, v in enumerate(column) if v} for name, column in zip("abc", columns)}
+    assert set(np.flatnonzero(evaluate(expr, masks)).tolist()) == set_of(expr, sets, set(range(6)))
