@@ -19,7 +19,7 @@ from shieldlang.errors import BIDI_MARKS, Diagnostic, SpecError, diagnostic_at, 
 from shieldlang.lang import region_algebra
 from shieldlang.lang import syntax as ast
 from shieldlang.lang.codes import register
-from shieldlang.lang.limits import DEFAULT_MAX_STATES, MAX_MONITOR_STATES, MAX_TEMPORAL_BOUND, SLOTS_PER_STATE
+from shieldlang.lang.limits import DEFAULT_MAX_STATES, MAX_FORMULA_DEPTH, MAX_MONITOR_STATES, MAX_TEMPORAL_BOUND, SLOTS_PER_STATE
 from shieldlang.lang.parser import STRING_ESCAPES
 from shieldlang.lang.spec import BUILTIN_LABELS, BUILTIN_LETTERS, DEFAULT_REWARDS, DEFAULT_TEMPLATES, AgentSpec, GridLayout, Spec
 from shieldlang.lang.syntax import Span
@@ -712,33 +712,45 @@ def _check_bound(context: _Context, value: int, where: Span, what: str) -> None:
 
 
 def monitor_states_bound(rule: ast.TemporalRule) -> int:
-    """An upper bound on the states of `rule`'s monitor (a violated state included): a bit per
-    `visiting`, a counter to N (and whether the last position was in X) per `more than N times`,
-    a countdown per `for more than K` / `within K`, and for `always F` the product over F's
-    temporal subformulas (2 for `previously`, `once`, `historically`, `since`; K + 2 for a
-    bounded `once within K` / `historically within K`)."""
+    """An upper bound on the states of `rule`'s monitor, known before anything is built (the
+    compiler's own bound, synthesis/monitors.py `rule_bound`): 3 for `visiting`, 2N + 4 for
+    `more than N times` (a counter, and whether the last position was in X), K + 2 for
+    `for more than K steps` and `within K steps`, and for `always F` twice the product over F's
+    distinct temporal subformulas (2 for `previously`, `once`, `historically`, `since`; K + 2
+    for `once within K` and `historically within K`)."""
     if isinstance(rule, ast.NeverEnterVisiting):
         return 3
     if isinstance(rule, ast.NeverEnterMoreThan):
-        return 2 * (rule.times + 2)
+        return 2 * rule.times + 4
     if isinstance(rule, ast.NeverStayFor):
         return rule.steps + 2
     if isinstance(rule, ast.ReachWithin):
-        return rule.steps + 3
-    return formula_states_bound(rule.formula) + 1
+        return rule.steps + 2
+    return 2 * formula_states_bound(rule.formula)
 
 
 def formula_states_bound(formula: ast.Formula) -> int:
-    """The product of the memory of each temporal subformula of `formula`."""
-    if isinstance(formula, (ast.FormulaConst, ast.FormulaIn, ast.FormulaDid)):
-        return 1
-    if isinstance(formula, ast.FormulaNot):
-        return formula_states_bound(formula.operand)
-    if isinstance(formula, ast.FormulaBinary):
-        own = 2 if formula.op == "since" else 1
-        return own * formula_states_bound(formula.left) * formula_states_bound(formula.right)
-    own = formula.within + 2 if formula.within is not None else 2
-    return own * formula_states_bound(formula.operand)
+    """The product of the memory of each distinct temporal subformula of `formula` (a
+    subformula written twice is one memory), capped at 2**62."""
+    seen: set[ast.Formula] = set()
+    stack: list[ast.Formula] = [formula]
+    total = 1
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.FormulaNot):
+            stack.append(node.operand)
+        elif isinstance(node, ast.FormulaBinary):
+            if node.op == "since" and node not in seen:
+                seen.add(node)
+                total *= 2
+            stack.extend((node.left, node.right))
+        elif isinstance(node, ast.FormulaUnary):
+            if node not in seen:
+                seen.add(node)
+                total *= 2 if node.within is None else node.within + 2
+            stack.append(node.operand)
+        total = min(total, 1 << 62)
+    return total
 
 
 def _check_formula(context: _Context, formula: ast.Formula, labels: _Labels, directions: Sequence[ast.Direction] | None) -> ast.Formula:
@@ -776,42 +788,48 @@ def _check_temporal(
         _check_bound(context, rule.steps, rule.steps_span, "`within`")
         trigger = labels.resolve(rule.trigger, rule.trigger_span)
         return dataclasses.replace(rule, trigger=trigger, target=labels.resolve(rule.target, rule.target_span))
+    depth = formula_depth(rule.formula)
+    if depth > MAX_FORMULA_DEPTH:
+        context.error(
+            "nested-too-deep",
+            rule.span,
+            f"this formula nests {depth} levels deep, more than the limit of {MAX_FORMULA_DEPTH}",
+            "split it into several `always` rules (each rule must hold on its own)",
+        )
     return dataclasses.replace(rule, formula=_check_formula(context, rule.formula, labels, directions))
 
 
-def _check_monitors(context: _Context, safety: ast.Safety, rules: Sequence[ast.SafetyRule]) -> None:
-    """The monitors of the rules over time fit, each and all together, under `MAX_MONITOR_STATES`
-    (an upper bound: the product the compiler builds holds only the reachable pairs, and the
-    compiler checks its size against the state limit)."""
+def formula_depth(formula: ast.Formula) -> int:
+    """Levels of operators from the top of `formula` to its deepest atom (an atom is 1)."""
+    if isinstance(formula, (ast.FormulaNot, ast.FormulaUnary)):
+        return 1 + formula_depth(formula.operand)
+    if isinstance(formula, ast.FormulaBinary):
+        return 1 + max(formula_depth(formula.left), formula_depth(formula.right))
+    return 1
+
+
+def _check_monitors(context: _Context, rules: Sequence[ast.SafetyRule]) -> None:
+    """Each rule over time's monitor fits under `MAX_MONITOR_STATES` (its bound, before
+    anything is built); how many states the rules need together the compiler counts over the
+    combinations a run can reach, which the bounds' product would overstate."""
     from shieldlang.lang.printer import format_safety_rule
 
     if any(error.code == "temporal-bound-too-large" for error in context.errors):
         return  # that bound is the problem to fix first
-    total = 1
-    seen: set[ast.SafetyRule] = set()
     for rule in rules:
-        if not isinstance(rule, ast.TemporalRule.__args__) or rule in seen:  # type: ignore[attr-defined]
-            continue  # a repeated rule's monitor moves in step with the first one's
-        seen.add(rule)
+        if not isinstance(rule, ast.TemporalRule.__args__):  # type: ignore[attr-defined]
+            continue
+        if isinstance(rule, ast.Always) and formula_depth(rule.formula) > MAX_FORMULA_DEPTH:
+            continue  # reported as too deep
         size = monitor_states_bound(rule)
         if size > MAX_MONITOR_STATES:
+            shown = f"{size:,}" if size < 10**12 else f"about 10^{len(str(size)) - 1}"
             context.error(
                 "monitor-too-large",
                 rule.span,
-                f"`{_short(format_safety_rule(rule))}` needs a monitor of up to {size:,} states, more than the limit of {MAX_MONITOR_STATES:,}",
+                f"`{_short(format_safety_rule(rule))}` needs a monitor of up to {shown} states, more than the limit of {MAX_MONITOR_STATES:,}",
                 "use smaller bounds (`within K`, `more than N`), or split the formula into several rules",
             )
-            return
-        total *= size
-        if total > MAX_MONITOR_STATES:
-            context.error(
-                "monitor-too-large",
-                safety.span,
-                f"the rules over time of this block need up to {total:,} monitor states together (counting up to "
-                f"`{_short(format_safety_rule(rule), 40)}`, line {rule.span.line}), more than the limit of {MAX_MONITOR_STATES:,}",
-                "each rule multiplies the count: use smaller bounds or fewer rules over time",
-            )
-            return
 
 
 def _short(text: str, width: int = 60) -> str:
@@ -1005,7 +1023,7 @@ def check(
 
     safety = _check_safety(context, tree.safety, labels, is_grid, directions, kind) if tree.safety else None
     if safety is not None:
-        _check_monitors(context, safety, safety.rules)
+        _check_monitors(context, safety.rules)
     preferences = _check_preferences(context, tree.preferences, labels, directions) if tree.preferences else None
     templates = _check_explanations(context, tree.explanations) if tree.explanations else dict(DEFAULT_TEMPLATES)
     if context.errors:
