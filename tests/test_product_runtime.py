@@ -378,3 +378,59 @@ def test_the_studio_draws_world_cells_of_a_spec_with_history() -> None:
     paths = [event["path"] for event in events if "path" in event]
     assert paths and all(0 <= s < 40 for path in paths for s in path)  # cells, not product states
     assert summary["violations"] == 0
+
+
+def _first_breaks(trace: list[int], kitchen: np.ndarray, charger: np.ndarray, doorway: np.ndarray, wet: np.ndarray) -> dict[int, int]:
+    """Per rule over time of the household spec (2 kitchen before charger, 3 doorway more than
+    twice, 4 wet for more than 1 step), the first position where it is false, read directly
+    on the trace (docs/language.md's table, no monitor)."""
+    first: dict[int, int] = {}
+    visited = False
+    entries = 0
+    for t, s in enumerate(trace):
+        visited = visited or bool(charger[s])
+        if kitchen[s] and not visited:
+            first.setdefault(2, t)
+        if doorway[s] and (t == 0 or not doorway[trace[t - 1]]):
+            entries += 1
+            if entries == 3:
+                first.setdefault(3, t)
+        if t >= 1 and wet[s] and wet[trace[t - 1]]:
+            first.setdefault(4, t)
+    return first
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 39), st.lists(st.integers(0, 3), min_size=1, max_size=60))
+def test_the_env_reports_each_rule_over_time_where_the_trace_first_breaks_it(start: int, actions: list[int]) -> None:
+    """Unshielded random walks in make_env's env of the household spec: the first step the env
+    reports for each rule over time is the first position where the trace breaks it."""
+    import shieldlang
+
+    spec = shieldlang.load(HOUSEHOLD)
+    layout = spec.world
+    masks = {name: np.asarray(layout.labels[name]).reshape(-1) for name in ("kitchen", "charger", "doorway", "wet")}  # type: ignore[union-attr]
+    obstacles = np.asarray(layout.obstacles).reshape(-1)  # type: ignore[union-attr]
+    if obstacles[start] or np.asarray(layout.goals).reshape(-1)[start]:  # type: ignore[union-attr]
+        return
+    env = shieldlang.make_env(spec)
+    _, info = env.reset(options={"start": start})
+    trace = [info["world_state"]]
+    reported: dict[int, int] = {}
+    if info.get("violation"):
+        reported[info["violation_rule"]] = 0
+    for action in actions:
+        _, _, terminated, truncated, info = env.step(action)
+        trace.append(info["world_state"])
+        if info["violation"] and info["violation_rule"] >= 2:
+            reported.setdefault(info["violation_rule"], len(trace) - 1)
+        if terminated or truncated:
+            break
+    expected = _first_breaks(trace, masks["kitchen"], masks["charger"], masks["doorway"], masks["wet"])
+    # a position that also crashes reports the crash's rule first: only compare the others
+    crashes = {t for t, s in enumerate(trace) if obstacles[s]}
+    for rule, t in expected.items():
+        if t not in crashes:
+            assert reported.get(rule) == t, (rule, trace, reported, expected)
+    for rule, t in reported.items():
+        assert rule in expected and expected[rule] <= t

@@ -9,6 +9,7 @@ so a tabular agent learns a policy that may depend on the history the rules care
     info["world_state"]     the world's own state (what the world env observed)
     info["monitor_state"]   the monitors' state, and info["monitor"] its description
     info["violation"]       the world env's verdict, or a rule over time broken by this step
+                            (on reset: the start position already breaks one)
     info["violation_rule"]  the rule's index in the spec's safety rules (-1 none)
 
 A rule over time is judged by running its monitor (the product map's `update`, and `violated`
@@ -84,7 +85,12 @@ class ProductEnv(gymnasium.Wrapper[Any, Any, Any, Any]):
         world, info = self.env.reset(seed=seed, options=options)
         state = self._lists.start(int(world))
         self._state = state
-        return state, self._info(dict(info), int(world), state)
+        info = self._info(dict(info), int(world), state)
+        flags = self._flags[self._lists.monitor[state]]
+        if flags:  # a start that already breaks a rule over time (in the kitchen, never charged)
+            info["violation"] = True
+            info["violation_rule"] = (flags & -flags).bit_length() - 1
+        return state, info
 
     def step(self, action: Any) -> tuple[int, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._state is None:
