@@ -25,7 +25,7 @@ from shieldlang.synthesis.preferences import PreferenceResult, compile_preferenc
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
 from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
-from shieldlang.worlds.graph import forward_reachable
+from shieldlang.worlds.graph import Deduper, forward_reachable
 from shieldlang.worlds.model import WorldModel
 
 if TYPE_CHECKING:
@@ -299,11 +299,7 @@ def preference_loops(
     position = np.full(world.n_states, m, dtype=np.int64)  # m: the sink, for states without an edge
     position[nodes] = np.arange(m)
     successor = np.append(np.where(target == nodes, m, position[target]), m)  # staying put is no loop
-    jump = successor
-    for _ in range(m.bit_length()):
-        jump = jump[jump]
-    on_loop = np.zeros(m + 1, dtype=bool)
-    on_loop[jump] = True  # after more than m steps every walk is on its loop, or in the sink
+    on_loop = _on_cycles(successor)
     on_loop[m] = False
     members = np.flatnonzero(on_loop)
     if members.size == 0:
@@ -323,6 +319,28 @@ def preference_loops(
             walk.append(int(successor[walk[-1]]))
         loops.append(([int(nodes[i]) for i in walk], nodes[inside]))
     return loops, int(firsts.size)
+
+
+def _on_cycles(successor: np.ndarray) -> np.ndarray:
+    """bool [n]: the nodes of a functional graph (one edge per node) that lie on a cycle. The
+    others are peeled off, a whole frontier of nodes nothing points at any more per step: linear
+    in the nodes (pointer doubling, log2(n) gathers of the whole graph, cost seconds on a
+    product of millions of states), a step per node of the longest tail."""
+    n = successor.size
+    indegree = np.bincount(successor, minlength=n)
+    alive = np.ones(n, dtype=bool)
+    frontier = np.flatnonzero(indegree == 0)
+    dedupe = Deduper(n)
+    while frontier.size:
+        alive[frontier] = False
+        reached = successor[frontier]
+        if reached.size > n // 64:
+            indegree -= np.bincount(reached, minlength=n)
+        else:
+            np.subtract.at(indegree, reached, 1)
+        reached = reached[(indegree[reached] == 0) & alive[reached]]
+        frontier = dedupe(reached)
+    return alive
 
 
 class _Warnings:
