@@ -434,3 +434,20 @@ def test_the_env_reports_each_rule_over_time_where_the_trace_first_breaks_it(sta
             assert reported.get(rule) == t, (rule, trace, reported, expected)
     for rule, t in reported.items():
         assert rule in expected and expected[rule] <= t
+
+
+def test_the_tracking_wrapper_reports_rules_over_time(built) -> None:  # type: ignore[no-untyped-def]
+    """A shield whose tables were loosened lets the run into the kitchen: the tracking wrapper
+    reports it from the monitor (the world env knows nothing of the rule)."""
+    import dataclasses
+
+    tables, _, product = built
+    spec = kitchen_spec()
+    lax = tables.safe.copy()
+    lax[product.start(cell(spec, 0, 2)), 2] = True
+    wrapper = ShieldWrapper(world_env(), Shield(dataclasses.replace(tables, safe=lax)), seed=0)
+    wrapper.reset(options={"start": (0, 2)})
+    _, _, _, _, info = wrapper.step(2)
+    assert info["violation"] is True and info["violation_rule"] == KITCHEN_RULE
+    _, _, _, _, info = wrapper.step(0)
+    assert info["violation"] is False

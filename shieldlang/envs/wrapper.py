@@ -62,7 +62,8 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
     states (any env but `make_env`'s `ProductEnv`): the wrapper runs the monitor itself
     (`shield.start`, `run.step`), so the observations stay the world's, decisions and
     `action_masks()` are those of the current product state, `q_values` is called with the
-    observation, and `info["product_state"]` and `info["monitor_state"]` say where the run is.
+    observation, and `info["product_state"]` and `info["monitor_state"]` say where the run is;
+    a step into a monitor state that breaks a rule over time sets `info["violation"]`.
     Over an env that observes product states, the observation is the product state.
     """
 
@@ -93,6 +94,8 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         self.last_decision: Decision | None = None
         self._state: int | None = None
         self._run: Run | None = None
+        product = shield.product
+        self._violated: list[int] = [] if product is None else product.violated.tolist()
         self.explain = explain if isinstance(explain, ExplanationPolicy) or explain is None else ExplanationPolicy(explain)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -128,8 +131,14 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         self.last_decision = decision
         self._state = self._observed(observation, "step()")
         if run is not None:
+            before = run.monitor_state
             self._state = run.step(decision.action, self._state)
             info = self._where(info)
+            # the world env judges only the rules without history; the monitor judges the rest
+            violated = self._violated
+            rule = violated[run.monitor_state]
+            if rule >= 0 and rule != violated[before] and not info.get("violation"):
+                info["violation"], info["violation_rule"] = True, rule
         return observation, reward, terminated, truncated, info
 
     def _where(self, info: dict[str, Any]) -> dict[str, Any]:
