@@ -242,3 +242,18 @@ def test_a_product_over_the_limit_on_the_command_line(tmp_path: Path) -> None:
     assert result.returncode != 0
     assert "parcel_dock.shield:26:3: error:" in result.stderr  # the first rule over time
     assert "has 1,682 states, more than the limit of 1,000" in result.stderr and "--max-states 1682" in result.stderr
+
+
+def test_nodes_on_cycles_of_a_functional_graph() -> None:
+    from shieldlang.synthesis.compiler import _on_cycles
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        n = int(rng.integers(1, 80))
+        successor = rng.integers(0, n, n)
+        jump = successor.copy()
+        for _ in range(n.bit_length() + 1):
+            jump = jump[jump]
+        expected = np.zeros(n, dtype=bool)
+        expected[jump] = True  # pointer doubling: after n steps every walk is on its cycle
+        assert np.array_equal(_on_cycles(successor), expected)
