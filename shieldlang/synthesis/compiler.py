@@ -282,10 +282,11 @@ def preference_loops(
     their lowest state), the walk from that state (at most NAMED_CELLS + 1 states) and every
     member; and how many loops there are.
 
-    numpy pointer doubling over the functional graph (each state has at most one edge), on
-    the states that have an edge only: log2 of their number in whole-array gathers, no Python
-    loop per state, so a 1000 x 1000 grid stays cheap (networkx would build a Python object per
-    edge, seconds there)."""
+    numpy over the functional graph (each state has at most one edge), on the states that have
+    an edge only: the states on loops by peeling off the others (`_on_cycles`, linear), then
+    each loop labelled by pointer doubling over its members only; no Python loop per state, so
+    a 1000 x 1000 grid stays cheap (networkx would build a Python object per edge, seconds
+    there)."""
     preferred = np.asarray(preferred, dtype=np.int64)
     states = np.flatnonzero(preferred >= 0)
     actions = preferred[states]
