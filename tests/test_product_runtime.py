@@ -451,3 +451,18 @@ def test_the_tracking_wrapper_reports_rules_over_time(built) -> None:  # type: i
     assert info["violation"] is True and info["violation_rule"] == KITCHEN_RULE
     _, _, _, _, info = wrapper.step(0)
     assert info["violation"] is False
+
+
+def test_the_product_env_passes_gymnasiums_checker() -> None:
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    import shieldlang
+
+    env = shieldlang.make_env(shieldlang.load(HOUSEHOLD), render_mode="ansi")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "different from the unwrapped version": it is a wrapper
+        check_env(env)
+    env.reset(seed=0)
+    assert "R" in env.render()  # the world env draws the robot
