@@ -890,6 +890,11 @@ def _wrong_form_hint(token: Token, expected: set[str], source_line: str) -> str 
             return f"write `visiting {token.value}`"
     if expected == {"VISITING"}:
         return "`before`, `after` and `until` are followed by `visiting LABEL`"
+    spelled = {"once": 1, "twice": 2, "thrice": 3, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5}
+    if token.value in spelled and expected == {"INT"} and re.search(r"\bmore\s+than\s*$", words[: (token.column or 1) - 1]):
+        n = spelled[token.value]
+        unit = "step" if re.search(r"\bstay\b", words) else "time"
+        return f"write the number: `more than {n} {unit if n == 1 else unit + 's'}`"
     if token.type == "EQUALS" and "IMPLIES" in expected:
         return "write `implies` (`always in kitchen implies once in charger`)"
     if expected == {"FOR"}:
