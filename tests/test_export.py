@@ -90,10 +90,10 @@ def check_export(spec_text_or_spec: object) -> None:
     start = set(int(s) for s in world.start)
     forbidden = result.safety.forbidden if result.safety is not None else np.zeros((S, A), bool)
     # With a probabilistic rule, the pairs the qualitative shield does not allow go to `unsafe`.
-    from shieldlang.interop.export import qualitative_rules
-    from shieldlang.synthesis.safety import compile_safety
+    from shieldlang.interop.export import qualitative_safety
 
-    qualitative = compile_safety(world, qualitative_rules(spec.safety_rules), spec.lookahead)
+    product = result.product
+    qualitative = qualitative_safety(world, spec.safety_rules, spec.lookahead, None if product is None else product.rules)
     cut_off = ~qualitative.safe & ("unsafe" in model.sinks)
     for s in range(S):
         labels = parsed.labels[s]

@@ -115,6 +115,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ShieldlangError as error:
         print(error, file=sys.stderr)
         return 1
+    except MemoryError:
+        # The last line of defence: sizes from users are checked before allocation (the
+        # `--max-states` limits), but a limit raised past what the process may use ends here.
+        print(
+            f"shieldlang {args.command}: error: out of memory: the world is too large for the memory this process may use\n"
+            "hint: `--max-states` (default 4,000,000) bounds a world's size, not every command's memory: "
+            "use a smaller world, or run where more memory is available",
+            file=sys.stderr,
+        )
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -29,6 +29,7 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,7 +72,7 @@ class Property:
 class ExportedModel:
     """The MDP that is written out: N = S + len(sinks) states, A actions, K slots.
 
-    next_state  int64   [N, A, K]  successors (a sink's only action is action 0)
+    next_state  int32   [N, A, K]  successors (a sink's only action is action 0; int64 past 2**31)
     probability float64 [N, A, K]  0 in unused slots
     available   bool    [N, A]     the action exists in that state (all but a sink's 0)
     reward      float64 [N, A]     expected reward
@@ -136,6 +137,31 @@ def qualitative_rules(rules: Sequence[SafetyRule]) -> tuple[SafetyRule, ...]:
     return tuple(r for r in rules if not (isinstance(r, NeverEnter) and r.probability is not None))
 
 
+class _Reindexed:
+    """A product's rules over time (`compile_safety`'s `history`) for a sublist of the spec's
+    rules: index `i` of the sublist is the spec's rule `original[i]`."""
+
+    def __init__(self, history: Any, original: Sequence[int]) -> None:
+        self.history = history
+        self.original = list(original)
+
+    def handles(self, rule: SafetyRule) -> bool:
+        return bool(self.history.handles(rule))
+
+    def bad_states(self, index: int, rule: SafetyRule, ctx: Any) -> np.ndarray:
+        return np.asarray(self.history.bad_states(self.original[index], rule, ctx))
+
+
+def qualitative_safety(world: WorldModel, rules: Sequence[SafetyRule], lookahead: int | None, history: Any = None) -> SafetyResult:
+    """The safety pass of the rules without a probability (over a product: with its rules
+    over time, `history`, told the spec's own rule numbers)."""
+    kept = [i for i, r in enumerate(rules) if not (isinstance(r, NeverEnter) and r.probability is not None)]
+    sub = [rules[i] for i in kept]
+    if history is None:
+        return compile_safety(world, sub, lookahead)
+    return compile_safety(world, sub, lookahead, history=_Reindexed(history, kept))  # type: ignore[arg-type]
+
+
 def probabilistic_rules(rules: Sequence[SafetyRule]) -> tuple[tuple[int, NeverEnter], ...]:
     return tuple((i, r) for i, r in enumerate(rules) if isinstance(r, NeverEnter) and r.probability is not None)
 
@@ -148,18 +174,20 @@ def export_model(
     name: str = "shield",
     qualitative: SafetyResult | None = None,
     variables: Mapping[str, np.ndarray] | None = None,
+    history: Any = None,
 ) -> ExportedModel:
     """The exported MDP of `world` under the safety `rules` (see the module docstring).
 
     `qualitative` is the safety pass of the qualitative rules alone when the caller has it
     (the compiler's, for a spec without probabilistic rules); otherwise it is computed.
-    `variables` (a PRISM world's, name -> value per state) name the states in both files.
+    `variables` (name -> value per state: a PRISM world's own, or a product's cell and monitor
+    state) name the states in both files; `history` is a product's rules over time.
     An action a state does not offer (`world.available`) is not written: it is no choice.
     """
     qual_rules = qualitative_rules(rules)
     prob_rules = probabilistic_rules(rules)
     if qualitative is None:
-        qualitative = compile_safety(world, qual_rules, lookahead)
+        qualitative = qualitative_safety(world, rules, lookahead, history)
     n_world, n_actions, n_slots = world.n_states, world.n_actions, world.n_successors
     terminal = np.asarray(world.terminal, dtype=bool)
     offered = np.ones((n_world, n_actions), dtype=bool) if world.available is None else np.asarray(world.available, dtype=bool)
@@ -174,16 +202,18 @@ def export_model(
     sinks = tuple(sink for sink, pairs in (("forbidden", forbidden), ("unsafe", unsafe)) if pairs.any())
     n_states = n_world + len(sinks)
 
-    next_state = np.empty((n_states, n_actions, n_slots), dtype=np.int64)
+    # int32 states where they fit: a 4-million-state grid's arrays are the export's memory.
+    index_type = np.int32 if n_states < 2**31 - 1 else np.int64
+    next_state = np.empty((n_states, n_actions, n_slots), dtype=index_type)
     probability = np.zeros((n_states, n_actions, n_slots), dtype=np.float64)
     next_state[:n_world] = world.next_state
     probability[:n_world] = world.probability
     reward = np.zeros((n_states, n_actions), dtype=np.float64)
-    reward[:n_world] = (world.probability * world.reward).sum(axis=2)
+    np.einsum("sak,sak->sa", world.probability, world.reward, out=reward[:n_world])
     reward[:n_world][terminal] = 0.0
     # Terminal states stay; forbidden (and, in the product, unsafe) pairs go to their sink.
     redirect = np.broadcast_to(terminal[:, None], (n_world, n_actions)).copy()
-    targets = np.broadcast_to(np.arange(n_world)[:, None], (n_world, n_actions)).copy()
+    targets = np.broadcast_to(np.arange(n_world, dtype=index_type)[:, None], (n_world, n_actions)).copy()
     for sink, pairs in (("forbidden", forbidden), ("unsafe", unsafe)):
         if sink in sinks:
             redirect |= pairs
@@ -248,7 +278,32 @@ def spec_model(spec: Spec) -> ExportedModel:
     result = compile_tables(spec)
     rules = spec.safety_rules
     qualitative = result.safety if not probabilistic_rules(rules) else None
-    return export_model(result.world, rules, spec.lookahead, name=spec.name, qualitative=qualitative, variables=world_variables(spec, result.world))
+    product = getattr(result, "product", None)
+    variables = world_variables(spec, result.world) if product is None else product_variables(product)
+    history = None if product is None else product.rules
+    return export_model(result.world, rules, spec.lookahead, name=spec.name, qualitative=qualitative, variables=variables, history=history)
+
+
+def product_variables(product: Any) -> dict[str, np.ndarray] | None:
+    """A product's states in a person's words: the robot's `row` and `col` (a grid's), the
+    world's own state `world` where it is more than a cell (agents), and the `monitor` state.
+    None when these do not tell the states apart."""
+    base = product.base
+    world_state = np.asarray(product.map.world_state, dtype=np.int64)
+    monitor = np.asarray(product.map.monitor_state, dtype=np.int64)
+    out: dict[str, np.ndarray] = {}
+    if base.shape is not None:
+        cell = base.cells()[world_state]
+        out["row"], out["col"] = np.divmod(cell, base.shape[1])
+        if base.cell_of is not None:
+            out["world"] = world_state
+    else:
+        out["world"] = world_state
+    out["monitor"] = monitor
+    stacked = np.stack(list(out.values()), axis=1)
+    if np.unique(stacked, axis=0).shape[0] != stacked.shape[0]:
+        return None
+    return out
 
 
 def world_variables(spec: Spec, world: WorldModel) -> dict[str, np.ndarray] | None:

@@ -26,9 +26,17 @@ from typing import Any
 import numpy as np
 
 from shieldlang.errors import DataError
-from shieldlang.interop.export import ExportedModel, Property, drn_bytes, export_model, probabilistic_rules, qualitative_rules
+from shieldlang.interop.export import (
+    ExportedModel,
+    Property,
+    drn_bytes,
+    export_model,
+    probabilistic_rules,
+    product_variables,
+    qualitative_rules,
+    qualitative_safety,
+)
 from shieldlang.lang.syntax import SafetyRule
-from shieldlang.synthesis.safety import compile_safety
 from shieldlang.worlds.model import WorldModel
 
 INSTALL_HINT = "install it with `pip install 'shieldlang[storm]'` (stormpy 2.0 or newer)"
@@ -221,6 +229,7 @@ def cross_check_spec(spec: Any, tables: Any = None) -> StormReport:
             hint="check an artifact against the spec it was compiled from",
             where="--storm",
         )
+    product = getattr(result, "product", None)
     return cross_check(
         result.world,
         spec.safety_rules,
@@ -229,6 +238,8 @@ def cross_check_spec(spec: Any, tables: Any = None) -> StormReport:
         winning=checked.winning,
         pmin=result.safety.pmin,
         name=spec.name,
+        history=None if product is None else product.rules,
+        variables=None if product is None else product_variables(product),
     )
 
 
@@ -241,6 +252,8 @@ def cross_check(
     winning: np.ndarray,
     pmin: Mapping[int, np.ndarray],
     name: str = "shield",
+    history: Any = None,
+    variables: Mapping[str, np.ndarray] | None = None,
 ) -> StormReport:
     """Compare shieldlang's `safe`, `winning` and per-rule `pmin` with Storm's, state by state.
 
@@ -252,10 +265,10 @@ def cross_check(
     report = StormReport(name=name)
     prob_rules = probabilistic_rules(rules)
     qual_rules = qualitative_rules(rules)
+    qualitative = qualitative_safety(world, rules, lookahead, history)
     if prob_rules:
-        qualitative = compile_safety(world, qual_rules, lookahead)
         safe, winning = qualitative.safe, qualitative.winning
-    plain = export_model(world, qual_rules, lookahead, name=name)
+    plain = export_model(world, qual_rules, lookahead, name=name, qualitative=qualitative, variables=variables)
     with tempfile.TemporaryDirectory(prefix="shieldlang-storm-") as tmp:
         directory = Path(tmp)
         storm = _StormModel(stormpy, plain, directory, "world")
@@ -263,7 +276,7 @@ def cross_check(
         _check_actions(report, storm, world)
         _check_qualitative(report, storm, world, lookahead, np.asarray(safe, dtype=bool), np.asarray(winning, dtype=bool))
         if prob_rules:
-            product = export_model(world, rules, lookahead, name=name)
+            product = export_model(world, rules, lookahead, name=name, history=history, variables=variables)
             storm_product = _StormModel(stormpy, product, directory, "product")
             for prop in product.properties:
                 if prop.rule is not None and prop.name.startswith("pmin_"):
