@@ -884,6 +884,9 @@ def _wrong_form_hint(token: Token, expected: set[str], source_line: str) -> str 
         fixed = _UNHYPHENATED.get(token.value.lower())
         if fixed is not None:
             return f"write `{fixed}`, with a hyphen"
+        misspelt = _suggest_keyword(token.value, expected, is_keyword=False)
+        if misspelt is not None and token.value != "at":
+            return misspelt  # `visitng`, `onec`: a keyword misspelt, not a wrong form
         if {"IN", "DID", "TRUE"} <= expected:
             return f"in a formula, a place is `in {token.value}` and a move is `did north`"
         if expected == {"VISITING"}:
