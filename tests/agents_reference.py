@@ -227,3 +227,47 @@ def solve(game: Game) -> tuple[dict[State, bool], dict[tuple[State, int], bool]]
             else:
                 safe[(s, a)] = allowed and not any(game.bad[t] for t in game.successors[(s, a)])
     return winning, safe
+
+
+def robot_distribution(layout: GridLayout, cell: Cell, direction: Direction) -> list[tuple[Cell, float]]:
+    """The robot's outcomes with their probabilities (meant 1 - P, each side P / 2)."""
+    outcomes = robot_outcomes(layout, cell, direction)
+    if len(outcomes) == 1:
+        return [(outcomes[0][0], 1.0)]
+    weights = ([1.0 - layout.slip] if layout.slip < 1 else []) + [layout.slip / 2, layout.slip / 2]
+    return [(end, w) for (end, _), w in zip(outcomes, weights)]
+
+
+def min_collision_probability(layout: GridLayout, agent: str, sweeps: int = 3000) -> dict[State, float]:
+    """Per state, the least probability over the robot's policies of ever running into `agent`
+    (moving into its cell, being walked into, swapping), the agents moving uniformly: value
+    iteration from 0, plain loops. Terminal states other than collisions count 0."""
+    names = [a.name for a in layout.agents]
+    index = names.index(agent)
+    game = build_game(layout, [Rule("enter", agent)])
+    value = {s: (1.0 if game.bad[s] else 0.0) for s in game.states}
+    transitions: dict[tuple[State, int], list[tuple[State, float, bool]]] = {}
+    for state in game.states:
+        robot, config = state
+        for a, direction in enumerate(layout.directions):
+            rows: list[tuple[State, float, bool]] = []
+            if not game.terminal[state]:
+                moves = list(_config_moves(layout, config))
+                for end, p_robot in robot_distribution(layout, robot, direction):
+                    into = end != robot and end == agent_cell(layout, index, config[index])
+                    for following in moves:
+                        rows.append(((end, following), p_robot / len(moves), into))
+            transitions[(state, a)] = rows
+    for _ in range(sweeps):
+        changed = 0.0
+        for state in game.states:
+            if game.bad[state] or game.terminal[state]:
+                continue
+            best = min(
+                sum(p * (1.0 if into else value[t]) for t, p, into in transitions[(state, a)]) for a in range(len(layout.directions))
+            )
+            changed = max(changed, abs(best - value[state]))
+            value[state] = best
+        if changed < 1e-13:
+            break
+    return value

@@ -398,3 +398,17 @@ def test_a_probabilistic_rule_counts_moving_into_the_agent() -> None:
         # moves next); staying is a risk only when the dog steps in (1/3).
         assert not result.safe[state, 3]
         assert bool(result.safe[state, 0]) is safe  # `up` bumps: the robot stays, the dog may come
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(agent_layouts(max_side=3))
+def test_the_risk_of_running_into_an_agent_agrees_with_value_iteration(case: tuple[GridLayout, list[ref.Rule]]) -> None:
+    layout, _ = case
+    world = joint(layout)
+    agent = layout.agents[0].name
+    expected = ref.min_collision_probability(layout, agent)
+    result = compile_safety(world, [NeverEnter(label=agent, probability=0.5)])
+    pmin = result.pmin[0]
+    for s in range(world.n_states):
+        key = reference_key(world, layout, s)
+        assert pmin[s] == pytest.approx(expected[key], abs=1e-6), key
