@@ -536,6 +536,9 @@ def test_check_and_fmt_on_a_v2_spec(shieldlang_cli, tmp_path: Path) -> None:  # 
     result = shieldlang_cli("fmt", str(path))
     assert result.returncode == 0, result.stderr
     assert result.stdout == V2_SPEC.replace("1 moves", "1 move")
+    result = shieldlang_cli("check", str(path))
+    assert result.returncode == 0, result.stderr
+    assert "ok (grid 3 by 4 (8 moves, stay, 1 agent), 4 safety rules, 2 preferences)" in result.stdout
     bad = tmp_path / "bad.shield"
     bad.write_text(V2_SPEC.replace("moves 8 with stay", "moves 6").replace("(2, 1)\n", "(2, 2)\n"))
     result = shieldlang_cli("check", str(bad))

@@ -79,6 +79,14 @@ def _describe(spec: object) -> str:
     world = spec.world
     if isinstance(world, GridLayout):
         where = f"grid {world.rows} by {world.cols}"
+        extras = [f"{world.moves} moves"] if world.moves != 4 else []
+        if world.stay:
+            extras.append("stay")
+        if world.slip:
+            extras.append(f"slip {world.slip:g}")
+        if world.agents:
+            extras.append(f"{len(world.agents)} agent{'' if len(world.agents) == 1 else 's'}")
+        where += f" ({', '.join(extras)})" if extras else ""
     elif isinstance(world, (GymWorld, MinigridWorld)):
         where = f"{'gym' if isinstance(world, GymWorld) else 'minigrid'} {printable(world.env_id)}"
     else:
