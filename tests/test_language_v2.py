@@ -19,6 +19,7 @@ from shieldlang.lang.printer import format_formula, format_preference_rule, form
 from shieldlang.lang.spec import AgentSpec, GridLayout
 from shieldlang.lang.syntax import Direction as D
 from tests.strategies import formula_trees, region_exprs
+from tests.strategies import safety_rules as safety_rule_trees
 
 MAP = 'world grid {\n  map """\n    S . . K\n    . # . C\n    . . . G\n  """\n  legend K = kitchen\n  legend C = charger\n'
 
@@ -587,3 +588,11 @@ def test_mutated_v2_specs_load_or_raise_our_errors(text: str) -> None:
     tree = spec.tree
     assert parse(format_spec(parse(text))) == parse(text)
     assert tree is not None
+
+
+@given(safety_rule_trees)
+def test_the_checker_bounds_monitors_as_the_compiler_does(rule: ast.SafetyRule) -> None:
+    from shieldlang.synthesis.monitors import rule_bound
+
+    if isinstance(rule, ast.TemporalRule.__args__):  # type: ignore[attr-defined]
+        assert monitor_states_bound(rule) == rule_bound(rule)
