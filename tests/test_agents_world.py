@@ -412,3 +412,17 @@ def test_the_risk_of_running_into_an_agent_agrees_with_value_iteration(case: tup
     for s in range(world.n_states):
         key = reference_key(world, layout, s)
         assert pmin[s] == pytest.approx(expected[key], abs=1e-6), key
+
+
+def test_the_export_sends_moves_into_an_agent_to_its_own_sink() -> None:
+    from shieldlang.interop.export import export_model
+
+    person = AgentSpec("person", (0, 2), route=((0, 2), (0, 1)))
+    world = joint(layout_of(CORRIDOR, (person,)))
+    model = export_model(world, [NeverEnter(label="person", probability=0.5)])
+    assert "into_person" in model.sinks
+    sink = model.sink("into_person")
+    state = world.joint_state(1)
+    assert (model.next_state[state, 1][model.probability[state, 1] > 0] == sink).all()  # the swap
+    assert model.labels[model.label_names["person"]][sink]
+    assert not model.labels["bad"][sink]  # the qualitative `bad` stays the qualitative rules'

@@ -36,7 +36,7 @@ import numpy as np
 from shieldlang.interop import _text as T
 from shieldlang.lang.spec import Spec
 from shieldlang.lang.syntax import NeverEnter, SafetyRule
-from shieldlang.synthesis.safety import SafetyResult, compile_safety
+from shieldlang.synthesis.safety import SafetyResult, compile_safety, moving_into
 from shieldlang.worlds.model import WorldModel
 
 #: Labels the export gives a meaning of its own; a world label of that name gets a prefix.
@@ -200,6 +200,15 @@ def export_model(
     else:
         unsafe = np.zeros_like(forbidden)
     sinks = tuple(sink for sink, pairs in (("forbidden", forbidden), ("unsafe", unsafe)) if pairs.any())
+    # Moves into a moving agent's cell (worlds.agents) under a probabilistic rule about it go to
+    # a sink of the agent's label, so Storm's reach probability counts them as shieldlang does.
+    into: dict[str, np.ndarray] = {}
+    for _, rule in prob_rules:
+        slots = moving_into(world, NeverEnter(rule.label))
+        if slots is not None and slots.any():
+            into[rule.label] = slots
+    kept = sinks
+    sinks = sinks + tuple(f"into_{label}" for label in into)
     n_states = n_world + len(sinks)
 
     # int32 states where they fit: a 4-million-state grid's arrays are the export's memory.
@@ -219,6 +228,8 @@ def export_model(
             redirect |= pairs
             targets[pairs] = n_world + sinks.index(sink)
     _point(next_state[:n_world], probability[:n_world], redirect, targets[redirect])
+    for label, slots in into.items():
+        next_state[:n_world][slots & ~redirect[:, :, None]] = n_world + sinks.index(f"into_{label}")
     available = np.ones((n_states, n_actions), dtype=bool)
     available[:n_world] = offered
     available[n_world:, 1:] = False
@@ -241,16 +252,16 @@ def export_model(
     start = np.zeros(n_world, dtype=bool)
     start[np.asarray(world.start, dtype=np.int64).reshape(-1)] = True
     labels["init"] = flag(start)
-    labels["bad"] = flag(np.asarray(qualitative.bad, dtype=bool), *sinks)
+    labels["bad"] = flag(np.asarray(qualitative.bad, dtype=bool), *kept)
     labels["terminal"] = flag(terminal)
     if "forbidden" in sinks:
         labels["forbidden"] = flag(np.zeros(n_world, dtype=bool), "forbidden")
     if prob_rules:
-        labels["blocked"] = flag(np.zeros(n_world, dtype=bool), *sinks)
+        labels["blocked"] = flag(np.zeros(n_world, dtype=bool), *kept)
     if "unsafe" in sinks:
         labels["unsafe"] = flag(np.zeros(n_world, dtype=bool), "unsafe")
     for world_name, exported in label_names.items():
-        labels[exported] = flag(np.asarray(world.state_labels[world_name], dtype=bool))
+        labels[exported] = flag(np.asarray(world.state_labels[world_name], dtype=bool), f"into_{world_name}")
 
     shape = world.shape if world.shape is not None and world.shape[0] * world.shape[1] == n_world else None
     return ExportedModel(
