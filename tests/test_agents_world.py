@@ -426,3 +426,20 @@ def test_the_export_sends_moves_into_an_agent_to_its_own_sink() -> None:
     assert (model.next_state[state, 1][model.probability[state, 1] > 0] == sink).all()  # the swap
     assert model.labels[model.label_names["person"]][sink]
     assert not model.labels["bad"][sink]  # the qualitative `bad` stays the qualitative rules'
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(agent_layouts(max_side=3))
+def test_storm_agrees_on_random_worlds_with_agents(case: tuple[GridLayout, list[ref.Rule]]) -> None:
+    from shieldlang.interop.storm import cross_check, stormpy_available
+
+    if not stormpy_available():
+        pytest.skip("STORMPY IS NOT INSTALLED: the Storm cross-check of worlds with agents is NOT tested here")
+    layout, rules = case
+    world = joint(layout)
+    safety_rules = shield_rules(rules)
+    if layout.slip:
+        safety_rules.append(NeverEnter(label=layout.agents[0].name, probability=0.3))
+    result = compile_safety(world, safety_rules)
+    report = cross_check(world, safety_rules, None, safe=result.safe, winning=result.winning, pmin=result.pmin)
+    assert report.ok, report.format()
