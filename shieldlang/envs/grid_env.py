@@ -36,7 +36,8 @@ Also registered as `shieldlang/GridWorld-v0`:
 `gymnasium.make("shieldlang.envs.grid_env:shieldlang/GridWorld-v0", path="specs/paper_clockwise.shield")`
 (the `module:` prefix makes gymnasium import this module, which registers the id), or `spec=`.
 
-A gym-world spec (`world gym "FrozenLake-v1"`) is delegated to `shieldlang.envs.gym_env`.
+A gym-world spec (`world gym "FrozenLake-v1"`) is delegated to `shieldlang.envs.gym_env`, a MiniGrid
+spec (`world minigrid "MiniGrid-LavaGapS7-v0"`) to `shieldlang.envs.minigrid_env`.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ from gymnasium import spaces
 from shieldlang.envs.violations import NO_RULE, ViolationTable
 from shieldlang.errors import DataError
 from shieldlang.lang.spec import BUILTIN_LABELS, GridLayout, Spec
-from shieldlang.lang.syntax import GymWorld, PrismWorld
+from shieldlang.lang.syntax import GymWorld, MinigridWorld, PrismWorld
 from shieldlang.worlds.grid import grid_world_model
 from shieldlang.worlds.model import WorldModel, describe_state
 
@@ -102,6 +103,10 @@ def make_env(
         from shieldlang.envs.prism_env import make_prism_env
 
         return with_history(spec, make_prism_env(spec, max_steps=max_steps, render_mode=render_mode))
+    if isinstance(spec.world, MinigridWorld):
+        from shieldlang.envs.minigrid_env import make_minigrid_env
+
+        return with_history(spec, make_minigrid_env(spec, max_steps=max_steps, render_mode=render_mode, allow_import=allow_import))
     return with_history(spec, GridWorldEnv(spec, max_steps=max_steps, render_mode=render_mode))
 
 

@@ -31,6 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from shieldlang.errors import DataError
+from shieldlang.lang.spec import Spec
 from shieldlang.runtime.policy import ExplanationPolicy
 from shieldlang.runtime.run import Run
 from shieldlang.runtime.shield import Decision, Shield
@@ -70,26 +71,36 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
     def __init__(
         self,
         env: gymnasium.Env[Any, Any],
-        shield: Shield,
+        shield: Shield | Spec,
         q_values: QValues | None = None,
         seed: int | None = None,
         explain: str | ExplanationPolicy | None = None,
     ) -> None:
         super().__init__(env)
+        #: a live MiniGrid env whose state the wrapper reads itself (envs/minigrid_env.py); with
+        #: a `world minigrid` Spec, the shield of each new layout is compiled on reset
+        self.minigrid = _minigrid_tracker(env, shield)
+        if isinstance(shield, Spec):
+            from shieldlang.runtime.build import compile as compile_spec
+
+            shield = compile_spec(shield)  # the spec's own layout, until the first reset
         if not isinstance(shield, Shield):
             raise DataError(f"ShieldWrapper needs a shieldlang Shield, got {type(shield).__name__}")
         #: the wrapper follows the monitor (a shield with history over an env of world states)
         self.tracks_monitor = shield.product is not None and not _observes_product(env)
         n_observed = shield.n_world_states if self.tracks_monitor else shield.n_states
-        _check_space(env.observation_space, "observation", n_observed, "world states" if self.tracks_monitor else "states")
+        if self.minigrid is None:
+            _check_space(env.observation_space, "observation", n_observed, "world states" if self.tracks_monitor else "states")
         _check_space(env.action_space, "action", shield.n_actions, "actions")
-        _check_world(env, shield)
+        if self.minigrid is None:
+            _check_world(env, shield)
         if q_values is not None and not callable(q_values):
             raise DataError(
                 f"q_values must be a callable q_values(state) -> array, got {type(q_values).__name__}",
                 hint="pass agent.q_values, not agent.q_values(state)",
             )
         self.shield = shield.with_options() if seed is None else shield.with_options(seed=seed)
+        self._source, self._seed = shield, seed
         self.q_values = q_values
         self.last_decision: Decision | None = None
         self._state: int | None = None
@@ -100,6 +111,8 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         observation, info = self.env.reset(seed=seed, options=options)
+        if self.minigrid is not None:
+            self._use(self.minigrid.reset(self.env))
         if seed is not None:
             self.shield.reseed(seed)
         self._state = self._observed(observation, "reset()")
@@ -149,9 +162,21 @@ class ShieldWrapper(gymnasium.Wrapper[Any, Any, Any, Any]):
         info["monitor"] = run.monitor_name
         return info
 
+    def _use(self, shield: Shield) -> None:
+        """Switch to the shield of the MiniGrid layout the env was just reset to."""
+        if shield is self._source:
+            return
+        self._source = shield
+        self.shield = shield.with_options() if self._seed is None else shield.with_options(seed=self._seed)
+        self.tracks_monitor = shield.product is not None
+        self._violated = [] if shield.product is None else shield.product.violated.tolist()
+
     def _observed(self, observation: Any, call: str) -> int:
         """The observation as a state of the shield, or a DataError naming what the env returned
-        (a wrapped env that returns 3.7 or None must not be read as state 3 or crash in `int`)."""
+        (a wrapped env that returns 3.7 or None must not be read as state 3 or crash in `int`).
+        A live MiniGrid env's state is read from the env itself."""
+        if self.minigrid is not None:
+            return self.minigrid.state(self.env)
         value = observation
         if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu":
             value = value.item()  # a 0-d integer array is an integer
@@ -188,6 +213,22 @@ def _observes_product(env: Any) -> bool:
             return True
         env = getattr(env, "env", None)
     return False
+
+
+def _minigrid_tracker(env: Any, shield: Any) -> Any:
+    """The tracker of a live MiniGrid env (any observation wrapper on top), or None for an env
+    that observes the shield's states itself (`make_env`'s) and for every other world."""
+    if isinstance(shield, Spec):
+        from shieldlang.envs.minigrid_env import MinigridTracker
+
+        return MinigridTracker(env, spec=shield)
+    if not isinstance(shield, Shield) or _field(shield.meta.get("world"), "kind") != "minigrid":
+        return None
+    from shieldlang.envs.minigrid_env import MinigridTracker, observation_is_state
+
+    if observation_is_state(env, shield):
+        return None
+    return MinigridTracker(env, shield=shield)
 
 
 def _check_space(space: Any, what: str, expected: int, unit: str) -> None:

@@ -66,6 +66,10 @@ CODES: dict[str, str] = {
     # checking a gym world
     "gym-item-twice": "a gym option or label given twice",
     "gym-world": "a problem with the gym environment (worlds/gym.py)",
+    # checking a MiniGrid world (minigrid_check.py, worlds/minigrid.py)
+    "minigrid-world": "an unknown or non-MiniGrid id, or an environment or layout shieldlang cannot model",
+    "minigrid-option": "an option the MiniGrid environment does not take, or of the wrong type",
+    "minigrid-label": "a MiniGrid label of an unknown object type, or one that labels nothing",
     # checking a PRISM world (prism_check.py, worlds/prism.py)
     "prism-item-twice": "a constant or label of a PRISM world given twice",
     "prism-no-file": "the PRISM model's file is missing or cannot be read",

@@ -104,6 +104,9 @@ class Explainer:
         self._action_phrases = _phrases(meta.extra.get("action_phrases"), tables.n_actions)
         n_world = tables.n_states if product is None else product.n_world_states
         self._state_phrases = _phrases(meta.extra.get("state_phrases"), n_world)
+        # MiniGrid's: "I turned right instead of moving forward", "I could not move forward".
+        self._action_past = _phrases(meta.extra.get("action_past"), tables.n_actions)
+        self._action_base = _phrases(meta.extra.get("action_base"), tables.n_actions)
 
     # Plain lists: rendering indexes one cell at a time, numpy scalars would be slower. Built
     # on the first explanation, not with the shield (a million-state product's lists take
@@ -243,10 +246,24 @@ class Explainer:
             if action >= 0 and parts[-1].endswith("going "):
                 parts[-1] = parts[-1][: -len("going ")]
                 parts.append(self.action_phrase(action))
+            elif action >= 0 and self._action_past is not None and self._action_base is not None and parts[-1].endswith(_VERB_SLOTS):
+                # Worlds whose actions are not moves (MiniGrid's turns): "went {chosen}" says
+                # "turned right", "instead of {proposed}" "instead of moving forward", "go
+                # {preferred}" "move forward".
+                slot = next(w for w in _VERB_SLOTS if parts[-1].endswith(w))
+                if slot == "instead of ":
+                    parts.append(self.action_phrase(action))
+                else:
+                    parts[-1] = parts[-1][: -len(slot.lstrip())]
+                    parts.append((self._action_past if slot == "went " else self._action_base)[action])
             else:
                 parts.append(values[name])
             parts.append(literal)
         return "".join(parts)
+
+
+#: The words before an action placeholder that a world's verb phrases replace (`_render_phrased`).
+_VERB_SLOTS = ("went ", "instead of ", " go ")
 
 
 def _phrases(value: object, count: int) -> tuple[str, ...] | None:

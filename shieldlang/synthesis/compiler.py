@@ -80,17 +80,25 @@ def world_model(spec: Spec) -> WorldModel:
         from shieldlang.worlds.prism import prism_world_model
 
         return prism_world_model(spec)
+    from shieldlang.lang.syntax import MinigridWorld
+
+    if isinstance(spec.world, MinigridWorld):
+        from shieldlang.worlds.minigrid import minigrid_world_model
+
+        return minigrid_world_model(spec)
     raise TypeError(f"not a world: {spec.world!r}")
 
 
-def compile_tables(spec: Spec, *, max_states: int | None = None) -> CompileResult:
+def compile_tables(spec: Spec, *, max_states: int | None = None, world: WorldModel | None = None) -> CompileResult:
     """Compile a checked spec into `CompiledTables`, with warnings about what it means.
 
     A spec with history (rules over time, `until/after visiting`, `once` rewards) is compiled
     over the product of its world and monitors (`synthesis/product.py`): the tables are over
     product states and carry the `ProductMap`; `max_states` bounds the product's states
-    (default: the limit the spec was loaded with). Any other spec compiles as it always has."""
-    base = world_model(spec)
+    (default: the limit the spec was loaded with). Any other spec compiles as it always has.
+    `world` is the spec's world model when the caller has built it already (the layout a
+    MiniGrid env was just reset to: `ShieldWrapper(env, spec)`)."""
+    base = world_model(spec) if world is None else world
     from shieldlang.synthesis.product import build_product
 
     product = build_product(spec, base, max_states=max_states)

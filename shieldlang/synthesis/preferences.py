@@ -28,6 +28,7 @@ from shieldlang.lang.syntax import (
     PreferTowardsGoal,
     Rotation,
 )
+from shieldlang.synthesis.oriented import oriented_actions
 from shieldlang.worlds.graph import UNREACHED, PredecessorIndex, backward_levels
 from shieldlang.worlds.model import WorldModel
 
@@ -109,6 +110,10 @@ def rule_actions(
     """int64 [S]: the action `rule` yields in each state, -1 where it yields none (scope and
     eligibility are applied by the caller)."""
     n_states = world.n_states
+    # Oriented worlds (MiniGrid): a wanted heading is `forward` or a turn (synthesis/oriented.py).
+    oriented = oriented_actions(world, rule, safe, source=source, filename=filename)
+    if oriented is not None:
+        return oriented
     if isinstance(rule, PreferDirection):
         action = world.action_of(rule.direction)
         if action is None:
