@@ -443,3 +443,11 @@ def test_storm_agrees_on_random_worlds_with_agents(case: tuple[GridLayout, list[
     result = compile_safety(world, safety_rules)
     report = cross_check(world, safety_rules, None, safe=result.safe, winning=result.winning, pmin=result.pmin)
     assert report.ok, report.format()
+
+
+def test_a_decision_record_names_where_the_robot_and_the_agents_are() -> None:
+    shield = compile_shield(load(HOUSEHOLD))
+    record = shield.decide(int(shield.tables.meta.start[0]), 1).to_dict()
+    assert record["cell"] == [0, 0]
+    assert record["agents"] == {"person": [5, 2], "cat": [1, 1]}
+    assert record["consequence"] == "run into the cat at (0, 1)"

@@ -128,7 +128,8 @@ class Decision:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able record for logs, explanation text included; for a shield with history
-        also the world state and monitor state of `state` (a product state)."""
+        also the world state and monitor state of `state` (a product state); on a grid with
+        moving agents the robot's `cell` and each agent's (`agents`: name -> [row, col])."""
         names = self._shield.explainer
         record = {
             "state": self.state,
@@ -143,9 +144,16 @@ class Decision:
             "explanation": self.explanation,
         }
         product = self._shield.product
+        world_state = self.state
         if product is not None:
-            record["world_state"] = int(product.world_state[self.state])
+            world_state = int(product.world_state[self.state])
+            record["world_state"] = world_state
             record["monitor_state"] = int(product.monitor_state[self.state])
+        agents = self._shield.tables.agents
+        if agents is not None:  # a grid with moving agents: the robot's cell and theirs
+            cols = agents.shape[1]
+            record["cell"] = list(divmod(agents.cell(world_state), cols))
+            record["agents"] = {name: list(divmod(agents.agent_cell(name, world_state), cols)) for name in agents.names}
         return record
 
 
