@@ -603,7 +603,11 @@ class _RunWriter:
     def _order(self, states: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         """The permutation that sorts `states` by group, then by valuation."""
         if self.ordered:
-            return np.argsort(groups, kind="stable") if groups is not None else np.arange(states.size)
+            if groups is None:
+                return np.arange(states.size)
+            # Few groups: a 16-bit key sorts by radix, in one pass.
+            small = groups.astype(np.uint16) if groups.size and int(groups.max()) < 1 << 16 else groups
+            return np.argsort(small, kind="stable")
         keys = [self.values[states, i] for i in range(self.values.shape[1] - 1, -1, -1)]
         if groups is not None:
             keys.append(groups)
@@ -613,9 +617,16 @@ class _RunWriter:
         """(first state, last state, group) of each run; `states` sorted by group then valuation."""
         if states.size == 0:
             return states, states, groups
-        v = self.values[states]
         new = np.ones(states.size, dtype=bool)
-        if states.size > 1:
+        if states.size > 1 and self.ordered:
+            # States numbered in the variables' order (a grid's rows, or `s`): a run goes on to
+            # the next state number unless that one starts a new row.
+            last_var = self.values[:, -1]
+            lowest = int(self.world_vars[-1][2])
+            follows = (states[1:] == states[:-1] + 1) & (last_var[states[1:]] != lowest)
+            new[1:] = ~((groups[1:] == groups[:-1]) & follows)
+        elif states.size > 1:
+            v = self.values[states]
             same_group = groups[1:] == groups[:-1]
             same_head = (v[1:, :-1] == v[:-1, :-1]).all(axis=1)
             next_last = v[1:, -1] == v[:-1, -1] + 1
@@ -680,28 +691,34 @@ class _RunWriter:
 
     def commands(self, names: list[str]) -> bytes:
         model = self.model
-        n_world, n_actions = self.n_world, model.n_actions
-        available = model.available[:n_world]
-        s_idx, a_idx = np.nonzero(available)
+        n_world = self.n_world
+        s_idx, a_idx = np.nonzero(model.available[:n_world])
         probability = model.probability[s_idx, a_idx]
         targets = model.next_state[s_idx, a_idx]
         possible = probability > 0
         to_sink = possible & (targets >= n_world)
-        delta = self.values[targets] - self.values[s_idx][:, None, :]
-        delta[~possible | to_sink] = 0
-        probability = np.where(possible, probability, 0.0)
-        sink_code = np.where(to_sink, targets - n_world + 1, 0)
-        prob_values, prob_code = _distinct_values(probability.reshape(-1))
-        columns = [a_idx[:, None], prob_code.reshape(probability.shape), sink_code, delta.reshape(delta.shape[0], -1)]
-        key = np.concatenate([np.asarray(c, dtype=np.int64) for c in columns], axis=1)
-        group, representative = _group_rows(key)
+        moving = possible & ~to_sink
+        prob_values, prob_code = _distinct_values(np.where(possible, probability, 0.0).reshape(-1))
+        prob_code = prob_code.reshape(probability.shape)
+        # One key column per slot and variable: the change of that variable (relative update),
+        # built one column at a time (no [pairs, slots, variables] array).
+        columns: list[np.ndarray] = [a_idx]
+        for k in range(probability.shape[1]):
+            columns.append(prob_code[:, k])
+            columns.append(np.where(to_sink[:, k], targets[:, k] - n_world + 1, 0))
+            for v in range(self.values.shape[1]):
+                column = self.values[targets[:, k], v] - self.values[s_idx, v]
+                columns.append(np.where(moving[:, k], column, 0))
+        group, representative = _group_codes(columns)
+        del columns
         order = self._order(s_idx, group)
         states, groups = s_idx[order], group[order]
         first, last, run_group = self._runs(states, groups)
         heads, tails = [], []
-        for g, pair in enumerate(representative):
+        for pair in representative:
+            delta = np.where(moving[pair][:, None], self.values[targets[pair]] - self.values[s_idx[pair]][None, :], 0)
             heads.append(f"  [{names[a_idx[pair]]}] {self.prefix}(")
-            tails.append(") -> " + self._updates(probability[pair], targets[pair], delta[pair], to_sink[pair], prob_values) + ";\n")
+            tails.append(") -> " + self._updates(np.where(possible[pair], probability[pair], 0.0), targets[pair], delta, to_sink[pair], prob_values) + ";\n")
         text = self._chunks(first, last, run_group, heads, tails)
         sink_name = _sink_action(names)
         for sink in range(n_world, model.n_states):
@@ -737,8 +754,7 @@ class _RunWriter:
         if s_idx.size == 0:
             return b""
         values, code = _distinct_values(model.reward[s_idx, a_idx])
-        key = np.stack([a_idx, code], axis=1).astype(np.int64)
-        group, representative = _group_rows(key)
+        group, representative = _group_codes([a_idx, code])
         order = self._order(s_idx, group)
         states, groups = s_idx[order], group[order]
         first, last, run_group = self._runs(states, groups)
@@ -753,35 +769,36 @@ def _distinct_values(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(distinct, dtype=np.float64), np.asarray(inverse, dtype=np.int64)
 
 
-def _group_rows(key: np.ndarray, few: int = 64) -> tuple[np.ndarray, list[int]]:
-    """A group number per row of `key` (equal rows, equal number) and one row of each group.
-    Rows are folded into one int64 code by mixed radix where that fits; few distinct codes are
-    found by repeated comparison, many by `np.unique`."""
-    n = key.shape[0]
+def _group_codes(columns: Sequence[np.ndarray]) -> tuple[np.ndarray, list[int]]:
+    """A group number per row of the key `columns` (equal keys, equal number, numbered in the
+    order of the keys) and one row of each group. The columns are folded into one int64 code by
+    mixed radix; a small code range is grouped through a table (linear), a large one by
+    `np.unique`."""
+    n = int(columns[0].size) if columns else 0
     if n == 0:
         return np.zeros(0, dtype=np.int64), []
-    low = key.min(axis=0)
-    span = key.max(axis=0) - low + 1
-    if float(np.prod(span.astype(np.float64))) < 2.0**62:
-        radix = np.cumprod(np.concatenate([[1], span[:-1]])).astype(np.int64)
-        code = ((key - low) * radix).sum(axis=1)
-    else:
-        _, code = np.unique(key, axis=0, return_inverse=True)
-        code = code.reshape(-1).astype(np.int64)
-    group = np.full(n, -1, dtype=np.int64)
-    representative: list[int] = []
-    where = np.arange(n)
-    remaining = code
-    while remaining.size and len(representative) < few:
-        hit = remaining == remaining[0]
-        group[where[hit]] = len(representative)
-        representative.append(int(where[0]))
-        remaining, where = remaining[~hit], where[~hit]
-    if remaining.size:
-        distinct, first, inverse = np.unique(remaining, return_index=True, return_inverse=True)
-        group[where] = len(representative) + inverse.reshape(-1)
-        representative += [int(where[i]) for i in first]
-    return group, representative
+    code = np.zeros(n, dtype=np.int64)
+    radix = 1
+    for column in columns:
+        column = np.asarray(column, dtype=np.int64)
+        low = int(column.min())
+        span = int(column.max()) - low + 1
+        if radix * span >= 1 << 62:
+            stacked = np.stack([np.asarray(c, dtype=np.int64) for c in columns], axis=1)
+            _, first, inverse = np.unique(stacked, axis=0, return_index=True, return_inverse=True)
+            return inverse.reshape(-1).astype(np.int64), [int(i) for i in first]
+        if span > 1:
+            code += (column - low) * radix
+        radix *= span
+    if radix <= 1 << 24:
+        present = np.zeros(radix, dtype=bool)
+        present[code] = True
+        number = np.cumsum(present) - 1
+        member = np.zeros(radix, dtype=np.int64)
+        member[code] = np.arange(n)  # any row of a group stands for it: they share the key
+        return number[code], [int(i) for i in member[present]]
+    _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
+    return inverse.reshape(-1).astype(np.int64), [int(i) for i in first]
 
 
 def _prism_action(name: str) -> str:
