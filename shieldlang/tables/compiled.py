@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -421,11 +422,15 @@ class CompiledTables:
     def agents(self) -> AgentLayout | None:
         """Where the agents are in each world state, for a grid with moving agents (its
         world states are a cell and the agents' configuration); None elsewhere."""
-        cached = self.__dict__.get("_agents", False)
-        if cached is False:
+        if AGENTS_KEY not in self.meta.extra:
+            return None
+        # Read once per tables (a weak cache: nothing is added to the tables themselves).
+        cached = _AGENT_LAYOUTS.get(self)
+        if cached is None:
             cached = AgentLayout.from_meta(self.meta.extra.get(AGENTS_KEY), self.meta.shape)
-            object.__setattr__(self, "_agents", cached)
-        return cached  # type: ignore[no-any-return]
+            if cached is not None:
+                _AGENT_LAYOUTS[self] = cached
+        return cached
 
     @property
     def world_shape(self) -> tuple[int, int] | None:
@@ -450,6 +455,10 @@ class CompiledTables:
         if names:
             return names
         return tuple(str(a) for a in range(self.n_actions))
+
+
+#: `CompiledTables.agents`, read from the meta once per tables.
+_AGENT_LAYOUTS: weakref.WeakKeyDictionary[CompiledTables, AgentLayout] = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------- checking JSON
