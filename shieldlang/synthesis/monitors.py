@@ -40,6 +40,7 @@ from typing import cast
 import numpy as np
 
 from shieldlang.errors import SpecError, diagnostic_at
+from shieldlang.lang.spec import GridLayout, Spec
 from shieldlang.lang.syntax import (
     Always,
     Direction,
@@ -569,15 +570,6 @@ class _Compiled:
         self._seen[formula] = len(self.nodes) - 1
         return len(self.nodes) - 1
 
-    def bound(self) -> int:
-        """An upper bound on the monitor's states (the flag doubles them)."""
-        total = 2
-        for size in self.sizes:
-            total *= size
-            if total > 1 << 62:
-                return 1 << 62
-        return total
-
     def evaluate(
         self, stored: list[np.ndarray] | None, bits: Callable[[str], np.ndarray], action: np.ndarray
     ) -> tuple[list[np.ndarray], np.ndarray]:
@@ -887,11 +879,8 @@ class History:
         return not self.rules and not self.tracked
 
 
-def spec_history(spec: object) -> History:
+def spec_history(spec: Spec) -> History:
     """The rules over time, `until/after visiting` labels and `once` reward labels of a spec."""
-    from shieldlang.lang.spec import GridLayout, Spec
-
-    assert isinstance(spec, Spec)
     rules = tuple((i, cast(TemporalRule, r)) for i, r in enumerate(spec.safety_rules) if is_temporal(r))
     tracked: list[str] = []
     for rule in spec.preference_rules:
@@ -904,14 +893,11 @@ def spec_history(spec: object) -> History:
 
 
 def spec_monitor(
-    spec: object, state_labels: Mapping[str, np.ndarray], n_states: int, actions: Sequence[str], regions: frozenset[str] = frozenset()
+    spec: Spec, state_labels: Mapping[str, np.ndarray], n_states: int, actions: Sequence[str], regions: frozenset[str] = frozenset()
 ) -> JointMonitor | None:
     """The joint monitor of a spec over a world with these labels; None when the spec needs no
     history. Raises SpecError, at the rule responsible, for an unknown label or action and for
     a monitor past the size limits (naming the size it would need)."""
-    from shieldlang.lang.spec import Spec
-
-    assert isinstance(spec, Spec)
     history = spec_history(spec)
     if history.empty:
         return None

@@ -27,6 +27,7 @@ import numpy as np
 
 from shieldlang.errors import SpecError, diagnostic_at
 from shieldlang.lang.limits import DEFAULT_MAX_STATES
+from shieldlang.lang.spec import GridLayout, Spec
 from shieldlang.lang.syntax import NeverComeWithin
 from shieldlang.synthesis.monitors import JointMonitor, is_temporal, spec_monitor
 from shieldlang.tables.product_map import ProductMap
@@ -107,17 +108,14 @@ class ProductRules:
         return self.product.lift(bad_states(self.product.base, rule, ctx))  # type: ignore[arg-type]
 
 
-def build_product(spec: object, world: WorldModel, *, max_states: int | None = None) -> Product | None:
+def build_product(spec: Spec, world: WorldModel, *, max_states: int | None = None) -> Product | None:
     """The product of `spec`'s monitors with `world`; None when the spec needs no history
     (no rule over time, no `until/after visiting`, no `once` reward).
 
     `max_states` (default: the spec's own limit, else `DEFAULT_MAX_STATES`) bounds the product's
     states; past it, or when the dense index would not fit, a SpecError at the first rule over
     time names the size it would need, with the `--max-states` hint."""
-    from shieldlang.lang.spec import GridLayout, Spec
-
-    assert isinstance(spec, Spec)
-    limit = max_states if max_states is not None else int(getattr(spec, "max_states", DEFAULT_MAX_STATES))
+    limit = max_states if max_states is not None else spec.max_states
     monitor = spec_monitor(spec, world.state_labels, world.n_states, world.action_names, world.regions)
     if monitor is None:
         return None
