@@ -157,7 +157,7 @@ def test_the_prism_export_gives_storm_the_same_values() -> None:
     ours = result.safety.pmin[0]
     assert by_cell, "Storm built no state"
     for cell, value in by_cell.items():
-        assert abs(value - ours[cell]) < 1e-6, (cell, value, ours[cell])
+        assert abs(value - ours[cell]) < storm_module.VALUE_TOLERANCE, (cell, value, ours[cell])
 
 
 @needs_storm
@@ -183,6 +183,46 @@ def test_the_prism_export_of_a_grid_with_sinks_builds_in_storm() -> None:
             seen += 1
             assert (values[state] == 0) == winning[valuation["row"] * 8 + valuation["col"]], valuation
     assert seen > 10
+
+
+@needs_storm
+@settings(max_examples=15, deadline=None)
+@given(specs())
+def test_the_grouped_prism_export_of_random_specs_is_the_same_mdp(spec: object) -> None:
+    """The PRISM file groups pairs into commands over runs of states: Storm builds from it
+    exactly the DRN export's transitions, state by state (matched by valuation)."""
+    import stormpy
+
+    model = spec_model(spec)  # type: ignore[arg-type]
+    path = Path(tempfile.mkdtemp()) / "random.prism"
+    path.write_bytes(prism_bytes(model))
+    built = stormpy.build_model(stormpy.parse_prism_program(str(path)), options=stormpy.BuilderOptions(build_full=True))
+    # PRISM and Storm build the states reachable from `init`; the DRN file holds every state.
+    assert built.nr_states <= model.n_states
+    assert model.shape is not None
+    cols = model.shape[1]
+
+    def ours(valuation: dict[str, int]) -> int:
+        if valuation.get("sink", 0):
+            return model.n_world + valuation["sink"] - 1
+        return valuation["row"] * cols + valuation["col"]
+
+    number = [ours(json.loads(str(built.state_valuations.to_json(s)))) for s in range(built.nr_states)]
+    matrix = built.transition_matrix
+    for s in range(built.nr_states):
+        mine = number[s]
+        choices = {}
+        for row in range(matrix.get_row_group_start(s), matrix.get_row_group_end(s)):
+            label = next(iter(built.choice_labeling.get_labels_of_choice(row)))
+            choices[label] = {number[e.column]: float(e.value) for e in matrix.get_row(row)}
+        for a in np.flatnonzero(model.available[mine]):
+            name = model.action_names[a] if mine < model.n_world else "absorb"
+            want: dict[int, float] = {}
+            for t, p in zip(model.next_state[mine, a], model.probability[mine, a]):
+                if p > 0:
+                    want[int(t)] = want.get(int(t), 0.0) + float(p)
+            got = choices[name.replace("-", "_")]
+            assert got.keys() == want.keys() and all(abs(got[t] - want[t]) < 1e-12 for t in got), (mine, name)
 
 
 @needs_storm

@@ -44,9 +44,10 @@ INSTALL_HINT = "install it with `pip install 'shieldlang[storm]'` (stormpy 2.0 o
 #: Storm's sound methods stop within this absolute error.
 PRECISION = 1e-9
 
-#: How far Storm's and shieldlang's Pmin may be apart (shieldlang's value iteration stops when a
-#: sweep changes nothing by 1e-10, which is no bound on its error; this is).
-VALUE_TOLERANCE = 1e-6
+#: How far Storm's and shieldlang's Pmin may be apart: both methods are sound, Storm's within
+#: PRECISION (1e-9) of the true value and shieldlang's interval iteration within 1e-10 of it
+#: (synthesis/probabilistic.py), so they differ by at most 1.1e-9; the rest is rounding.
+VALUE_TOLERANCE = 2e-9
 
 #: Differences listed before "... and N more".
 SHOWN = 20

@@ -670,7 +670,7 @@ def _matrix_from_rows(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     for row in range(int(matrix.nr_rows)):
         for entry in matrix.get_row(row):
             targets.append(int(entry.column))
-            values.append(float(entry.value()))
+            values.append(float(entry.value))
         starts.append(len(targets))
     return group_start, np.asarray(starts, dtype=np.int64), np.asarray(targets, dtype=np.int64), np.asarray(values, dtype=np.float64)
 
