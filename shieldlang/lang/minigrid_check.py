@@ -21,8 +21,9 @@ from shieldlang.lang.syntax import GymOption, MinigridWorld, ObjectLabel, Region
 #: The ways a label reads the state: the agent's cell, the cell in front of it, its hand.
 LABEL_KINDS = ("tile", "facing", "carrying")
 
-#: The labels every MiniGrid world has (a spec's own label of the same name replaces them).
-BUILTIN_LABELS = ("goal", "lava")
+#: The labels every MiniGrid world has (`obstacle` is the lava; a spec's own label of the same
+#: name replaces them).
+BUILTIN_LABELS = ("goal", "lava", "obstacle")
 
 #: What the agent can stand on: a `tile` label of another type labels no state.
 _STANDABLE = ("floor", "lava", "goal", "door")

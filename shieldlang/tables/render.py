@@ -166,6 +166,11 @@ def _agent_lines(agents: AgentLayout, config: int, per_agent: int = 8) -> list[s
 
 def render_text(tables: CompiledTables, *, limit: int = 40, title: str | None = None) -> str:
     """The tables as text: a grid (for grid worlds), the legend, and the unsafe moves."""
+    from shieldlang.tables.minigrid_render import minigrid_meta, render_minigrid_text
+
+    minigrid = minigrid_meta(tables)
+    if minigrid is not None:  # a MiniGrid layout (tables/minigrid_render.py)
+        return render_minigrid_text(tables, minigrid, limit=limit, title=title)
     if tables.agents is not None and tables.shape is None:
         return _render_agents_text(tables, limit=limit, title=title)
     names = tables.action_names
@@ -340,6 +345,11 @@ def png_bytes(tables: CompiledTables, *, title: str | None = None, paths: Sequen
     and named, regions outlined, outside-winning cells, preferred arrows and a red tick on each
     side of a cell whose move is unsafe (arrows, ticks and names up to 60 x 60). `paths` are
     explanations' witnesses (states), drawn as numbered lines from their first cell."""
+    from shieldlang.tables.minigrid_render import minigrid_meta, minigrid_png_bytes
+
+    minigrid = minigrid_meta(tables)
+    if minigrid is not None:  # MiniGrid's own rendering with the overlay (tables/minigrid_render.py)
+        return minigrid_png_bytes(tables, minigrid, title=title)
     plt = _pyplot()
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D

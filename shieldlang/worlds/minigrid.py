@@ -30,8 +30,8 @@ Rules this module fixes (docs/minigrid.md repeats them):
   Truncation (`max_steps`) is the episode limit, not a state.
 - **Labels.** `tile "T"`: the agent's cell holds a T (only lava, goal, floor and open doors can
   hold the agent); `facing "T"`: the cell in front of it holds one; `carrying "T"`: it carries
-  one. Built in: `goal` = tile goal and `lava` = tile lava (a spec's own label of the same name
-  wins).
+  one. Built in: `goal` = tile goal, `lava` and `obstacle` = tile lava (a spec's own label of
+  the same name wins).
 """
 
 from __future__ import annotations
@@ -186,6 +186,7 @@ class Layout:
     start: int
     key: bytes
     class_name: str
+    encoding: np.ndarray  # uint8 [W, H, 3]: MiniGrid's own `grid.encode()` at reset (for drawing)
 
     @property
     def n_cells(self) -> int:
@@ -251,8 +252,10 @@ def read_layout(env: Any) -> Layout:
     x, y = (int(v) for v in base.agent_pos)
     direction = int(base.agent_dir)
     config: Config = (carried, tuple(door_bits), tuple(sorted(things)))
-    key = repr((width, height, base.grid.encode().tobytes(), x, y, direction, carried, config)).encode()
-    return Layout(width, height, static, tuple(doors), tuple(colors), config, (y * width + x) * 4 + direction, key, type(base).__name__)
+    encoding = np.asarray(base.grid.encode(), dtype=np.uint8)
+    key = repr((width, height, encoding.tobytes(), x, y, direction, carried, config)).encode()
+    start = (y * width + x) * 4 + direction
+    return Layout(width, height, static, tuple(doors), tuple(colors), config, start, key, type(base).__name__, encoding)
 
 
 def config_of(env: Any, layout: Layout) -> Config:
@@ -547,7 +550,7 @@ def build_world(
     front_cell = _front_cells(layout, slot)
     front_occ = found.occupancy[found.state_config, front_cell]
     carried = np.array([TYPE_CODES[c[0][0]] if c[0] is not None else EMPTY for c in found.configs], dtype=np.int8)[found.state_config]
-    state_labels: dict[str, np.ndarray] = {"goal": occ == GOAL, "lava": occ == LAVA}
+    state_labels: dict[str, np.ndarray] = {"goal": occ == GOAL, "lava": occ == LAVA, "obstacle": occ == LAVA}
     for item in labels:
         code = TYPE_CODES.get(item.object_type, -1)
         if item.kind == "tile":
@@ -579,6 +582,8 @@ def build_world(
             "static": [int(v) for v in layout.static.tolist()],
             "cell": [int(v) for v in cell.tolist()],
             "direction": [int(v) for v in direction.tolist()],
+            "things": [[int(c), t[0]] for c, t in layout.config[2]],
+            "encoding": [int(v) for v in layout.encoding.reshape(-1).tolist()],
         },
     }
     return MinigridWorldModel(
@@ -679,13 +684,13 @@ def _id_hint(env_id: str) -> str | None:
     return did_you_mean(env_id, minigrid_ids())
 
 
-def option_types(target: MinigridTarget) -> dict[str, tuple[tuple[type, ...], Any]]:
+def option_types(target: MinigridTarget) -> dict[str, tuple[tuple[type, ...] | None, Any]]:
     """Each option a spec may write: its types and default. `seed` is the reset seed."""
     import inspect
 
     from shieldlang.worlds.gym import _annotation_types, _value_types
 
-    known: dict[str, tuple[tuple[type, ...], Any]] = {"seed": ((int,), 0)}
+    known: dict[str, tuple[tuple[type, ...] | None, Any]] = {"seed": ((int,), 0)}
     for cls in reversed(target.creator.__mro__):
         init = vars(cls).get("__init__")
         if init is None or cls is object:
@@ -704,10 +709,10 @@ def option_types(target: MinigridTarget) -> dict[str, tuple[tuple[type, ...], An
                 continue
             if allowed is None:
                 allowed = _value_types(default) if default is not None else _BASE_OPTIONS.get(param.name)
-            if allowed is None:
+            if allowed is None and default is not None:
                 known.pop(param.name, None)  # a tuple, a class: nothing a spec can write
                 continue
-            known[param.name] = (allowed, default)
+            known[param.name] = (allowed, default)  # None: nothing says, any value goes
     return known
 
 
@@ -859,4 +864,4 @@ def _regions(node: MinigridWorld) -> list[RegionAlgebra]:
 
 def labels_of(items: Iterable[Any]) -> frozenset[str]:
     """Every label name of a block: its own and the built-in `goal` and `lava`."""
-    return frozenset({"goal", "lava", *(i.name for i in items if isinstance(i, ObjectLabel))})
+    return frozenset({"goal", "lava", "obstacle", *(i.name for i in items if isinstance(i, ObjectLabel))})
