@@ -144,8 +144,11 @@ def test_did_reads_the_move_into_the_position() -> None:
 
 def test_consequences_name_the_history() -> None:
     regions = frozenset({"kitchen", "doorway", "dock", "wet_floor", "charger"})
-    assert temporal_consequence(ast.NeverEnterVisiting("kitchen", "charger"), regions) == "enter the kitchen before visiting the charger"
-    assert temporal_consequence(ast.NeverEnterMoreThan("doorway", 2), regions) == "enter the doorway a third time (at most 2)"
+    assert (
+        temporal_consequence(ast.NeverEnterVisiting("kitchen", "charger"), regions)
+        == "enter the kitchen at {cell} before visiting the charger"
+    )
+    assert temporal_consequence(ast.NeverEnterMoreThan("doorway", 2), regions) == "enter the doorway at {cell} a third time (at most 2)"
     assert temporal_consequence(ast.ReachWithin("parcel", "dock", 20), regions) == "leave too little time to reach the dock within 20 steps"
     assert temporal_consequence(ast.NeverStayFor("wet_floor", 3), regions) == "stay in the wet floor for more than 3 steps"
     assert ordinal(12) == "12th" and ordinal(21) == "21st" and ordinal(3) == "third"

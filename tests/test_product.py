@@ -172,7 +172,7 @@ def test_the_kitchen_waits_for_the_charger() -> None:
         p = pmap.step(p, a, cell)
     assert not tables.safe[before, 2]
     assert tables.safe[p, 2]
-    assert tables.meta.consequences[0] == "enter a kitchen before visiting a charger"
+    assert tables.meta.consequences[0] == "enter the kitchen at {cell} before visiting the charger"
     assert tables.violation[before, 2] == 0
 
 

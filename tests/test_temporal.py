@@ -47,7 +47,7 @@ def test_never_enter_after_visiting() -> None:
     at_charger = walk(pmap, [0, 1, 2], [RIGHT, RIGHT])
     assert not tables.safe[at_charger, LEFT]
     assert tables.violation[at_charger, LEFT] == 0
-    assert tables.meta.consequences == ("enter a kitchen after visiting a charger",)
+    assert tables.meta.consequences == ("enter the kitchen at {cell} after visiting the charger",)
 
 
 def test_never_enter_more_than_counts_entries() -> None:
@@ -59,7 +59,7 @@ def test_never_enter_more_than_counts_entries() -> None:
     back = walk(pmap, [0, 1, 0], [RIGHT, LEFT])
     assert tables.winning[back]  # it can stay put by bumping
     assert not tables.safe[back, RIGHT] and tables.violation[back, RIGHT] == 0
-    assert tables.meta.consequences == ("enter a doorway a second time (at most 1)",)
+    assert tables.meta.consequences == ("enter the doorway at {cell} a second time (at most 1)",)
     inside = walk(pmap, [0, 1], [RIGHT])
     assert tables.safe[inside, UP]  # a bump keeps it inside: no new entry
 
@@ -72,7 +72,7 @@ def test_never_stay_for_more_than() -> None:
     entered = walk(pmap, [0, 1], [RIGHT])
     assert not tables.safe[entered, UP]  # a bump: a second position on the wet floor
     assert tables.safe[entered, RIGHT] and tables.safe[entered, LEFT]
-    assert tables.meta.consequences == ("stay in a wet for more than 1 step",)
+    assert tables.meta.consequences == ("stay in the wet for more than 1 step",)
 
 
 @pytest.mark.parametrize(("steps", "safe"), [(2, False), (3, True)])
@@ -85,7 +85,7 @@ def test_reach_within_needs_the_time_to_get_there(steps: int, safe: bool) -> Non
     assert bool(tables.safe[start, RIGHT]) is safe
     if not safe:
         assert tables.violation[start, RIGHT] == LEAVES_WINNING
-        assert "missing a dock within 2 steps of a parcel" in tables.meta.winning_consequence  # type: ignore[operator]
+        assert "missing the dock within 2 steps of the parcel" in tables.meta.winning_consequence  # type: ignore[operator]
 
 
 def test_a_deadline_past_the_end_of_the_run_does_not_count() -> None:

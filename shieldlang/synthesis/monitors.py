@@ -281,9 +281,9 @@ def _monitor(
 
 
 def _phrase(label: str, regions: frozenset[str]) -> str:
-    from shieldlang.synthesis.safety import label_phrase
-
-    return label_phrase(label, regions)
+    """ "the kitchen": a rule over time speaks of particular places (the doorway it counts, the
+    charger it waits for), region or legend label alike."""
+    return "the " + label.replace("_", " ").replace("-", " ")
 
 
 def _bare(label: str, regions: frozenset[str]) -> str:
@@ -313,9 +313,9 @@ def temporal_consequence(rule: TemporalRule, regions: frozenset[str] = frozenset
     """The phrase after "would" for breaking a rule over time (it names the history)."""
     if isinstance(rule, NeverEnterVisiting):
         word = "after" if rule.after else "before"
-        return f"enter {_phrase(rule.label, regions)} {word} visiting {_phrase(rule.visited, regions)}"
+        return f"enter {_phrase(rule.label, regions)} at {{cell}} {word} visiting {_phrase(rule.visited, regions)}"
     if isinstance(rule, NeverEnterMoreThan):
-        return f"enter {_phrase(rule.label, regions)} a {ordinal(rule.times + 1)} time (at most {rule.times})"
+        return f"enter {_phrase(rule.label, regions)} at {{cell}} a {ordinal(rule.times + 1)} time (at most {rule.times})"
     if isinstance(rule, NeverStayFor):
         return f"stay in {_phrase(rule.label, regions)} for more than {_steps(rule.steps)}"
     if isinstance(rule, ReachWithin):
