@@ -299,7 +299,7 @@ def check_decision(
         template = _templates(shield).get(due, "")
         contrasted = (("{chosen}", action), ("{proposed}", proposed)) if due != "blocked" else (("{preferred}", preferred),)
         for placeholder, named in contrasted:
-            if placeholder in template and names[named] not in text:
+            if placeholder in template and not _names_action(shield, named, text):
                 _fail(f"explanation {text!r} does not name {names[named]} ({where})")
     return decision
 
@@ -317,6 +317,19 @@ _CONTRASTED: dict[str, tuple[str, ...]] = {
     "preferred": ("{chosen}", "{proposed}"),
     "blocked": ("{preferred}",),
 }
+
+
+def _names_action(shield: Any, action: int, text: str) -> bool:
+    """Whether `text` names `action`: by its name, or by a phrase its world gives it
+    (MiniGrid's "turned right", "moving forward", "move forward")."""
+    names = shield.action_names
+    extra = getattr(shield.meta, "extra", {})
+    words = [names[action]]
+    for key in ("action_phrases", "action_past", "action_base"):
+        phrases = extra.get(key)
+        if isinstance(phrases, list) and len(phrases) == len(names):
+            words.append(str(phrases[action]))
+    return any(word in text for word in words)
 
 
 def _silent_templates(shield: Any) -> list[str]:
