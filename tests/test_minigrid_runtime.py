@@ -197,6 +197,9 @@ def test_shield_wrapper_reads_live_minigrid_envs() -> None:
         image, _, terminated, _, info = env.step(2)  # forward, forward, forward: the third is lava
     assert info["shield"].kind == "unsafe" and not terminated
     assert env.action_masks()[2] == 0
+    # What stable-baselines3's vector envs call through their own wrappers (Monitor).
+    outer = gymnasium.wrappers.RecordEpisodeStatistics(env)
+    assert outer.get_wrapper_attr("action_masks")()[2] == 0
     with pytest.raises(DataError, match="another MiniGrid layout"):
         env.reset(seed=1)  # LavaGap's gap moves with the seed
 
@@ -252,6 +255,27 @@ def test_shielded_q_learning_never_dies_in_lava() -> None:
     assert sum(deaths for deaths, _ in unshielded) > 0
 
 
+def test_rules_over_time_on_a_minigrid_world() -> None:
+    spec = spec_of(
+        "safety {\n  never enter lava\n  never stay in edge for more than 2 steps\n}\npreferences {\n  prefer going towards goal\n}\n",
+        world='  label edge = facing "lava"\n',
+    )
+    result = compile_tables(spec)
+    assert result.product is not None
+    for shielded in (True,):
+        deaths, goals = _train(spec, shielded, 0, 20)
+        assert deaths == 0 and goals > 0
+    # The live env under a shield with history: the wrapper runs the monitor itself.
+    shield = shieldlang.compile(spec)
+    env = ShieldWrapper(ImgObsWrapper(gymnasium.make("MiniGrid-LavaGapS7-v0")), shield, seed=0)
+    env.reset(seed=0)
+    assert env.run is not None
+    for _ in range(6):
+        _, _, terminated, _, info = env.step(1)  # turning round and round, facing lava now and then
+        assert not info.get("violation")
+        assert not terminated
+
+
 # ---------------------------------------------------------------- the command line
 
 
@@ -285,3 +309,27 @@ def test_cli_errors_have_positions_not_tracebacks(tmp_path: Path) -> None:
     assert result.returncode == 1
     assert "bad.shield:1:16: error: unknown MiniGrid environment" in result.stderr
     assert "did you mean" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_maskable_ppo_trains_without_lava_deaths() -> None:
+    """docs/minigrid.md's MaskablePPO example, shorter (runs only where sb3-contrib is installed)."""
+    pytest.importorskip("sb3_contrib")
+    from sb3_contrib import MaskablePPO
+
+    from shieldlang.worlds.minigrid import base_env
+
+    class LavaCount(gymnasium.Wrapper[Any, Any, Any, Any]):
+        entries = 0
+
+        def step(self, action: Any) -> Any:
+            result = self.env.step(action)
+            base = base_env(self.env)
+            cell = base.grid.get(*base.agent_pos)
+            LavaCount.entries += int(cell is not None and cell.type == "lava")
+            return result
+
+    spec = shieldlang.load(LAVAGAP)
+    env = ShieldWrapper(ImgObsWrapper(LavaCount(gymnasium.make("MiniGrid-LavaGapS7-v0"))), spec)
+    model = MaskablePPO("MlpPolicy", env, verbose=0, seed=0, n_steps=256)
+    model.learn(1024)
+    assert LavaCount.entries == 0

@@ -182,12 +182,12 @@ def _check_layout(world: MinigridWorldModel, shield: Shield) -> None:
     mine = world.display["minigrid"]
     same = (
         isinstance(drawn, dict)
-        and shield.n_states == world.n_states
+        and shield.n_world_states == world.n_states
         and all(drawn.get(k) == mine[k] for k in ("width", "height", "static", "cell", "direction"))
     )
     if not same:
         raise DataError(
-            f"the shield was compiled for another MiniGrid layout ({shield.n_states} states; this env's layout has {world.n_states})",
+            f"the shield was compiled for another MiniGrid layout ({shield.n_world_states} states; this env's layout has {world.n_states})",
             hint="pass the spec instead, ShieldWrapper(env, spec), to compile the shield of each layout on reset",
         )
 

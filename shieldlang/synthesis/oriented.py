@@ -38,6 +38,11 @@ def is_oriented(world: WorldModel) -> bool:
     return getattr(world, "direction_of", None) is not None and {"left", "right", "forward"} <= set(world.action_names)
 
 
+def _turns(world: WorldModel) -> bool:
+    """An oriented world, or the product of one with monitors (its states carry no heading)."""
+    return is_oriented(world) or (world.description.get("kind") == "minigrid" and {"left", "right", "forward"} <= set(world.action_names))
+
+
 def heading_actions(world: WorldModel, heading: np.ndarray) -> np.ndarray:
     """int64 [S]: `forward` where the agent faces `heading` (0..3, -1 none), else the turn
     that faces it soonest (`right` when it is behind)."""
@@ -52,6 +57,8 @@ def heading_actions(world: WorldModel, heading: np.ndarray) -> np.ndarray:
 def oriented_actions(world: WorldModel, rule: Any, safe: np.ndarray, *, source: str = "", filename: str = "<spec>") -> np.ndarray | None:
     """The actions `rule` yields in an oriented world, or None when the world is not oriented
     or the rule wants no heading (the generic rule then applies)."""
+    if isinstance(rule, PreferTowardsGoal) and _turns(world):
+        return _towards_goal(world, safe)  # needs no heading: also over a product's states
     if not is_oriented(world):
         return None
     n_states = world.n_states
@@ -69,8 +76,6 @@ def oriented_actions(world: WorldModel, rule: Any, safe: np.ndarray, *, source: 
         return heading_actions(world, np.full(n_states, HEADINGS.index(rule.direction)))
     if isinstance(rule, PreferAvoiding):
         return heading_actions(world, _around(world, rule))
-    if isinstance(rule, PreferTowardsGoal):
-        return _towards_goal(world, safe)
     if isinstance(rule, PreferAwayFrom):
         label = world.state_labels.get(rule.label)
         if label is None:
