@@ -229,7 +229,7 @@ def test_prism_commands_group_pairs_and_list_runs_of_states() -> None:
     text = prism_bytes(model).decode()
     assert "  [up] sink=0 & ((row=0 & col>=0 & col<=4)) -> 1:(row'=0)&(col'=0)&(sink'=1);\n" in text
     assert "-> 1:(row'=row-1);" in text and "-> 1:(col'=col+1);" in text
-    assert 'init (sink=0 & ((row=4 & col=0))) endinit' in text
+    assert "init (sink=0 & ((row=4 & col=0))) endinit" in text
 
 
 # ---------------------------------------------------------------- the text helpers

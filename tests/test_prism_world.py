@@ -175,7 +175,9 @@ def test_a_model_with_row_and_col_is_a_grid(tmp_path: Path) -> None:
 def test_geometry_preferences_say_the_model_has_none(tmp_path: Path) -> None:
     from shieldlang.synthesis.compiler import compile_tables
 
-    path = spec_with(tmp_path, LINE, 'constant N 4\n  label obstacle = "cliff"', "preferences {\n  prefer avoiding obstacles clockwise\n}\n")
+    path = spec_with(
+        tmp_path, LINE, 'constant N 4\n  label obstacle = "cliff"', "preferences {\n  prefer avoiding obstacles clockwise\n}\n"
+    )
     with pytest.raises(SpecError) as info:
         compile_tables(load(path))
     assert "grid" in str(info.value) or "geometry" in str(info.value)
@@ -184,7 +186,9 @@ def test_geometry_preferences_say_the_model_has_none(tmp_path: Path) -> None:
 def test_prefer_going_towards_a_label_works_without_geometry(tmp_path: Path) -> None:
     from shieldlang.synthesis.compiler import compile_tables
 
-    path = spec_with(tmp_path, LINE, 'constant N 4\n  label cliff = "cliff"\n  label goal = "x = N"', "preferences {\n  prefer going towards goal\n}\n")
+    path = spec_with(
+        tmp_path, LINE, 'constant N 4\n  label cliff = "cliff"\n  label goal = "x = N"', "preferences {\n  prefer going towards goal\n}\n"
+    )
     result = compile_tables(load(path))
     start = int(result.world.start[0])
     assert result.world.action_names[int(result.tables.preferred[start])] == "east"

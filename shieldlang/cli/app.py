@@ -117,19 +117,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except MemoryError:
         # The last line of defence: sizes from users are checked before allocation (the
-        # `--max-states` limits), but a limit raised past what the process may use ends here.
-        print(
-            f"shieldlang {args.command}: error: out of memory: the world is too large for the memory this process may use\n"
-            "hint: `--max-states` (default 4,000,000) bounds a world's size, not every command's memory: "
-            "use a smaller world, or run where more memory is available",
-            file=sys.stderr,
-        )
+        # `--max-states` limits, file sizes), but what passes them may still not fit.
+        print(_out_of_memory(args.command), file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
+
+
+#: The commands whose input is a data file (a study, a sweep's results), not a world.
+_DATA_COMMANDS = frozenset({"analyze", "report"})
+
+
+def _out_of_memory(command: str) -> str:
+    if command in _DATA_COMMANDS:
+        return (
+            f"shieldlang {command}: error: out of memory: the input is too large for the memory this process may use\n"
+            "hint: give a smaller file, or run where more memory is available"
+        )
+    return (
+        f"shieldlang {command}: error: out of memory: the world is too large for the memory this process may use\n"
+        "hint: `--max-states` (default 4,000,000) bounds a world's size, not every command's memory: "
+        "use a smaller world, or run where more memory is available"
+    )
 
 
 def entry_point() -> None:

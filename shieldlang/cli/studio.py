@@ -72,6 +72,11 @@ def run(args: argparse.Namespace) -> int:
         from shieldlang.studio.study import load_study, resolve_study_path
 
         study = load_study(args.study)
+        fixed = study.map.spec
+        if fixed is not None:
+            from shieldlang.lang.loading import load
+
+            load(fixed)  # the map every participant sees: its errors (a grid too large) before serving
         db = args.db or f"{resolve_study_path(args.study).stem}-study.db"
         store = Store(db, study.source)
         token = args.admin_token or secrets.token_urlsafe(16)

@@ -30,12 +30,14 @@ from shieldlang.lang.syntax import PrismWorld
 from shieldlang.worlds.model import WorldModel
 
 
-class PrismEnv(gymnasium.Env[int, int]):
+class PrismEnv(gymnasium.Env[Any, Any]):
     """Samples a PRISM world model: see the module docstring."""
 
     metadata = {"render_modes": ["ansi"]}
 
-    def __init__(self, world: WorldModel, *, max_steps: int | None = None, render_mode: str | None = None, valuations: list[str] | None = None) -> None:
+    def __init__(
+        self, world: WorldModel, *, max_steps: int | None = None, render_mode: str | None = None, valuations: list[str] | None = None
+    ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise DataError(f"a PRISM world renders as `ansi` only, not `{render_mode}`", where="render_mode")
         self.world = world

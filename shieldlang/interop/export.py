@@ -184,7 +184,6 @@ def export_model(
     state) name the states in both files; `history` is a product's rules over time.
     An action a state does not offer (`world.available`) is not written: it is no choice.
     """
-    qual_rules = qualitative_rules(rules)
     prob_rules = probabilistic_rules(rules)
     if qualitative is None:
         qualitative = qualitative_safety(world, rules, lookahead, history)
@@ -718,14 +717,20 @@ class _RunWriter:
         for pair in representative:
             delta = np.where(moving[pair][:, None], self.values[targets[pair]] - self.values[s_idx[pair]][None, :], 0)
             heads.append(f"  [{names[a_idx[pair]]}] {self.prefix}(")
-            tails.append(") -> " + self._updates(np.where(possible[pair], probability[pair], 0.0), targets[pair], delta, to_sink[pair], prob_values) + ";\n")
+            tails.append(
+                ") -> "
+                + self._updates(np.where(possible[pair], probability[pair], 0.0), targets[pair], delta, to_sink[pair], prob_values)
+                + ";\n"
+            )
         text = self._chunks(first, last, run_group, heads, tails)
         sink_name = _sink_action(names)
         for sink in range(n_world, model.n_states):
             text += f"  [{sink_name}] {self._sink_guard(sink)} -> 1:true;\n".encode()
         return text
 
-    def _updates(self, probability: np.ndarray, targets: np.ndarray, delta: np.ndarray, to_sink: np.ndarray, prob_values: np.ndarray) -> str:
+    def _updates(
+        self, probability: np.ndarray, targets: np.ndarray, delta: np.ndarray, to_sink: np.ndarray, prob_values: np.ndarray
+    ) -> str:
         parts = []
         for k in np.flatnonzero(probability > 0):
             if to_sink[k]:

@@ -97,7 +97,18 @@ def load_responses(path: str | Path) -> Responses:
         head = handle.read(16)
     if head.startswith(b"SQLite format 3"):
         return _from_database(path)
+    size = path.stat().st_size
+    if size > MAX_CSV_BYTES:
+        raise DataError(
+            f"the file has {size:,} bytes and is no study database: a study's CSV export is far smaller than {MAX_CSV_BYTES:,}",
+            hint="give the study's .db file or its CSV export",
+            where=str(path),
+        )
     return _from_csv(path)
+
+
+#: The largest CSV export read (checked before reading; a study of 1,000 people is a few MB).
+MAX_CSV_BYTES = 256 * 1024 * 1024
 
 
 def _from_database(path: Path) -> Responses:

@@ -158,9 +158,25 @@ def check_header(header: Sequence[str], where: str) -> tuple[str, ...]:
     return header
 
 
+#: The largest results CSV read (checked before reading: a million runs are about 200 MB).
+MAX_RESULTS_BYTES = 256 * 1024 * 1024
+
+
 def _read_csv_rows(path: Path, into: Results | None) -> Results:
     """Rows of a results CSV (a journal too), appended to `into` when given; a last line cut
     short by a kill (no newline at its end) is skipped."""
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise DataError("no such results file", where=str(path)) from None
+    except OSError as error:
+        raise DataError(f"cannot read the results: {error.strerror or error}", where=str(path)) from None
+    if size > MAX_RESULTS_BYTES:
+        raise DataError(
+            f"the results file has {size:,} bytes, more than the {MAX_RESULTS_BYTES:,} a results file may have",
+            hint="a sweep writes about 200 bytes a run; split the sweep, or write .parquet",
+            where=str(path),
+        )
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -103,7 +103,9 @@ class PrismWorldError(DataError):
         )
 
 
-def _rebuild_error(message: str, hint: str | None, code: str, item: Any, line: int | None, column: int | None, expr: int | None) -> PrismWorldError:
+def _rebuild_error(
+    message: str, hint: str | None, code: str, item: Any, line: int | None, column: int | None, expr: int | None
+) -> PrismWorldError:
     return PrismWorldError(message, hint, code=code, item=item, prism_line=line, prism_column=column, expression_column=expr)
 
 
@@ -263,17 +265,34 @@ def _constant_value(stormpy: Any, manager: Any, constant: Any, decl: ConstantDec
     kind = constant.type
     if kind.is_boolean:
         if not isinstance(value, bool):
-            raise PrismWorldError(f"`{decl.name}` is a bool constant, not {_show(value)}", f"`constant {decl.name} true`", code="prism-constant", item=("constant", decl.name))
+            raise PrismWorldError(
+                f"`{decl.name}` is a bool constant, not {_show(value)}",
+                f"`constant {decl.name} true`",
+                code="prism-constant",
+                item=("constant", decl.name),
+            )
         return manager.boolean(value)
     if kind.is_integer:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise PrismWorldError(f"`{decl.name}` is an int constant, not {_show(value)}", f"`constant {decl.name} 5`", code="prism-constant", item=("constant", decl.name))
+            raise PrismWorldError(
+                f"`{decl.name}` is an int constant, not {_show(value)}",
+                f"`constant {decl.name} 5`",
+                code="prism-constant",
+                item=("constant", decl.name),
+            )
         return manager.integer(int(value))
     if kind.is_rational:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-            raise PrismWorldError(f"`{decl.name}` is a double constant, not {_show(value)}", f"`constant {decl.name} 0.5`", code="prism-constant", item=("constant", decl.name))
+            raise PrismWorldError(
+                f"`{decl.name}` is a double constant, not {_show(value)}",
+                f"`constant {decl.name} 0.5`",
+                code="prism-constant",
+                item=("constant", decl.name),
+            )
         return manager.rational(stormpy.Rational(repr(float(value))))
-    raise PrismWorldError(f"`{decl.name}` is a constant of a type shieldlang cannot bind", code="prism-constant", item=("constant", decl.name))
+    raise PrismWorldError(
+        f"`{decl.name}` is a constant of a type shieldlang cannot bind", code="prism-constant", item=("constant", decl.name)
+    )
 
 
 def _show(value: OptionValue) -> str:
@@ -295,7 +314,9 @@ def _bind_constants(stormpy: Any, program: Any, constants: Sequence[ConstantDecl
             hint = did_you_mean(decl.name, names) or (
                 ("its constants are " + ", ".join(f"`{n}`" for n in names)) if names else "the model declares no constants"
             )
-            raise PrismWorldError(f"the PRISM model has no constant `{decl.name}`", hint, code="prism-constant", item=("constant", decl.name))
+            raise PrismWorldError(
+                f"the PRISM model has no constant `{decl.name}`", hint, code="prism-constant", item=("constant", decl.name)
+            )
         if constant.defined:
             raise PrismWorldError(
                 f"the PRISM model defines `{decl.name}` already",
@@ -404,7 +425,9 @@ def _label_text(text: str, labels: Sequence[PrismLabel], model_labels: set[str])
     return base + "".join(line + "\n" for line in appended), reads, first_line
 
 
-def _label_error(error: PrismWorldError, labels: Sequence[PrismLabel], reads: Mapping[str, str], first_line: int, model_text: str) -> PrismWorldError:
+def _label_error(
+    error: PrismWorldError, labels: Sequence[PrismLabel], reads: Mapping[str, str], first_line: int, model_text: str
+) -> PrismWorldError:
     """A parse error in an appended label line, as an error of the spec's label."""
     if error.prism_line is None or error.prism_line < first_line:
         return error
@@ -442,7 +465,9 @@ def _names_hint(model_text: str) -> str | None:
     return "; ".join(parts) or None
 
 
-def load_prism_table(path: str | Path, constants: Sequence[ConstantDecl] = (), labels: Sequence[PrismLabel] = (), *, max_states: int | None = None) -> PrismTable:
+def load_prism_table(
+    path: str | Path, constants: Sequence[ConstantDecl] = (), labels: Sequence[PrismLabel] = (), *, max_states: int | None = None
+) -> PrismTable:
     """The built model of the PRISM file at `path` with `constants` bound and `labels` applied
     (cached while the file is unchanged). Raises PrismWorldError."""
     from shieldlang.lang.limits import DEFAULT_MAX_STATES
@@ -501,7 +526,9 @@ def _build(stormpy: Any, program: Any) -> Any:
     raise PrismWorldError(f"Storm cannot build the model: {message}", "fix the model so that PRISM or Storm builds it", code="prism-build")
 
 
-def _table_from_model(stormpy: Any, program: Any, model: Any, path: Path, text: str, model_type: str, reads: Mapping[str, str]) -> PrismTable:
+def _table_from_model(
+    stormpy: Any, program: Any, model: Any, path: Path, text: str, model_type: str, reads: Mapping[str, str]
+) -> PrismTable:
     n_states = int(model.nr_states)
     group_start, choice_start, target, probability = _matrix_arrays(stormpy, model)
     n_choices = group_start[-1]
@@ -529,7 +556,9 @@ def _table_from_model(stormpy: Any, program: Any, model: Any, path: Path, text: 
     unlabelled_name = UNLABELLED_ACTION
     while unlabelled_name in names:
         unlabelled_name += "_"
-    deadlock = _bits(model.labeling.get_states("deadlock"), n_states) if "deadlock" in model.labeling.get_labels() else np.zeros(n_states, bool)
+    deadlock = (
+        _bits(model.labeling.get_states("deadlock"), n_states) if "deadlock" in model.labeling.get_labels() else np.zeros(n_states, bool)
+    )
     # Storm gives a deadlock state an unlabelled self-loop; the state is terminal and offers nothing.
     real = ~deadlock[choice_state]
     if (~labelled & real).any():
@@ -544,7 +573,11 @@ def _table_from_model(stormpy: Any, program: Any, model: Any, path: Path, text: 
         where = int(np.flatnonzero(counts > 1)[0])
         state, action = divmod(where, n_actions)
         action_name = names[action]
-        what = "commands without an action label" if action_name == unlabelled_name and action_name not in action_order else f"commands labelled `[{action_name}]`"
+        what = (
+            "commands without an action label"
+            if action_name == unlabelled_name and action_name not in action_order
+            else f"commands labelled `[{action_name}]`"
+        )
         raise PrismWorldError(
             f"in state {_valuation_of(model, program, state)} two {what} are enabled at once, so the action does not say which one runs",
             "give each command its own action label (`[east]`, `[west]`), or make their guards exclusive",
@@ -573,7 +606,11 @@ def _table_from_model(stormpy: Any, program: Any, model: Any, path: Path, text: 
     variables = _valuations(model, program)
     state_labels: dict[str, np.ndarray] = {}
     for spec_name, model_name in reads.items():
-        state_labels[spec_name] = _bits(model.labeling.get_states(model_name), n_states) if model_name in model.labeling.get_labels() else np.zeros(n_states, bool)
+        state_labels[spec_name] = (
+            _bits(model.labeling.get_states(model_name), n_states)
+            if model_name in model.labeling.get_labels()
+            else np.zeros(n_states, bool)
+        )
     model_labels = tuple(label.name for label in program.labels if not label.name.startswith(_LABEL_PREFIX))
     shape, order = _grid_order(variables, n_states)
     table = PrismTable(
