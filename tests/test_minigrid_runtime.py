@@ -108,6 +108,24 @@ def test_explanations_speak_minigrid() -> None:
     assert d.explanation == "I could not move forward as you prefer, because it would enter the lava at (4, 1)."
 
 
+def test_templates_name_minigrid_cells() -> None:
+    text = LAVAGAP.read_text() + 'explanations {\n  unsafe "At {state} (x {col}, y {row}) I {chosen}: {proposed} would {consequence}."\n}\n'
+    spec = shieldlang.loads(text)
+    world = mg(spec)
+    shield = shieldlang.compile(spec)
+    state = next(s for s in range(world.n_states) if world.state_name(s) == "(3, 1) facing east")
+    text = shield.decide(state, 2, np.zeros(7)).explanation
+    assert text is not None and text.startswith("At (3, 1) (x 3, y 1) I ")
+    assert text.endswith(": forward would enter the lava at (4, 1).")  # the user's own words: no phrases swapped in
+
+
+def test_a_missing_minigrid_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "minigrid", None)
+    with pytest.raises(SpecError) as info:
+        spec_of("safety {\n  never enter lava\n}\n", env_id="MiniGrid-Empty-5x5-v0")
+    assert "needs the minigrid package" in str(info.value) and "shieldlang[minigrid]" in str(info.value)
+
+
 @pytest.mark.parametrize(
     ("direction", "expected"),
     [("north", ("left", "right", "right", "forward")), ("east", ("forward", "left", "right", "right"))],

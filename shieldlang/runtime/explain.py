@@ -107,6 +107,10 @@ class Explainer:
         # MiniGrid's: "I turned right instead of moving forward", "I could not move forward".
         self._action_past = _phrases(meta.extra.get("action_past"), tables.n_actions)
         self._action_base = _phrases(meta.extra.get("action_base"), tables.n_actions)
+        grid = meta.extra.get("minigrid")
+        cells = grid.get("cell") if isinstance(grid, dict) else None
+        self._minigrid_cells: list[int] | None = [int(c) for c in cells] if isinstance(cells, list) and len(cells) == n_world else None
+        self._minigrid_width = int(grid.get("width", 1)) if self._minigrid_cells is not None and isinstance(grid, dict) else 1
 
     # Plain lists: rendering indexes one cell at a time, numpy scalars would be slower. Built
     # on the first explanation, not with the shield (a million-state product's lists take
@@ -207,6 +211,8 @@ class Explainer:
             row, col = divmod(self._agents.cell(self.world_state(int(state))), self._agents.shape[1])
         elif self.shape is not None:
             row, col = divmod(self.world_state(int(state)), self.shape[1])
+        elif self._minigrid_cells is not None:  # MiniGrid: row y, column x of the agent's cell
+            row, col = divmod(self._minigrid_cells[self.world_state(int(state))], self._minigrid_width)
         else:
             row, col = self.world_state(int(state)), 0
         if kind == "unsafe":
