@@ -75,14 +75,14 @@ def bench_command(folder: Path) -> list[dict[str, Any]]:
     from shieldlang.synthesis.compiler import compile_tables
     from shieldlang.synthesis.product import build_product
 
-    spec = load(folder / "map1000_with.shield", max_states=10_000_000)
-    result = compile_tables(spec)
+    loaded = load(folder / "map1000_with.shield", max_states=10_000_000)
+    result = compile_tables(loaded)
     assert result.product is not None
     rows.append(_row("1000x1000 map, with the two rules over time", "product states", result.product.n_states, "states", ""))
     rows.append(_row("1000x1000 map, with the two rules over time", "monitor states", result.product.monitor.n_states, "states", ""))
     world = result.product.base
-    rows.append(_row("1000x1000 map, in process", "build_product", best(lambda: build_product(spec, world)), "s", ""))
-    rows.append(_row("1000x1000 map, in process", "compile_tables with the product", best(lambda: compile_tables(spec), 2), "s", ""))
+    rows.append(_row("1000x1000 map, in process", "build_product", best(lambda: build_product(loaded, world)), "s", ""))
+    rows.append(_row("1000x1000 map, in process", "compile_tables with the product", best(lambda: compile_tables(loaded), 2), "s", ""))
     return rows
 
 
@@ -93,9 +93,13 @@ def bench_linear() -> list[dict[str, Any]]:
     rows = []
     per: dict[int, float] = {}
     for side in (100, 300, 1000):
-        spec = loads(temporal_spec(side, TEMPORAL), f"t{side}.shield", max_states=10_000_000)
-        seconds = best(lambda spec=spec: compile_tables(spec), 2)
-        result = compile_tables(spec)
+        checked = loads(temporal_spec(side, TEMPORAL), f"t{side}.shield", max_states=10_000_000)
+
+        def once(checked: Any = checked) -> Any:
+            return compile_tables(checked)
+
+        seconds = best(once, 2)
+        result = compile_tables(checked)
         transitions = int(result.world.next_state.size)
         per[side] = seconds / transitions * 1e9
         rows.append(_row(f"compile_tables, {side}x{side} map, two rules over time", "time per product transition", per[side], "ns", "flat"))

@@ -296,7 +296,7 @@ def test_towards_is_a_first_move_of_a_shortest_safe_path_in_the_product(world: s
     goal = np.asarray(pworld.state_labels[target], dtype=bool)
     # Shortest safe paths by a plain backward search over the product's certain moves.
     n = pworld.n_states
-    distance = [None] * n
+    distance: list[int | None] = [None] * n
     queue = deque(int(p) for p in np.flatnonzero(goal))
     for p in queue:
         distance[p] = 0
@@ -310,9 +310,11 @@ def test_towards_is_a_first_move_of_a_shortest_safe_path_in_the_product(world: s
                 preds[q].append(p)
     while queue:
         q = queue.popleft()
+        here = distance[q]
+        assert here is not None
         for p in preds[q]:
             if distance[p] is None:
-                distance[p] = distance[q] + 1
+                distance[p] = here + 1
                 queue.append(p)
     visited = product.visited(target) if target != "goal" else np.zeros(n, dtype=bool)
     for p in range(n):
