@@ -72,12 +72,15 @@ def run_tasks(
     stopped_grace: float | None = None,
     retries: int | None = None,
     warn: Callable[[str], None] | None = None,
+    lost_hint: str | None = None,
+    what: str = "run",
 ) -> Iterator[ResultT]:
     """`work(task)` for every task in up to `workers` processes; results in completion order.
 
-    `name(task)` names a run in messages ("L3 seed 2"). `warn(message)` hears about a worker
-    that died and whose run is run again (default: a line on stderr). Raises DataError, after
-    every other run has finished, naming the runs that could not be finished.
+    `name(task)` names a run in messages ("L3 seed 2"), `what` says what a task is ("run", a
+    sweep's "batch"). `warn(message)` hears about a worker that died and whose task is run
+    again (default: a line on stderr). Raises DataError, after every other task has finished,
+    naming the tasks that could not be finished (with `lost_hint` as its hint).
     """
     import multiprocessing
     from multiprocessing.connection import wait
@@ -113,9 +116,9 @@ def run_tasks(
                     continue
                 if outcome == "error":
                     raise reason  # type: ignore[misc]
-                what = f"the worker of run {name(run.task)} {reason}"
+                told = f"the worker of {what} {name(run.task)} {reason}"
                 if run.attempt < attempts_left:
-                    say(f"{what}; running it again")
+                    say(f"{told}; running it again")
                     queue.append((run.task, run.attempt + 1))
                 else:
                     tries = run.attempt + 1
@@ -125,8 +128,8 @@ def run_tasks(
             _end(run)
     if lost:
         raise DataError(
-            f"{len(lost)} run{'s' if len(lost) > 1 else ''} could not be finished: " + "; ".join(lost),
-            hint="every other run finished and was handed on; run the missing ones again (e.g. with --jobs 1)",
+            f"{len(lost)} {what}{'s' if len(lost) > 1 else ''} could not be finished: " + "; ".join(lost),
+            hint=lost_hint or f"every other {what} finished and was handed on; run the missing ones again (e.g. with --jobs 1)",
         )
 
 
