@@ -1072,7 +1072,7 @@ def _check_other_world(
         if isinstance(world, ast.MinigridWorld):
             from shieldlang.lang.minigrid_check import check_minigrid_world
 
-            names, diagnostics = check_minigrid_world(world, source, filename, allow_import=allow_import)
+            names, diagnostics = check_minigrid_world(world, source, filename, allow_import=allow_import, max_states=max_states)
         else:
             from shieldlang.lang.prism_check import check_prism_world
 

@@ -37,8 +37,10 @@ def check_minigrid_world(
     filename: str,
     *,
     allow_import: bool = False,
+    max_states: int | None = None,
 ) -> tuple[frozenset[str], list[Diagnostic]]:
-    """The block's label names (its own and the built-ins) and every problem with it."""
+    """The block's label names (its own and the built-ins) and every problem with it, the
+    layout's reachable states counted against `max_states` (default: the MiniGrid limit)."""
     diagnostics: list[Diagnostic] = []
 
     def error(code: str, span: Span, message: str, hint: str | None = None) -> None:
@@ -72,7 +74,15 @@ def check_minigrid_world(
         if isinstance(item, ObjectLabel):
             _check_label(item, OBJECT_TO_IDX, error)
 
-    from shieldlang.worlds.minigrid import MinigridWorldError, resolve, spec_layout, typed_options, unsupported_step
+    from shieldlang.worlds.minigrid import (
+        DEFAULT_MAX_STATES,
+        MinigridWorldError,
+        enumerate_states,
+        resolve,
+        spec_layout,
+        typed_options,
+        unsupported_step,
+    )
 
     try:
         target = resolve(world, allow_import)
@@ -89,7 +99,8 @@ def check_minigrid_world(
         error("minigrid-world", id_span, why, "shieldlang shields MiniGrid worlds whose step is MiniGrid's own (docs/minigrid.md)")
         return frozenset(names), diagnostics
     try:
-        spec_layout(world, allow_import)
+        layout, _, _, _ = spec_layout(world, allow_import)
+        enumerate_states(layout, DEFAULT_MAX_STATES if max_states is None else max_states)  # cached for the compiler
     except MinigridWorldError as exc:
         error("minigrid-world", id_span, exc.message, exc.hint)
     return frozenset(names), diagnostics

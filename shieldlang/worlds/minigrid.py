@@ -36,6 +36,7 @@ Rules this module fixes (docs/minigrid.md repeats them):
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -310,7 +311,27 @@ def _overlap(layout: Layout, occ: np.ndarray, bits: Sequence[int]) -> np.ndarray
     return ok
 
 
+#: The last few enumerations, by layout and limit: the checker, the compiler and the runtime
+#: ask for the same layout in turn.
+_ENUMERATIONS: OrderedDict[tuple[bytes, int], Enumeration] = OrderedDict()
+_KEPT_ENUMERATIONS = 4
+
+
 def enumerate_states(layout: Layout, max_states: int = DEFAULT_MAX_STATES) -> Enumeration:
+    """Every state reachable from the layout's start (cached for the last few layouts)."""
+    key = (layout.key, int(max_states))
+    found = _ENUMERATIONS.get(key)
+    if found is None:
+        found = _enumerate(layout, max_states)
+        _ENUMERATIONS[key] = found
+        if len(_ENUMERATIONS) > _KEPT_ENUMERATIONS:
+            _ENUMERATIONS.popitem(last=False)
+    else:
+        _ENUMERATIONS.move_to_end(key)
+    return found
+
+
+def _enumerate(layout: Layout, max_states: int) -> Enumeration:
     """Configurations by a worklist, slots by whole arrays, then the reachable states."""
     n_cells = layout.n_cells
     n_slots = n_cells * 4
@@ -447,7 +468,8 @@ def enumerate_states(layout: Layout, max_states: int = DEFAULT_MAX_STATES) -> En
 
 def _too_many(layout: Layout, count: int, limit: int) -> MinigridWorldError:
     return MinigridWorldError(
-        f"the layout of `{layout.class_name}` reaches more than {limit:,} states (at least {count:,}: its loose objects can lie in many places)",
+        f"the layout of `{layout.class_name}` has more than {limit:,} states to enumerate (at least {count:,}: its keys, "
+        "doors and objects take many configurations, each with every cell and heading)",
         "raise the limit (`--max-states N`, `max_states=` in Python), or use a layout with fewer keys, balls and boxes",
     )
 
@@ -835,10 +857,13 @@ def description(node: MinigridWorld) -> dict[str, Any]:
     return {"kind": "minigrid", "id": node.env_id, "options": world_options(node)}
 
 
-def minigrid_world_model(spec: Any, *, allow_import: bool = False, max_states: int = DEFAULT_MAX_STATES) -> MinigridWorldModel:
+def minigrid_world_model(spec: Any, *, allow_import: bool = False, max_states: int | None = None) -> MinigridWorldModel:
     """The world model of a spec whose world is a `world minigrid` block (SpecError when the
-    block does not check or the layout is not one shieldlang models)."""
+    block does not check or the layout is not one shieldlang models); `max_states` defaults to
+    the limit the spec was loaded with."""
     node = spec.world
+    if max_states is None:
+        max_states = int(getattr(spec, "max_states", DEFAULT_MAX_STATES))
     if not isinstance(node, MinigridWorld):
         raise TypeError("minigrid_world_model needs a spec whose world is a `world minigrid` block")
     try:
