@@ -351,3 +351,41 @@ def test_maskable_ppo_trains_without_lava_deaths() -> None:
     model = MaskablePPO("MlpPolicy", env, verbose=0, seed=0, n_steps=256)
     model.learn(1024)
     assert LavaCount.entries == 0
+
+
+def test_doorkey_preferred_actions_fetch_the_key_open_the_door_and_reach_the_goal() -> None:
+    """`prefer going towards goal` over DoorKey's states: the shortest path picks up the key,
+    toggles the locked door and walks through; played on the live env, it is paid the goal."""
+    spec = spec_of(
+        "safety {\n  never enter lava\n}\npreferences {\n  prefer going towards goal\n}\n",
+        env_id="MiniGrid-DoorKey-6x6-v0",
+        world='  option seed 1\n  label holding = carrying "key"\n',
+    )
+    shield = shieldlang.compile(spec)
+    env = gymnasium.make("MiniGrid-DoorKey-6x6-v0")
+    wrapped = ShieldWrapper(env, shield, q_values=lambda state: np.zeros(7))
+    wrapped.reset(seed=1)
+    taken = []
+    for _ in range(60):
+        state = wrapped.state
+        assert state is not None
+        action = int(shield.preferred[state])
+        taken.append(shield.action_names[action])
+        _, reward, terminated, _, _ = wrapped.step(action)
+        if terminated:
+            break
+    assert terminated and float(reward) > 0
+    assert {"pickup", "toggle"} <= set(taken)
+
+
+def test_an_artifact_shields_a_live_env(tmp_path: Path) -> None:
+    spec = shieldlang.load(LAVAGAP)
+    path = tmp_path / "lavagap.npz"
+    shieldlang.compile(spec).save(path)
+    shield = shieldlang.Shield.load(path)
+    env = ShieldWrapper(ImgObsWrapper(gymnasium.make("MiniGrid-LavaGapS7-v0")), shield)
+    env.reset(seed=0)
+    for _ in range(3):
+        _, _, terminated, _, info = env.step(2)
+    assert info["shield"].kind == "unsafe" and not terminated
+    assert "moving forward would enter the lava at (4, 1)" in str(info["shield"].explanation)
