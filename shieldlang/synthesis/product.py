@@ -70,6 +70,10 @@ class Product:
     def n_states(self) -> int:
         return self.world.n_states
 
+    def __iter__(self) -> Iterator[Any]:
+        """`world, product_map = product_world(...)` unpacks as a pair."""
+        return iter((self.world, self.map))
+
     def rule_bad(self, rule: int) -> np.ndarray:
         """bool [S']: product states at which safety rule `rule` (a rule over time) is broken."""
         return self.monitor.rule_flag(rule)[self.map.monitor_state]
