@@ -114,9 +114,9 @@ def test_templates_name_minigrid_cells() -> None:
     world = mg(spec)
     shield = shieldlang.compile(spec)
     state = next(s for s in range(world.n_states) if world.state_name(s) == "(3, 1) facing east")
-    text = shield.decide(state, 2, np.zeros(7)).explanation
-    assert text is not None and text.startswith("At (3, 1) (x 3, y 1) I ")
-    assert text.endswith(": forward would enter the lava at (4, 1).")  # the user's own words: no phrases swapped in
+    said = shield.decide(state, 2, np.zeros(7)).explanation
+    assert said is not None and said.startswith("At (3, 1) (x 3, y 1) I ")
+    assert said.endswith(": forward would enter the lava at (4, 1).")  # the user's own words: no phrases swapped in
 
 
 def test_a_missing_minigrid_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
