@@ -479,7 +479,7 @@ def test_a_minigrid_world_is_checked_by_its_own_module(monkeypatch: pytest.Monke
     seen = []
 
     def check_minigrid_world(
-        world: ast.MinigridWorld, source: str, filename: str, *, allow_import: bool = False
+        world: ast.MinigridWorld, source: str, filename: str, *, allow_import: bool = False, max_states: int | None = None
     ) -> tuple[frozenset[str], list[Diagnostic]]:
         seen.append((world.env_id, filename))
         return frozenset({"lava", "goal"}), []
