@@ -137,9 +137,8 @@ def _spaced_terminals() -> dict[str, st.SearchStrategy[str]]:
     explicit["INT"] = st.integers(0, 12).map(lambda n: f"{n} ")
     explicit["SIGNED_NUMBER"] = st.sampled_from(["-1", "0.5", "-0.25", "1e-3", "+2", "1e309", "-1.5e2"]).map(lambda n: n + " ")
     text = st.text(st.characters(blacklist_characters='"\\\n\r', blacklist_categories=["Cs"]), max_size=12)
-    explicit["ESCAPED_STRING"] = st.one_of(text, st.sampled_from(["FrozenLake-v1", "CliffWalking-v1", "H", "G", "{chosen}", "4x4"])).map(
-        lambda t: f'"{t}" '
-    )
+    known = ["FrozenLake-v1", "CliffWalking-v1", "H", "G", "{chosen}", "4x4", str(ROOT / "examples" / "robot.prism"), "pit", "x = 2"]
+    explicit["ESCAPED_STRING"] = st.one_of(text, st.sampled_from(known)).map(lambda t: f'"{t}" ')
     row = st.text(st.sampled_from(list(".#SGHK ")), min_size=1, max_size=6)
     explicit["MAP_STRING"] = st.lists(row, min_size=1, max_size=5).map(lambda rows: '"""\n' + "\n".join(rows) + '\n""" ')
     return explicit
@@ -174,3 +173,79 @@ def test_mutated_files_load_or_raise_our_errors(data: bytes) -> None:
 @_SETTINGS
 def test_arbitrary_text(text: str) -> None:
     _outcome("arbitrary text", text)
+
+
+# ---------------------------------------------------------------- world prism blocks
+
+#: PRISM models the fuzzed blocks name (absolute paths: the spec is a string), good and bad.
+_PRISM_MODELS = [
+    ROOT / "examples" / "robot.prism",
+    ROOT / "tests" / "errors" / "prism" / "lift.prism",
+    ROOT / "tests" / "errors" / "prism" / "two_commands.prism",
+    ROOT / "tests" / "errors" / "prism" / "rates.prism",
+    ROOT / "tests" / "errors" / "prism" / "missing.prism",
+]
+#: Pieces of label expressions: the models' variables and labels, PRISM's operators, and what
+#: must not get through (a `;` that would close the label, a comment, a huge number).
+_EXPRESSION_PIECES = ["x", "y", "battery", "level", "=", "<", ">=", "&", "|", "!", "(", ")", "0", "3", "W", "F", "true", "false"]
+_EXPRESSION_PIECES += ["+", "-", "*", '\\"pit\\"', "pit", "delivered", "top", "floor", ";", "//", "1e309", "label", "endmodule", "max(x,1)"]
+
+
+def _value_text(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    return repr(value)
+
+
+@st.composite
+def prism_blocks(draw: st.DrawFn) -> str:
+    """`world prism` blocks over real and broken models: constants of every type and size,
+    label expressions from pieces, and rules that need (or lack) what the model has."""
+    model = draw(st.sampled_from(_PRISM_MODELS))
+    lines = []
+    if draw(st.integers(0, 3)) > 0:  # mostly the constant the model needs, of a plausible size
+        lines.append(f"constant {'F' if model.name == 'lift.prism' else 'W'} {draw(st.integers(1, 12))}")
+    for _ in range(draw(st.integers(0, 2))):
+        name = draw(st.sampled_from(["W", "W", "F", "H", "B", "N", "w"]))
+        value = draw(st.one_of(st.integers(-5, 10**12), st.floats(-1e6, 1e6, allow_nan=False), st.booleans(), st.just("x")))
+        lines.append(f"constant {name} {_value_text(value)}")
+    for _ in range(draw(st.integers(0, 3))):
+        name = draw(st.sampled_from(["pit", "goal", "lava", "top", "flat", "obstacle"]))
+        pieces = st.lists(st.sampled_from(_EXPRESSION_PIECES), max_size=8).map(" ".join)
+        known = st.sampled_from(["pit", "delivered", "charger", "top", "x = 2", "level = 1", "battery < 2"])
+        expression = draw(st.one_of(known, known, pieces))
+        lines.append(f'label {name} = "{expression}"')
+    if draw(st.booleans()):
+        lines.append("region danger = pit or lava")
+    rules = draw(
+        st.sampled_from(
+            [
+                "",
+                "safety {\n  never enter pit\n}\n",
+                "safety {\n  never enter lava with probability above 0.1\n}\npreferences {\n  prefer going towards goal\n}\n",
+                "preferences {\n  prefer avoiding obstacles clockwise\n}\n",
+                "safety {\n  never enter danger\n  never leave grid\n}\n",
+            ]
+        )
+    )
+    return f'world prism "{model}" {{\n  ' + "\n  ".join(lines) + "\n}\n" + rules
+
+
+@given(prism_blocks())
+@_SETTINGS
+def test_prism_world_blocks_load_compile_or_raise_our_errors(text: str) -> None:
+    """A PRISM world block loads and compiles, or gives the project's own error; Storm's own
+    messages never reach the terminal raw, whatever the constants and labels say."""
+    from shieldlang.synthesis.compiler import compile_tables
+
+    _outcome("prism worlds", text)
+    try:
+        spec = loads(text, "<fuzz>", max_states=MAX_STATES)
+    except (SpecError, DataError):
+        return
+    try:
+        compile_tables(spec)
+    except SpecError as error:  # a rule the model cannot support (no grid, no such label)
+        assert error.line >= 1 and "\x1b" not in str(error)

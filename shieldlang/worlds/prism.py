@@ -503,6 +503,15 @@ def _build_table(path: Path, constants: Sequence[ConstantDecl], labels: Sequence
     program = _parse(stormpy, text)
     model_type = _model_type(program)
     model_labels = {label.name for label in program.labels}
+    for item in labels:
+        if any(mark in item.expression for mark in (";", "\n", "\r", "//")):
+            # An expression is one expression: it may not close the label and add to the model.
+            raise PrismWorldError(
+                f"`{item.expression}` is not one PRISM expression (it holds `;`, a comment or a line break)",
+                'write a label of the model ("pit") or one boolean expression over its variables ("x = 2 & y < 3")',
+                code="prism-label",
+                item=("label", item.name),
+            )
     full_text, reads, first_line = _label_text(text, labels, model_labels)
     if full_text != (text if text.endswith("\n") else text + "\n"):
         try:
