@@ -572,3 +572,22 @@ def test_region_algebra_matches_set_operations(expr: ast.RegionExpr, columns: li
     masks = {name: np.array(column) for name, column in zip("abc", columns)}
     sets = {name: {i for i, v in enumerate(column) if v} for name, column in zip("abc", columns)}
     assert set(np.flatnonzero(evaluate(expr, masks)).tolist()) == set_of(expr, sets, set(range(6)))
+
+
+def test_explanations_say_stay_as_a_verb_in_a_grid_with_stay() -> None:
+    import shieldlang
+
+    text = 'world grid {\n  map """\n  S . .\n  . # .\n  . . G\n  """\n  moves 4 with stay\n}\nsafety {\n  never enter obstacle\n}\n'
+    shield = shieldlang.compile(shieldlang.loads(text), seed=0)
+    stay = shield.action_names.index("stay")
+    seen = set()
+    for seed in range(30):  # the replacement of an unsafe move is drawn among the safe ones
+        shield = shieldlang.compile(shieldlang.loads(text), seed=seed)
+        decision = shield.decide(1, 2, [0.0] * 5)  # (0, 1) going down would enter the obstacle
+        assert decision.kind == "unsafe" and "went stay" not in decision.explanation
+        seen.add(decision.action)
+        if decision.action == stay:
+            assert decision.explanation.startswith("I stayed put instead of going down")
+    assert stay in seen
+    plain = shieldlang.compile(shieldlang.loads(text.replace(" with stay", "")), seed=0)
+    assert "extra" not in plain.meta or "action_past" not in plain.meta.extra  # v1 sentences

@@ -112,8 +112,27 @@ def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()
         crash=obstacles.copy(),
         regions=frozenset(regions),
         description={"kind": "grid", "rows": rows, "cols": cols},
-        display={"cells": grid_cells(layout), "labels": labelled_states(layout, regions), "regions": region_states(layout, regions)},
+        display={
+            "cells": grid_cells(layout),
+            "labels": labelled_states(layout, regions),
+            "regions": region_states(layout, regions),
+            **stay_phrases(directions),
+        },
     )
+
+
+def stay_phrases(directions: tuple[Direction, ...]) -> dict[str, list[str]]:
+    """How explanations say the moves of a grid `with stay`: "I stayed put instead of going up",
+    "going up would ...", "staying put would ..." (the word `stay` is no verb after "went" or
+    "going"). Empty for grids without stay: their sentences are version 1's."""
+    if Direction.STAY not in directions:
+        return {}
+    words = [d.word for d in directions]
+    return {
+        "action_phrases": ["staying put" if w == "stay" else f"going {w}" for w in words],
+        "action_past": ["stayed put" if w == "stay" else f"went {w}" for w in words],
+        "action_base": ["stay put" if w == "stay" else f"go {w}" for w in words],
+    }
 
 
 #: Bytes per slot a compile of a slippery grid needs at its peak (successor, probability, their
