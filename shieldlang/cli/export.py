@@ -12,7 +12,9 @@ Write the spec's world, with its safety rules made visible, as a model Storm and
 and beside each model a properties file (same name, .props) saying what the shield guarantees:
   --drn OUT.drn      Storm's explicit format: states 0..S-1 are shieldlang's own state numbers,
                      sink states come after them; (row, col) in a comment under each state
-  --prism OUT.prism  a PRISM MDP with variables row, col (and sink) for a grid, s otherwise
+  --prism OUT.prism  a PRISM MDP with variables row, col (and sink) for a grid, a PRISM
+                     world's own variables, row, col and monitor for rules over time, s
+                     otherwise; pairs with the same outcome share commands over runs of states
 Every forbidden move leads to a sink labelled `bad`, every bad state carries `bad`, the start
 carries `init`, and the spec's labels keep their names; so Storm's `Pmin=? [F "bad"] = 0`
 states are exactly shieldlang's winning region. Probabilistic rules export the product with the
