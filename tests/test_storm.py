@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shieldlang.cli.app import main
 from shieldlang.interop import storm as storm_module
@@ -275,3 +276,63 @@ def test_verify_storm_checks_the_artifact_it_is_given(tmp_path: Path, capsys: py
     other = Shield.load(str(artifact)).tables
     with pytest.raises(storm_module.DataError, match="state-action pairs"):
         cross_check_spec(load(str(SPECS[0].parent / "frozenlake_4x4.shield")), tables=other)
+
+
+# ---------------------------------------------------------------- v2 worlds: history, moves, slips
+
+
+@st.composite
+def _v2_spec_texts(draw: st.DrawFn) -> str:
+    """A small map with labels dock, bay, zone, maybe 8 moves, stay and a slip, and rules of every kind:
+    over time (a product with monitors), entry directions, walking distances, probabilities."""
+    from shieldlang.lang.printer import format_safety_rule
+    from tests.strategies import temporal_rules
+
+    rows, cols = draw(st.integers(2, 4)), draw(st.integers(2, 5))
+    cells = draw(st.lists(st.sampled_from(list("....#ABC")), min_size=rows * cols, max_size=rows * cols))
+    start, goal = draw(st.sampled_from([(0, rows * cols - 1), (rows * cols - 1, 0), (0, 1)]))
+    cells[start], cells[goal] = "S", "G"
+    grid = "\n".join("    " + " ".join(cells[r * cols : (r + 1) * cols]) for r in range(rows))
+    options = draw(st.sampled_from(["", "  moves 8\n", "  moves 4 with stay\n", "  slip 0.2\n", "  moves 8 with stay\n  slip 0.1\n"]))
+    rules = [
+        format_safety_rule(r)
+        for r in draw(st.lists(temporal_rules(("dock", "bay", "zone"), max_bound=2, formula_depth=2), min_size=1, max_size=2))
+    ]
+    rules += draw(
+        st.lists(
+            st.sampled_from(
+                [
+                    "never enter obstacle",
+                    "never leave grid",
+                    "never enter dock going north",
+                    "never come within 1 moves of bay",
+                    "never enter zone with probability above 0.3",
+                ]
+            ),
+            max_size=2,
+            unique=True,
+        )
+    )
+    body = "\n".join(f"  {r}" for r in rules)
+    return (
+        f'world grid {{\n  map """\n{grid}\n  """\n  legend A = dock\n  legend B = bay\n  legend C = zone\n{options}}}\n'
+        f"safety {{\n{body}\n}}\n"
+    )
+
+
+@needs_storm
+@settings(max_examples=200, deadline=None)
+@given(_v2_spec_texts())
+def test_storm_agrees_on_random_specs_with_history_and_v2_moves(text: str) -> None:
+    """The product of a random grid with the monitors of random rules over time (with 8 moves,
+    stay, slips, entry directions, walking distances, a probabilistic rule): Storm's winning
+    region, safe actions and Pmin are shieldlang's, state by state."""
+    from shieldlang.errors import SpecError
+    from shieldlang.lang.loading import loads
+
+    try:
+        spec = loads(text, "<hypothesis>")
+    except SpecError:
+        return  # a rule the map cannot support (a label it lacks): nothing to compare
+    report = cross_check_spec(spec)
+    assert report.ok, report.format() + "\n" + text
