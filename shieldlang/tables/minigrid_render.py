@@ -12,7 +12,7 @@ by moving forward from there, and the start agent drawn as MiniGrid draws it.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -131,8 +131,11 @@ def _unsafe_lines(tables: CompiledTables, grid: Mapping[str, Any], limit: int) -
     return out
 
 
-def minigrid_png_bytes(tables: CompiledTables, grid: Mapping[str, Any], *, title: str | None = None) -> bytes:
-    """MiniGrid's rendering of the layout with the shield's overlay, as PNG bytes."""
+def minigrid_png_bytes(
+    tables: CompiledTables, grid: Mapping[str, Any], *, title: str | None = None, paths: Sequence[Sequence[int]] = ()
+) -> bytes:
+    """MiniGrid's rendering of the layout with the shield's overlay, as PNG bytes; `paths`
+    (explanations' witnesses, states) drawn as numbered lines through the cells' centres."""
     import io
 
     from shieldlang.errors import DataError
@@ -170,6 +173,13 @@ def minigrid_png_bytes(tables: CompiledTables, grid: Mapping[str, Any], *, title
     axes = figure.add_subplot(1, 1, 1)
     axes.imshow(image)
     axes.set_axis_off()
+    world_state = _world_state(tables)
+    for number, path in enumerate(paths, start=1):
+        where = [int(cells[world_state[int(s)]]) for s in path]
+        xs = [(c % width + 0.5) * tile for c in where]
+        ys = [(c // width + 0.5) * tile for c in where]
+        axes.plot(xs, ys, color="#0072b2", linewidth=2.5, marker="o", markersize=4)
+        axes.annotate(str(number), (xs[0], ys[0]), color="white", fontsize=9, ha="center", va="center", weight="bold")
     world = tables.meta.world
     axes.set_title(
         f"{title or tables.meta.name or 'shield'}: {world.id if world else ''}\nred bar: moving forward across it is unsafe", fontsize=8

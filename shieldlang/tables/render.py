@@ -349,7 +349,7 @@ def png_bytes(tables: CompiledTables, *, title: str | None = None, paths: Sequen
 
     minigrid = minigrid_meta(tables)
     if minigrid is not None:  # MiniGrid's own rendering with the overlay (tables/minigrid_render.py)
-        return minigrid_png_bytes(tables, minigrid, title=title)
+        return minigrid_png_bytes(tables, minigrid, title=title, paths=paths)
     plt = _pyplot()
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
