@@ -283,8 +283,9 @@ def test_verify_storm_checks_the_artifact_it_is_given(tmp_path: Path, capsys: py
 
 @st.composite
 def _v2_spec_texts(draw: st.DrawFn) -> str:
-    """A small map with labels dock, bay, zone, maybe 8 moves, stay and a slip, and rules of every kind:
-    over time (a product with monitors), entry directions, walking distances, probabilities."""
+    """A small map with labels dock, bay, zone, maybe 8 moves, stay and a slip, maybe a person
+    wandering, and rules of every kind: over time (a product with monitors), entry directions,
+    walking distances, probabilities, the person."""
     from shieldlang.lang.printer import format_safety_rule
     from tests.strategies import temporal_rules
 
@@ -313,6 +314,11 @@ def _v2_spec_texts(draw: st.DrawFn) -> str:
             unique=True,
         )
     )
+    free = [i for i, c in enumerate(cells) if c == "."]
+    if free and draw(st.booleans()):  # a person wandering on the free floor (a game: agents)
+        r, c = divmod(draw(st.sampled_from(free)), cols)
+        options += f"  agent person starts ({r}, {c}) wanders in free\n"
+        rules.append(draw(st.sampled_from(["never enter person", "never come within 1 of person"])))
     body = "\n".join(f"  {r}" for r in rules)
     return (
         f'world grid {{\n  map """\n{grid}\n  """\n  legend A = dock\n  legend B = bay\n  legend C = zone\n{options}}}\n'
