@@ -222,6 +222,14 @@ def test_shield_wrapper_reads_live_minigrid_envs() -> None:
         env.reset(seed=1)  # LavaGap's gap moves with the seed
 
 
+def test_an_action_wrapper_under_the_shield_is_refused() -> None:
+    from minigrid.wrappers import StochasticActionWrapper
+
+    spec = shieldlang.load(LAVAGAP)
+    with pytest.raises(DataError, match="StochasticActionWrapper"):
+        ShieldWrapper(StochasticActionWrapper(gymnasium.make("MiniGrid-LavaGapS7-v0")), spec)
+
+
 def test_a_spec_gives_each_layout_its_shield_cached() -> None:
     spec = spec_of("safety {\n  never enter lava\n}\n", env_id="MiniGrid-LavaCrossingS9N2-v0")
     env = ShieldWrapper(ImgObsWrapper(gymnasium.make("MiniGrid-LavaCrossingS9N2-v0")), spec, seed=0)

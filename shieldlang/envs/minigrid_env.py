@@ -121,6 +121,7 @@ class MinigridTracker:
                 hint="compile other specs once: ShieldWrapper(env, shieldlang.compile(spec))",
             )
         base_env(env)  # refuses what is not MiniGrid
+        _refuse_action_wrappers(env)
         self.spec = spec
         self.fixed = shield
         self._cache: OrderedDict[bytes, tuple[MinigridWorldModel, Shield | None]] = OrderedDict()
@@ -174,6 +175,21 @@ class MinigridTracker:
             return self.world.state_of(env)
         except MinigridWorldError as exc:
             raise DataError(exc.message, exc.hint) from None
+
+
+def _refuse_action_wrappers(env: Any) -> None:
+    """An action wrapper between the shield and MiniGrid (StochasticActionWrapper) changes the
+    action the shield decided: the shield would promise what the env does not do."""
+    current = env
+    for _ in range(64):
+        if isinstance(current, gymnasium.ActionWrapper):
+            raise DataError(
+                f"`{type(current).__name__}` changes the actions on their way to MiniGrid, so the shield's decisions would not be what the env does",
+                hint="put ShieldWrapper under it (ShieldWrapper(env, spec) on the env without the action wrapper), or leave it out",
+            )
+        current = getattr(current, "env", None)
+        if current is None:
+            return
 
 
 def _check_layout(world: MinigridWorldModel, shield: Shield) -> None:
