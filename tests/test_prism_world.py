@@ -355,3 +355,18 @@ def test_a_model_too_large_is_refused_before_storm_builds_it(tmp_path: Path, cap
     assert main(["check", path]) == 1
     err = capsys.readouterr().err
     assert "100,000,000 valuations" in err and "--max-states" in err
+
+
+def test_storms_binary_export_reads_as_its_matrix_row_by_row() -> None:
+    """The transition matrix comes from Storm's binary export (UMB) as whole arrays; it is the
+    matrix Storm's Python API gives row by row."""
+    import stormpy
+
+    from shieldlang.worlds import prism
+
+    program = stormpy.parse_prism_program(str(ROOT / "tests" / "errors" / "prism" / "lift.prism"))
+    program = program.define_undefined_constants({program.get_constant("F").expression_variable: program.expression_manager.integer(7)})
+    model = stormpy.build_model(program, options=stormpy.BuilderOptions(build_full=True))
+    fast = prism._matrix_from_umb(stormpy, model)
+    slow = prism._matrix_from_rows(model)
+    assert all(np.array_equal(a, b) for a, b in zip(fast, slow))

@@ -677,8 +677,12 @@ def _matrix_from_umb(stormpy: Any, model: Any) -> tuple[np.ndarray, np.ndarray, 
     n_states, n_choices = int(model.nr_states), int(model.nr_choices)
     with tempfile.TemporaryDirectory(prefix="shieldlang-prism-") as tmp:
         archive = Path(tmp) / "model.umb"
+        from stormpy.developer import storage
+
+        options = storage.UmbExportOptions()
+        options.compression = type(options.compression).NO_COMPRESSION  # read once, at once: no gzip
         with _storm_quiet():
-            io.export_to_umb(model, str(archive))
+            io.export_to_umb(model, str(archive), options=options)
         with tarfile.open(archive) as tar:
 
             def array(name: str, dtype: Any) -> np.ndarray:
