@@ -293,7 +293,6 @@ class Enumeration:
     terminated: np.ndarray  # bool [S, 7]: the step ended the episode (entered lava or a goal)
     reward: np.ndarray  # float64 [S, 7]
     start: int
-    index: dict[tuple[int, int], int] = field(default_factory=dict)  # unused by the model itself
 
 
 def _occupancy(layout: Layout, config: Config) -> np.ndarray:
@@ -680,14 +679,16 @@ def minigrid_ids() -> list[str]:
 
 def resolve(node: MinigridWorld, allow_import: bool) -> MinigridTarget:
     """The class and registered kwargs of the block's id (imports only with permission)."""
+    import gymnasium
+
     from shieldlang.worlds.gym import GymWorldError, resolve_id
 
     import_minigrid()
+    if ":" not in node.env_id and node.env_id not in gymnasium.registry:
+        raise MinigridWorldError(f"unknown MiniGrid environment `{node.env_id}`", _id_hint(node.env_id))
     try:
         target = resolve_id(node.env_id, allow_import, node)  # type: ignore[arg-type]
     except GymWorldError as exc:
-        if exc.message.startswith("unknown gym environment"):
-            raise MinigridWorldError(f"unknown MiniGrid environment `{node.env_id}`", _id_hint(node.env_id)) from None
         raise MinigridWorldError(exc.message, exc.hint) from None
     creator = target.creator
     from minigrid.minigrid_env import MiniGridEnv
