@@ -106,7 +106,8 @@ def test_the_shield_makes_the_robot_charge_first() -> None:
     assert seen == ["north"] * 3 + ["charge"] + ["east"] * 5
     assert table.valuation(state) == "x=5 & y=3 & battery=1" and world.terminal[state]
     assert not result.diagnostics, [d.format() for d in result.diagnostics]
-    assert tables.meta.world.kind == "prism" and tables.meta.world.id == "../examples/robot.prism"
+    described = tables.meta.world
+    assert described is not None and described.kind == "prism" and described.id == "../examples/robot.prism"
 
 
 def test_unavailable_actions_are_never_safe(tmp_path: Path) -> None:
@@ -265,7 +266,7 @@ def test_the_environment_samples_the_model() -> None:
         moves += 1
         if terminated or truncated or info["unavailable"]:
             break
-    assert "y=3" in env.render() or terminated
+    assert "y=3" in str(env.render()) or terminated
 
 
 def test_a_shielded_agent_never_breaks_a_rule() -> None:
@@ -278,10 +279,11 @@ def test_a_shielded_agent_never_breaks_a_rule() -> None:
     env = ShieldWrapper(make_env(spec), shield)
     rng = np.random.default_rng(0)
     violations = 0
+    spec_actions = shield.tables.n_actions
     for episode in range(30):
         env.reset(seed=episode)
         for _ in range(60):
-            _, _, terminated, truncated, info = env.step(int(rng.integers(env.action_space.n)))
+            _, _, terminated, truncated, info = env.step(int(rng.integers(spec_actions)))
             violations += int(info.get("violation", False))
             if terminated or truncated:
                 break
