@@ -372,3 +372,22 @@ def test_storms_binary_export_reads_as_its_matrix_row_by_row() -> None:
     fast = prism._matrix_from_umb(stormpy, model)
     slow = prism._matrix_from_rows(model)
     assert all(np.array_equal(a, b) for a, b in zip(fast, slow))
+
+
+def test_a_grid_exported_to_prism_reads_back_as_the_same_grid(tmp_path: Path) -> None:
+    """The round trip: a grid's PRISM export (row, col, no sink) imported as a `world prism`
+    is the same grid, cell for cell, and its shield has the same winning region."""
+    from shieldlang.interop.export import prism_bytes, spec_model
+    from shieldlang.synthesis.compiler import compile_tables
+
+    grid = 'shield "round"\nworld grid {\n  map """\n    S . . #\n    . # . .\n    . . . G\n  """\n}\nsafety {\n  never enter obstacle\n}\n'
+    original = loads(grid, str(tmp_path / "grid.shield"))
+    (tmp_path / "grid.prism").write_bytes(prism_bytes(spec_model(original)))
+    imported = loads(
+        'world prism "grid.prism" {\n  label obstacle = "obstacle"\n  label goal = "goal"\n}\nsafety {\n  never enter obstacle\n}\n',
+        str(tmp_path / "imported.shield"),
+    )
+    ours, theirs = compile_tables(original), compile_tables(imported)
+    assert theirs.world.shape == (3, 4) and theirs.world.action_names == ("up", "right", "down", "left")
+    assert (theirs.world.next_state == ours.world.next_state).all()
+    assert (theirs.tables.winning == ours.tables.winning).all()

@@ -158,7 +158,8 @@ def test_the_prism_export_gives_storm_the_same_values() -> None:
     ours = result.safety.pmin[0]
     assert by_cell, "Storm built no state"
     for cell, value in by_cell.items():
-        assert abs(value - ours[cell]) < storm_module.VALUE_TOLERANCE, (cell, value, ours[cell])
+        # Storm's default engine here (value iteration, 1e-6), not the cross-check's sound one.
+        assert abs(value - ours[cell]) < 1e-6, (cell, value, ours[cell])
 
 
 @needs_storm

@@ -701,13 +701,14 @@ class _RunWriter:
         prob_code = prob_code.reshape(probability.shape)
         # One key column per slot and variable: the change of that variable (relative update),
         # built one column at a time (no [pairs, slots, variables] array).
-        columns: list[np.ndarray] = [a_idx]
+        columns: list[np.ndarray] = []
         for k in range(probability.shape[1]):
             columns.append(prob_code[:, k])
             columns.append(np.where(to_sink[:, k], targets[:, k] - n_world + 1, 0))
             for v in range(self.values.shape[1]):
                 column = self.values[targets[:, k], v] - self.values[s_idx, v]
                 columns.append(np.where(moving[:, k], column, 0))
+        columns.append(a_idx)  # the most significant digit: commands come in action order
         group, representative = _group_codes(columns)
         del columns
         order = self._order(s_idx, group)
@@ -759,7 +760,7 @@ class _RunWriter:
         if s_idx.size == 0:
             return b""
         values, code = _distinct_values(model.reward[s_idx, a_idx])
-        group, representative = _group_codes([a_idx, code])
+        group, representative = _group_codes([code, a_idx])
         order = self._order(s_idx, group)
         states, groups = s_idx[order], group[order]
         first, last, run_group = self._runs(states, groups)
