@@ -140,6 +140,33 @@ def test_a_wanted_heading_is_forward_or_the_sooner_turn(direction: str, expected
         assert world.action_names[int(result.tables.preferred[state])] == expected[heading]
 
 
+def test_going_d_means_moving_forward_while_facing_d() -> None:
+    spec = spec_of(
+        "safety {\n  never enter lava except going east\n  never go south in low\n}\n",
+        world='  label low = facing "goal"\n',
+        env_id="MiniGrid-LavaGapS7-v0",
+    )
+    world = mg(spec)
+    shield = shieldlang.compile(spec)
+    assert world.direction_of is not None
+    forward = 2
+    lava = world.state_labels["lava"]
+    into = lava[world.next_state[:, forward, 0]] & ~world.terminal
+    east = world.direction_of == 0
+    assert into.any() and (into & east).any() and (into & ~east).any()
+    # Entering lava facing east is allowed by this rule, from any other heading it is not.
+    assert shield.safe[into & east, forward].all()
+    assert not shield.safe[into & ~east, forward].any()
+    # The environment's detector (computed from the rules, not the shield) agrees.
+    from shieldlang.envs.violations import ViolationTable
+
+    table = ViolationTable.of(world, spec.safety_rules)
+    assert np.array_equal(table.pairs()[~world.terminal], ~shield.safe[~world.terminal])
+    # `never go south in low`: facing the goal southwards, forward is unsafe; turns are not.
+    low_south = world.state_labels["low"] & (world.direction_of == 1) & ~world.terminal
+    assert low_south.any() and not shield.safe[low_south, forward].any() and shield.safe[low_south][:, :2].all()
+
+
 def test_diagonal_headings_are_refused() -> None:
     with pytest.raises(SpecError, match="heads north, east, south or west"):
         compile_tables(spec_of("preferences {\n  prefer going north-east\n}\n", env_id="MiniGrid-Empty-5x5-v0"))

@@ -45,6 +45,7 @@ from shieldlang.lang.syntax import (
     SafetyRule,
 )
 from shieldlang.synthesis.compiler import world_model
+from shieldlang.synthesis.oriented import going_pairs
 from shieldlang.worlds.model import WorldModel
 
 #: Code of a transition that breaks no rule.
@@ -140,16 +141,22 @@ def _breaks(world: WorldModel, rule: SafetyRule, next_state: np.ndarray) -> np.n
     if isinstance(rule, NeverLeaveGrid):
         return bump_slots(world)
     if isinstance(rule, NeverEnterGoing):
+        zone = _label(world, rule.label)
+        oriented = going_pairs(world, rule.direction)  # MiniGrid: forward while facing D
+        if oriented is not None:
+            return zone[next_state] & ~zone[:, None, None] & (~oriented if rule.exception else oriented)[:, :, None]
         action = world.action_of(rule.direction)
         if action is None:
             return None
-        zone = _label(world, rule.label)
         chosen = np.zeros(world.n_actions, dtype=bool)
         chosen[action] = True
         if rule.exception:
             chosen = ~chosen
         return zone[next_state] & ~zone[:, None, None] & chosen[None, :, None]
     if isinstance(rule, NeverGo):
+        oriented = going_pairs(world, rule.direction)
+        if oriented is not None:
+            return (oriented & _label(world, rule.label)[:, None])[:, :, None]
         action = world.action_of(rule.direction)
         if action is None:
             return None

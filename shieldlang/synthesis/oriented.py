@@ -38,6 +38,19 @@ def is_oriented(world: WorldModel) -> bool:
     return getattr(world, "direction_of", None) is not None and {"left", "right", "forward"} <= set(world.action_names)
 
 
+def going_pairs(world: WorldModel, direction: Direction) -> np.ndarray | None:
+    """bool [S, A]: the pairs that go `direction` in an oriented world (or the product of one),
+    `forward` while facing it; None for every other world (there an action named D goes D).
+    Diagonals and `stay` are never gone."""
+    if "heading north" not in world.state_labels or "forward" not in world.action_names:
+        return None
+    pairs = np.zeros((world.n_states, world.n_actions), dtype=bool)
+    if direction in HEADINGS:
+        word = ("east", "south", "west", "north")[HEADINGS.index(direction)]
+        pairs[:, list(world.action_names).index("forward")] = np.asarray(world.state_labels[f"heading {word}"], dtype=bool)
+    return pairs
+
+
 def _turns(world: WorldModel) -> bool:
     """An oriented world, or the product of one with monitors (its states carry no heading)."""
     return is_oriented(world) or (world.description.get("kind") == "minigrid" and {"left", "right", "forward"} <= set(world.action_names))

@@ -39,6 +39,7 @@ from shieldlang.lang.syntax import (
     SafetyRule,
 )
 from shieldlang.synthesis.monitors import is_temporal, temporal_consequence, temporal_hazard
+from shieldlang.synthesis.oriented import going_pairs
 from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
 from shieldlang.worlds.graph import FORCED_NEVER, forcing_levels
@@ -311,6 +312,9 @@ def forbidden_pairs(world: WorldModel, rule: SafetyRule, ctx: _Context | None = 
             return np.zeros((n_states, n_actions), dtype=bool)
         return np.asarray(world.bump, dtype=bool).copy()
     if isinstance(rule, NeverGo):
+        oriented = going_pairs(world, rule.direction)  # MiniGrid: forward while facing D
+        if oriented is not None:
+            return oriented & _state_label(world, rule.label, rule, ctx)[:, None]
         action = world.action_of(rule.direction)
         if action is None:
             raise ctx.error(
@@ -343,6 +347,10 @@ def entry_slots(world: WorldModel, rule: NeverEnterGoing, ctx: _Context | None =
     east into the zone still enters it going north."""
     ctx = ctx or _Context()
     label = _state_label(world, rule.label, rule, ctx)
+    oriented = going_pairs(world, rule.direction)  # MiniGrid: forward while facing D
+    if oriented is not None:
+        entering = (world.probability > 0) & label[world.next_state] & ~label[:, None, None]
+        return entering & (~oriented if rule.exception else oriented)[:, :, None]
     action = world.action_of(rule.direction)
     if action is None:
         raise ctx.error(

@@ -31,7 +31,8 @@ Rules this module fixes (docs/minigrid.md repeats them):
 - **Labels.** `tile "T"`: the agent's cell holds a T (only lava, goal, floor and open doors can
   hold the agent); `facing "T"`: the cell in front of it holds one; `carrying "T"`: it carries
   one. Built in: `goal` = tile goal, `lava` and `obstacle` = tile lava (a spec's own label of
-  the same name wins).
+  the same name wins), and `heading east` ... `heading north` (names no spec can write: the
+  agent's heading, which `going D` reads in rules, lifted to products like any label).
 """
 
 from __future__ import annotations
@@ -572,6 +573,10 @@ def build_world(
     front_occ = found.occupancy[found.state_config, front_cell]
     carried = np.array([TYPE_CODES[c[0][0]] if c[0] is not None else EMPTY for c in found.configs], dtype=np.int8)[found.state_config]
     state_labels: dict[str, np.ndarray] = {"goal": occ == GOAL, "lava": occ == LAVA, "obstacle": occ == LAVA}
+    # The heading of each state, as labels no spec can name (a space), so a product with
+    # monitors lifts them like any label: what `going D` reads (synthesis/oriented.py).
+    for h, word in enumerate(HEADING_WORDS):
+        state_labels[f"heading {word}"] = direction == h
     for item in labels:
         code = TYPE_CODES.get(item.object_type, -1)
         if item.kind == "tile":
