@@ -62,10 +62,9 @@ def bench_per_reset() -> list[dict[str, Any]]:
 
     from shieldlang.lang.loading import loads
     from shieldlang.synthesis.compiler import compile_tables
-    from shieldlang.worlds.minigrid import _regions, build_world, description, object_labels, read_layout
+    from shieldlang.worlds.minigrid import layout_world, read_layout
 
     spec = loads(SPEC, "crossing.shield")
-    node = spec.world
     env = gymnasium.make(CROSSING, disable_env_checker=True)
     layout_ms: list[float] = []
     compile_ms: list[float] = []
@@ -75,7 +74,7 @@ def bench_per_reset() -> list[dict[str, Any]]:
         best_layout = best_compile = float("inf")
         for _ in range(REPEATS):
             started = time.perf_counter()
-            world = build_world(read_layout(env), object_labels(node), regions=_regions(node), description=description(node))  # type: ignore[arg-type]
+            world = layout_world(spec, read_layout(env))
             built = time.perf_counter()
             compile_tables(spec, world=world)
             done = time.perf_counter()

@@ -35,6 +35,7 @@ from shieldlang.worlds.minigrid import (
     base_env,
     build_world,
     construct,
+    layout_world,
     minigrid_world_model,
     read_layout,
     resolve,
@@ -102,12 +103,6 @@ def make_minigrid_env(
     return MinigridStateEnv(env, world, ViolationTable.of(world, spec.safety_rules), seed)
 
 
-def is_minigrid(env: Any) -> bool:
-    """Whether `env` is a MiniGrid env under its wrappers (without importing minigrid)."""
-    unwrapped = getattr(env, "unwrapped", None)
-    return any(c.__module__.split(".")[0] == "minigrid" and c.__name__ == "MiniGridEnv" for c in type(unwrapped).__mro__)
-
-
 class MinigridTracker:
     """Reads a live MiniGrid env's state index for a shield; with a Spec, compiles one shield
     per layout (on `reset`) and keeps the last `LAYOUT_CACHE` of them."""
@@ -158,11 +153,7 @@ class MinigridTracker:
             return world, None
         from shieldlang.synthesis.compiler import compile_tables
 
-        node = self.spec.world
-        assert isinstance(node, MinigridWorld)
-        from shieldlang.worlds.minigrid import _regions, description, object_labels
-
-        world = build_world(layout, object_labels(node), regions=_regions(node), description=description(node))
+        world = layout_world(self.spec, layout)
         result = compile_tables(self.spec, world=world)
         self.compiled += 1
         return world, Shield(result.tables)
@@ -225,4 +216,4 @@ def _has_state_env(env: Any) -> bool:
     return False
 
 
-__all__ = ["MinigridStateEnv", "MinigridTracker", "is_minigrid", "make_minigrid_env"]
+__all__ = ["MinigridStateEnv", "MinigridTracker", "make_minigrid_env"]

@@ -38,7 +38,7 @@ Rules this module fixes (docs/minigrid.md repeats them):
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -879,20 +879,16 @@ def minigrid_world_model(spec: Any, *, allow_import: bool = False, max_states: i
         raise SpecError(diagnostic_at(spec.source, spec.filename, node.span, exc.message, exc.hint, code="minigrid-world")) from None
 
 
-def layout_world(spec: Any, env: Any, *, max_states: int = DEFAULT_MAX_STATES) -> MinigridWorldModel:
-    """The world model of the layout a live env was just reset to, with `spec`'s labels
+def layout_world(spec: Any, layout: Layout, *, max_states: int | None = None) -> MinigridWorldModel:
+    """The world model of a layout a live env was reset to, with `spec`'s labels and regions
     (the per-reset shields of `ShieldWrapper(env, spec)`). Raises MinigridWorldError."""
     node = spec.world
-    labels = object_labels(node) if isinstance(node, MinigridWorld) else []
-    desc = description(node) if isinstance(node, MinigridWorld) else {"kind": "minigrid"}
-    regions = _regions(node) if isinstance(node, MinigridWorld) else []
-    return build_world(read_layout(env), labels, regions=regions, description=desc, max_states=max_states)
+    if max_states is None:
+        max_states = int(getattr(spec, "max_states", DEFAULT_MAX_STATES))
+    if not isinstance(node, MinigridWorld):
+        return build_world(layout, max_states=max_states)
+    return build_world(layout, object_labels(node), regions=_regions(node), description=description(node), max_states=max_states)
 
 
 def _regions(node: MinigridWorld) -> list[RegionAlgebra]:
     return [item for item in node.items if isinstance(item, RegionAlgebra)]
-
-
-def labels_of(items: Iterable[Any]) -> frozenset[str]:
-    """Every label name of a block: its own and the built-in `goal` and `lava`."""
-    return frozenset({"goal", "lava", "obstacle", *(i.name for i in items if isinstance(i, ObjectLabel))})
