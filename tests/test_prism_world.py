@@ -391,3 +391,14 @@ def test_a_grid_exported_to_prism_reads_back_as_the_same_grid(tmp_path: Path) ->
     assert theirs.world.shape == (3, 4) and theirs.world.action_names == ("up", "right", "down", "left")
     assert (theirs.world.next_state == ours.world.next_state).all()
     assert (theirs.tables.winning == ours.tables.winning).all()
+
+
+def test_an_action_the_state_does_not_offer_is_explained_as_such() -> None:
+    from shieldlang.runtime.build import compile as compile_shield
+
+    spec = load(str(ROBOT_SPEC))
+    shield = compile_shield(spec)
+    start = int(shield.tables.meta.start[0])
+    answer = shield.why(start, 2)  # west, at the west wall: no command offers it
+    assert answer.verdict == "unsafe" and "this state offers no west" in answer.text
+    assert "lead to" not in answer.text

@@ -165,10 +165,22 @@ class Explainer:
         """The safety rule index behind `(state, action)`: >= 0, -2 (leaves winning), -1 none."""
         return int(self._violation[state][action])
 
+    def unoffered(self, state: int, action: int) -> bool:
+        """Whether the state does not offer the action at all (a PRISM model's state with no
+        enabled command of that label): the tables mark it unsafe, leaving the winning region,
+        at no state (every other unsafe pair names the state where its violation happens)."""
+        return (
+            self._violation[state][action] == LEAVES_WINNING
+            and self._violation_state[state][action] < 0
+            and not bool(self._tables.safe[state, action])
+        )
+
     def consequence(self, state: int, action: int) -> str:
         """What taking `action` in `state` would do, as a phrase after "would". A move that
         only leaves the winning region names its witness when the tables carry one ("lead to
         (2, 2), from where every way on would, within 2 moves, enter an obstacle ...")."""
+        if self.unoffered(state, action):
+            return f"be impossible: this state offers no {self.action_name(action)}"
         if self._violation[state][action] == LEAVES_WINNING and self._tables.has_witnesses:
             witnesses = self._witnesses
             if witnesses is None:

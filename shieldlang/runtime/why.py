@@ -96,7 +96,7 @@ class WhyExplainer:
         nxt = first if first >= 0 else state
         path = [state, nxt]
         actions = [action]
-        if rule != LEAVES_WINNING or not self.has_witnesses:
+        if rule != LEAVES_WINNING or not self.has_witnesses or self._explainer.unoffered(state, action):
             return tuple(path), tuple(actions), rule
         forced_in, moves, replies = self._forced_in, self._witness_action, self._witness_next
         here = nxt
@@ -133,7 +133,10 @@ class WhyExplainer:
         going = names.action_phrase(action)
         if not safe[action]:
             path, actions, rule = self.witness(state, action)
-            consequence = self._consequence(path, actions, rule, self._violation[state][action])
+            if names.unoffered(state, action):  # not a move of this state: nothing to witness
+                consequence = names.consequence(state, action)
+            else:
+                consequence = self._consequence(path, actions, rule, self._violation[state][action])
             if action == preferred:
                 phrase = names.preference(state, preferred)
                 text = f"{going} is preferred ({phrase}) but blocked: it would {consequence}"

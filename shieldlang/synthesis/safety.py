@@ -191,6 +191,12 @@ def compile_safety(
     # A safe pair explains nothing, even one that a fallback allowed.
     violation[safe] = NO_VIOLATION
     violation_state[safe] = -1
+    if world.available is not None:
+        # An action the state does not offer (a PRISM model's): no rule, no successor. The
+        # runtime reads LEAVES_WINNING with no state as "not possible here".
+        unoffered = ~np.asarray(world.available, dtype=bool)
+        violation[unoffered] = LEAVES_WINNING
+        violation_state[unoffered] = -1
     # A witness's last move is the violation: it ends where the violation happens.
     last = np.flatnonzero(forced_in == 1)
     if last.size:
