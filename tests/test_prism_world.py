@@ -402,3 +402,15 @@ def test_an_action_the_state_does_not_offer_is_explained_as_such() -> None:
     answer = shield.why(start, 2)  # west, at the west wall: no command offers it
     assert answer.verdict == "unsafe" and "this state offers no west" in answer.text
     assert "lead to" not in answer.text
+
+
+def test_cli_verify_an_artifact_of_a_prism_world(robot_copy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    artifact = tmp_path / "robot.npz"
+    assert main(["compile", str(robot_copy), "-o", str(artifact), "-q"]) == 0
+    assert main(["verify", str(robot_copy), "--artifact", str(artifact), "--examples", "20"]) == 0, capsys.readouterr()
+    # an edited model makes the artifact stale
+    model = robot_copy.parent.parent / "examples" / "robot.prism"
+    model.write_text(model.read_text().replace("const int B = 6;", "const int B = 7;"))
+    capsys.readouterr()
+    assert main(["verify", str(robot_copy), "--artifact", str(artifact), "--examples", "20"]) == 1
+    assert "world" in capsys.readouterr().err

@@ -750,7 +750,7 @@ def check_matches(tables: CompiledTables, spec: Any, where: str = "artifact") ->
     else:
         # gym (and the v2 worlds that name an environment: minigrid); a world without an id
         # (prism) is told apart by its spec blocks below
-        env_id = getattr(spec.world, "env_id", None)
+        env_id = getattr(spec.world, "env_id", getattr(spec.world, "path", None))  # a PRISM world's id is its path
         kind = "gym" if isinstance(spec.world, GymWorld) else world.kind
         if world.kind != kind or world.id != env_id:
             raise DataError(f"the artifact was compiled for a {world.describe()} world, not this spec's `{env_id}`", _RECOMPILE, where)
