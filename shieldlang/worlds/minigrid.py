@@ -16,7 +16,8 @@ checks every `(state, action)` of every supported small environment against `env
 that state restored. Environments are refused (never a wrong shield) when their class
 overrides `step` (Fetch, GoToDoor, Dynamic-Obstacles, KeyCorridor, ... judge or move things
 inside it), when the layout holds an object of another class (a subclass may behave
-differently), when the layout is not walled in, or when it reaches more states than the limit.
+differently), when the agent can reach the edge of the grid (MiniGrid would look past it), or
+when the layout has more states than the limit.
 
 Rules this module fixes (docs/minigrid.md repeats them):
 
