@@ -249,3 +249,12 @@ def test_prism_world_blocks_load_compile_or_raise_our_errors(text: str) -> None:
         compile_tables(spec)
     except SpecError as error:  # a rule the model cannot support (no grid, no such label)
         assert error.line >= 1 and "\x1b" not in str(error)
+
+
+def test_a_region_built_from_a_refused_region_is_an_error_not_a_traceback() -> None:
+    """Found by the grammar fuzz: `region _ = goal` refused (goal is an agent there), and
+    `region _0 = _` built from it raised KeyError."""
+    text = "world grid 1 by 1 { agent goal starts ( 0 , 0 ) wanders in goal \nregion _0 = _ \nregion _ = goal } "
+    with pytest.raises(SpecError) as info:
+        loads(text, "<fuzz>")
+    assert "region-uses-agent" in info.value.codes

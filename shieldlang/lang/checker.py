@@ -465,6 +465,12 @@ def _check_region_algebra(
                 renames[used.name] = found
         if ok:
             good.append(dataclasses.replace(definition, expr=_rename_region(definition.expr, renames)))
+    # A region built from a region refused above is refused too (that one's error says why).
+    refused = set(defined) - {d.name for d in good}
+    while refused:
+        kept = [d for d in good if not any(used.name in refused for used in region_algebra.names(d.expr))]
+        refused = {d.name for d in good} - {d.name for d in kept}
+        good = kept
     ordered, cycle = region_algebra.definition_order(good)
     if cycle is not None:
         context.error(
