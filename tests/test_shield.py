@@ -663,3 +663,18 @@ def test_switches_are_bools(value: Any) -> None:
 def test_batches_numpy_cannot_read(states: Any) -> None:
     with pytest.raises(DataError, match="decide_batch cannot read|must be an integer"):
         Shield(corridor()).decide_batch(states, states)
+
+
+def test_a_decision_copies_as_itself_and_pickles_as_its_record() -> None:
+    """Libraries copy every step's `info` (stable-baselines3's vector envs deepcopy it, a
+    subprocess vector env pickles it): a decision must survive both without its shield."""
+    import copy
+    import pickle
+
+    import shieldlang
+    from tests.conftest import ROOT
+
+    shield = shieldlang.compile(shieldlang.load(ROOT / "specs" / "paper_clockwise.shield"), seed=0)
+    decision = shield.decide(int(shield.meta["start"][0]), 0, [0.0, 0.0, 0.0, 0.0])
+    assert copy.deepcopy({"shield": decision})["shield"] is decision and copy.copy(decision) is decision
+    assert pickle.loads(pickle.dumps(decision)) == decision.to_dict()

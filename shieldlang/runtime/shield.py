@@ -126,6 +126,19 @@ class Decision:
         """The canonical text of `rule`, from the tables' meta; None for "kept"."""
         return self._shield.rule_text(self.kind, self.rule)
 
+    def __copy__(self) -> Decision:
+        return self
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Decision:
+        # Immutable and shared by design: a copy is the decision itself (libraries copy every
+        # step's `info`, e.g. stable-baselines3's vector envs, which would copy the whole shield).
+        return self
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # Across a process boundary (a subprocess vector env's `info`), a decision travels as
+        # its `to_dict()` record: the shield it came from stays where it is.
+        return (dict, (self.to_dict(),))
+
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able record for logs, explanation text included; for a shield with history
         also the world state and monitor state of `state` (a product state); on a grid with
