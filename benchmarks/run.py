@@ -2,7 +2,8 @@
 table, and record it in benchmarks/README.md between the results markers.
 
     python benchmarks/run.py            all benchmarks
-    python benchmarks/run.py compile    only bench_compile.py (printed; --write records it alone)
+    python benchmarks/run.py compile    only bench_compile.py (printed; --write replaces its rows,
+                                        keeping every other benchmark's)
     python benchmarks/run.py --no-write print, leave the README alone
 """
 
@@ -75,13 +76,49 @@ def machine() -> str:
     )
 
 
-def record(text: str) -> None:
+def record(rows: list[dict[str, Any]], files: list[str]) -> None:
+    """Put `rows` into the README's results block. A partial run replaces only the rows of the
+    benchmarks it ran (by their `benchmark` column) and keeps the others where they are, with
+    a "Machine:" line per run that says which files its rows came from and when."""
     readme = README.read_text() if README.exists() else f"# Benchmarks\n\n{BEGIN}\n{END}\n"
     if BEGIN not in readme or END not in readme:
         readme = readme.rstrip("\n") + f"\n\n{BEGIN}\n{END}\n"
     head, rest = readme.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
+    block, tail = rest.split(END, 1)
+    old_runs, old_rows = parse_block(block)
+    fresh = table(rows).splitlines()[2:]
+    names = {str(r["benchmark"]) for r in rows}
+    kept: list[str] = []
+    for line in old_rows:
+        if _cells(line)[0] in names:
+            if fresh:  # the new rows stand where the first replaced one stood
+                kept.extend(fresh)
+                fresh = []
+        else:
+            kept.append(line)
+    kept.extend(fresh)
+    runs = [line for line in old_runs if not set(_files_of(line)) <= set(files)]
+    runs.append(f"Machine: {machine()}. Benchmarks: {', '.join(files)}.")
+    header = table([]).splitlines()
+    text = "\n\n".join(["\n".join(runs), "\n".join(header + kept)])
     README.write_text(f"{head}{BEGIN}\n{text}\n{END}{tail}")
+
+
+def parse_block(block: str) -> tuple[list[str], list[str]]:
+    """The "Machine:" lines and the table's data rows of a results block."""
+    lines = [line.strip() for line in block.splitlines()]
+    runs = [line for line in lines if line.startswith("Machine:")]
+    rows = [line for line in lines if line.startswith("| ") and not line.startswith("| benchmark |") and set(_cells(line)) != {"---"}]
+    return runs, rows
+
+
+def _cells(row: str) -> list[str]:
+    return [cell.strip() for cell in row.strip().strip("|").split("|")]
+
+
+def _files_of(run_line: str) -> list[str]:
+    _, _, files = run_line.partition("Benchmarks: ")
+    return [name.strip() for name in files.rstrip(".").split(",") if name.strip()]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,8 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.names and not args.write:
         print("partial run: README.md left alone (pass --write to record it)", file=sys.stderr)
     elif not args.no_write:
-        names = ", ".join(p.name for p in modules)
-        record(f"Machine: {machine()}. Benchmarks: {names}.\n\n{result}")
+        record(rows, [p.name for p in modules])
         print(f"recorded in {README.relative_to(ROOT)}", file=sys.stderr)
     return 0
 
