@@ -404,6 +404,18 @@ class EpsilonGreedyAgent:
         self.epsilon = self.schedule(self.episode)
 
 
+def float_rows(agent: Any) -> Any:
+    """The agent's `row` (Q-values of a state as a list of floats), when it gives the same
+    values as its `q_values`: one of this package's agents, or a subclass that overrides
+    `q_values` only together with `row`. None otherwise (then `q_values` is what counts)."""
+    if not isinstance(agent, EpsilonGreedyAgent):
+        return None
+    mro = type(agent).__mro__
+    q_owner = next(c for c in mro if "q_values" in vars(c))
+    row_owner = next(c for c in mro if "row" in vars(c))
+    return agent.row if issubclass(row_owner, q_owner) else None
+
+
 def _bad_index(what: str, value: Any, size: int) -> Exception:
     from shieldlang.errors import DataError
 

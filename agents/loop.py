@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import EpsilonGreedyAgent, TabularAgent, greedy_action
+from agents.base import EpsilonGreedyAgent, TabularAgent, float_rows, greedy_action
 from agents.shielded import ShieldedAgent
 from shieldlang.runtime.shield import Decision, Shield
 
@@ -218,6 +218,9 @@ def _decider(agent: TabularAgent, shield: Shield | None) -> Decide | None:
         return None
     bind = getattr(shield, "decider", None)
     if bind is not None:
+        rows = float_rows(agent)
+        if rows is not None and isinstance(shield, Shield):
+            return shield.decider(rows, float_lists=True)  # lists of floats: no numpy per step
         return bind(agent.q_values)  # type: ignore[no-any-return]
     q_values = agent.q_values
     return lambda state, proposed: shield.decide(state, proposed, q_values(state))

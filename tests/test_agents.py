@@ -577,3 +577,17 @@ def test_the_plain_float_step_learns_what_the_numpy_reference_learns(name: str, 
         assert agent.qa.tolist() == reference.qa.tolist() and agent.qb.tolist() == reference.qb.tolist()
     else:  # Expected SARSA's sum may differ from numpy's dot product in the last bit
         np.testing.assert_allclose(agent.q, reference.qa, rtol=0, atol=1e-12 if name == "expected-sarsa" else 0)
+
+
+def test_the_training_loop_reads_plain_rows_only_where_they_are_the_q_values() -> None:
+    from agents.base import float_rows
+
+    class Tempered(agents.QLearning):  # its own q_values, no row of its own: rows are not its values
+        def q_values(self, state: int) -> np.ndarray:
+            return self.q[state] * 2.0
+
+    plain = agents.QLearning(3, 2, seed=0)
+    assert float_rows(plain) is not None and float_rows(plain)(1) == plain.q_values(1).tolist()
+    assert float_rows(agents.DoubleQLearning(3, 2, seed=0)) is not None
+    assert float_rows(Tempered(3, 2, seed=0)) is None
+    assert float_rows(object()) is None

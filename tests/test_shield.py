@@ -678,3 +678,23 @@ def test_a_decision_copies_as_itself_and_pickles_as_its_record() -> None:
     decision = shield.decide(int(shield.meta["start"][0]), 0, [0.0, 0.0, 0.0, 0.0])
     assert copy.deepcopy({"shield": decision})["shield"] is decision and copy.copy(decision) is decision
     assert pickle.loads(pickle.dumps(decision)) == decision.to_dict()
+
+
+def test_the_float_list_decider_decides_as_the_array_decider() -> None:
+    import shieldlang
+    from tests.conftest import ROOT
+
+    spec = shieldlang.load(ROOT / "specs" / "paper_clockwise.shield")
+    rng = np.random.default_rng(0)
+    table = rng.normal(size=(30, 4))
+    arrays = shieldlang.compile(spec, seed=7).decider(lambda s: table[s])
+    lists = shieldlang.compile(spec, seed=7).decider(lambda s: table[s].tolist(), float_lists=True)
+    for _ in range(2000):
+        state, proposed = int(rng.integers(30)), int(rng.integers(4))
+        a, b = arrays(state, proposed), lists(state, proposed)
+        assert (a.action, a.kind, a.rule) == (b.action, b.kind, b.rule)
+    words = shieldlang.compile(spec, seed=7).decider(lambda s: ["a", "b", "c", "d"])  # not float_lists: checked
+    with pytest.raises(DataError):
+        for state in range(30):
+            for proposed in range(4):
+                words(state, proposed)

@@ -557,7 +557,9 @@ class Shield:
             return kept
         raise self._nan_error(state, preferred, current)
 
-    def decider(self, q_values: Callable[[int], Sequence[float] | np.ndarray]) -> Callable[[int, int], Decision]:
+    def decider(
+        self, q_values: Callable[[int], Sequence[float] | np.ndarray], *, float_lists: bool = False
+    ) -> Callable[[int, int], Decision]:
         """`decide` bound to an agent's Q-values: `decide(state, proposed)` is
         `shield.decide(state, proposed, q_values(state))`, the same decision from the same
         generator, except that `q_values(state)` is called only in the steps whose outcome
@@ -566,7 +568,9 @@ class Shield:
         overrides `decide` gets its own `decide` here, Q-values read every step.
 
         `q_values` must be a function of the state (checked here, once: a Q-table passed by
-        mistake is refused now, not at the first step that compares)."""
+        mistake is refused now, not at the first step that compares). `float_lists=True` says
+        it returns a plain list of one float per action (the tabular agents' `row`): read as is,
+        without the check and the numpy scalars an array costs (any other value is still checked)."""
         if not callable(q_values):
             raise DataError(
                 f"decider needs a function q_values(state) -> Q-values, got {_described(q_values)}",
@@ -585,6 +589,8 @@ class Shield:
         q_shape = self._q_shape
         float64 = _FLOAT64
         ndarray = np.ndarray
+        n_actions = self.n_actions
+        plain = list if float_lists else None
 
         def decide(state: int, proposed: int) -> Decision:
             if state.__class__ is not int or proposed.__class__ is not int:
@@ -603,7 +609,9 @@ class Shield:
                     return plan
             preferred, current, swapped, kept = plan
             q = q_values(state)
-            if q.__class__ is not ndarray or q.dtype is not float64 or q.shape != q_shape:  # type: ignore[union-attr]
+            if q.__class__ is plain and len(q) == n_actions:  # type: ignore[arg-type]
+                pass
+            elif q.__class__ is not ndarray or q.dtype is not float64 or q.shape != q_shape:  # type: ignore[union-attr]
                 q = checked_q(q)
             better, worse = q[preferred], q[current]
             if better >= worse:
