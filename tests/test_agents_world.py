@@ -451,3 +451,15 @@ def test_a_decision_record_names_where_the_robot_and_the_agents_are() -> None:
     assert record["cell"] == [0, 0]
     assert record["agents"] == {"person": [5, 2], "cat": [1, 1]}
     assert record["consequence"] == "run into the cat at (0, 1)"
+
+
+def test_show_history_in_a_world_with_moving_agents_points_to_monitor(tmp_path, shieldlang_cli) -> None:  # type: ignore[no-untyped-def]
+    spec = tmp_path / "walker.shield"
+    spec.write_text(
+        'world grid {\n  map """\n  S . . .\n  . . . .\n  . . . G\n  """\n'
+        "  agent person starts (1, 1) walks (1, 1), (1, 2)\n  region charger cells (0, 3)\n}\n"
+        "safety {\n  never enter person\n  never enter goal before visiting charger\n}\n"
+    )
+    result = shieldlang_cli("show", str(spec), "--history", "right,right")
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert "moving agents" in result.stderr and "--monitor N" in result.stderr

@@ -185,6 +185,12 @@ def history_view(tables: CompiledTables, history: str, where: str) -> tuple[Comp
     assert product is not None
     shape = tables.world_shape
     names = tables.action_names
+    if tables.agents is not None:
+        raise DataError(
+            "--history replays the robot's moves alone; in a world with moving agents the next state also depends on where they step",
+            "use --monitor N instead",
+            where,
+        )
     if shape is None:
         raise DataError("--history follows moves on a grid; this world has no rows and columns", "use --monitor N instead", where)
     rows, cols = shape
