@@ -131,3 +131,25 @@ def test_named_actions_of_another_world() -> None:
     away = compile_preferences(world, (CW, ast.PreferAwayFrom("goal")), safe)
     assert away.preferred[1] == 0  # (0, 1): left ends farther from the goal at (1, 1)
     assert away.preferred[0] == -1  # (0, 0): no move ends farther
+
+
+def test_towards_a_label_never_prefers_a_move_that_only_stays_put() -> None:
+    """With `stay`, diagonals bumping the edge and slips, the first move of a path to the
+    charger is one that can get nearer: never `stay`, never a bump (found on a slippery
+    8-move corner, where the stay-put `up-right` won on the average distance)."""
+    import shieldlang
+    from shieldlang.synthesis.compiler import compile_tables
+
+    text = (
+        'world grid {\n  map """\n  S . . . .\n  . # # . .\n  . . . . G\n  """\n  moves 8 with stay\n  slip 0.1\n'
+        "  region charger cells (0, 4)\n}\nsafety {\n  never enter obstacle\n}\n"
+        "preferences {\n  prefer going towards charger\n}\n"
+    )
+    result = compile_tables(shieldlang.loads(text))
+    world, preferred = result.world, result.tables.preferred
+    for state in range(world.n_states):
+        action = int(preferred[state])
+        if action < 0:
+            continue
+        outcomes = world.next_state[state, action][world.probability[state, action] > 0]
+        assert set(outcomes.tolist()) != {state}, (world.state_name(state), world.action_names[action])

@@ -257,7 +257,8 @@ def _label(world: WorldModel, name: str, rule: PreferenceRule, source: str, file
 def towards_label(world: WorldModel, safe: np.ndarray, target: np.ndarray) -> np.ndarray:
     """`prefer going towards LABEL`: the safe action whose successor is nearest a `target`
     state along safe moves (expected distance when a move has several outcomes, all of which
-    must reach the target); ties by action index. Nothing in a target state (it is there), nor
+    must reach the target), one of which is nearer than where it starts (never a bump or
+    `stay`); ties by action index. Nothing in a target state (it is there), nor
     where no target can be reached that way. `goal` keeps `towards_goal`."""
     target = np.asarray(target, dtype=bool)
     moving = ~np.asarray(world.terminal, dtype=bool)
@@ -267,7 +268,10 @@ def towards_label(world: WorldModel, safe: np.ndarray, target: np.ndarray) -> np
     succ = distance[world.next_state]
     reachable = (~possible | (succ < UNREACHED)).all(axis=2)
     expected = (np.where(possible, world.probability, 0.0) * np.where(possible, succ, 0)).sum(axis=2)
-    score = np.where(np.asarray(safe, dtype=bool) & reachable, expected, np.inf)
+    # A first move of a shortest path can get nearer: never a move that only stays where it is
+    # (a bump into the edge, `stay`), however near its successors' average.
+    nearer = (possible & (succ < distance[:, None, None])).any(axis=2)
+    score = np.where(np.asarray(safe, dtype=bool) & reachable & nearer, expected, np.inf)
     best = score.argmin(axis=1)
     found = np.isfinite(score[np.arange(world.n_states), best]) & ~target
     return np.where(found, best, -1).astype(np.int64)
