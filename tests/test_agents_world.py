@@ -463,3 +463,28 @@ def test_show_history_in_a_world_with_moving_agents_points_to_monitor(tmp_path, 
     result = shieldlang_cli("show", str(spec), "--history", "right,right")
     assert result.returncode == 1 and "Traceback" not in result.stderr
     assert "moving agents" in result.stderr and "--monitor N" in result.stderr
+
+
+def test_a_reward_on_an_agent_is_paid_when_the_robot_runs_into_it() -> None:
+    """`reward person -10`: an agent's name is a label, so it can carry a reward, paid on the
+    steps `never enter person` would forbid (moving into it, being walked into)."""
+    import shieldlang
+    from shieldlang.synthesis.compiler import world_model
+
+    text = (
+        'world grid {\n  map """\n  S . .\n  . . .\n  . . G\n  """\n'
+        "  agent person starts (0, 2) walks (0, 2), (0, 1)\n  reward person -10\n  reward step 0\n}\n"
+    )
+    spec = shieldlang.loads(text)
+    world = world_model(spec)
+    start = int(world.start[0])  # robot (0, 0), person at (0, 2) about to step to (0, 1)
+    right = world.action_names.index("right")
+    down = world.action_names.index("down")
+    # Moving right ends in (0, 1), where the person steps: walked into, -10.
+    assert world.reward[start, right][world.probability[start, right] > 0].tolist() == [-10.0]
+    # Moving down meets nobody.
+    assert world.reward[start, down][world.probability[start, down] > 0].tolist() == [0.0]
+    env = shieldlang.make_env(spec)
+    env.reset(seed=0)
+    _, reward, *_ = env.step(right)
+    assert reward == -10.0

@@ -12,6 +12,7 @@ import dataclasses
 import re
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Set as AbstractSet
 
 import numpy as np
 
@@ -281,7 +282,7 @@ def _check_grid(context: _Context, world: ast.GridWorld, max_states: int) -> Gri
         all_labels[definition.name] = region_algebra.evaluate(definition.expr, all_labels)
     agents = _check_agents(context, agent_items, all_labels, obstacles)
     moves, stay, slip = _check_motion(context, world)
-    rewards, once = _check_rewards(context, world, all_labels)
+    rewards, once = _check_rewards(context, world, all_labels, agent_names)
     layout = GridLayout(
         rows, cols, start, obstacles, goals, all_labels, rewards, moves=moves, stay=stay, slip=slip, agents=agents, once_rewards=once
     )
@@ -374,8 +375,11 @@ def _check_regions(context: _Context, world: ast.GridWorld, labels: dict[str, np
         labels[item.name] = mask
 
 
-def _check_rewards(context: _Context, world: ast.GridWorld, all_labels: dict[str, np.ndarray]) -> tuple[dict[str, float], frozenset[str]]:
-    """The reward of each label, and the labels whose reward is paid `once` (v2)."""
+def _check_rewards(
+    context: _Context, world: ast.GridWorld, all_labels: dict[str, np.ndarray], agent_names: AbstractSet[str] = frozenset()
+) -> tuple[dict[str, float], frozenset[str]]:
+    """The reward of each label (an agent's name included: paid when the robot runs into it),
+    and the labels whose reward is paid `once` (v2)."""
     rewards = dict(DEFAULT_REWARDS)
     once: set[str] = set()
     seen_rewards: dict[str, Span] = {}
@@ -386,8 +390,8 @@ def _check_rewards(context: _Context, world: ast.GridWorld, all_labels: dict[str
             first = seen_rewards[item.target].line
             context.error("reward-twice", item.target_span, f"`reward {item.target}` is given twice", f"the first is at line {first}")
             continue
-        if item.target != "step" and item.target not in all_labels:
-            hint = did_you_mean(item.target, ["step", *all_labels], known="rewards can be given for")
+        if item.target != "step" and item.target not in all_labels and item.target not in agent_names:
+            hint = did_you_mean(item.target, ["step", *all_labels, *agent_names], known="rewards can be given for")
             context.error("reward-unknown-label", item.target_span, f"`reward {item.target}`: unknown label", hint)
             continue
         if item.once and item.target == "step":
@@ -396,6 +400,14 @@ def _check_rewards(context: _Context, world: ast.GridWorld, all_labels: dict[str
                 item.span,
                 "`reward step N once`: `step` is paid on every move, so it cannot be paid once",
                 "write `reward LABEL N once` for a place, e.g. `reward charger 5 once`",
+            )
+            continue
+        if item.once and item.target in agent_names:
+            context.error(
+                "once-reward-agent",
+                item.span,
+                f"`reward {item.target} N once`: `once` pays for the first visit to a place, and {item.target} is not a place: it moves",
+                f"write `reward {item.target} N` (paid each time the robot runs into {item.target}), or put `once` on a region",
             )
             continue
         seen_rewards[item.target] = item.span

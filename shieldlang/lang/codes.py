@@ -102,6 +102,7 @@ CODES: dict[str, str] = {
     "slip-range": "a slip probability outside 0 <= P < 1",
     "slip-twice": "`slip` given twice",
     "once-reward-step": "`reward step N once` (every move pays `step`)",
+    "once-reward-agent": "`reward NAME N once` for a moving agent (running into it is no place to visit)",
     "region-cycle": "regions defined from each other in a circle",
     "region-uses-agent": "a region expression naming an agent (agents move; regions are fixed)",
     "agent-twice": "two agents of one name",

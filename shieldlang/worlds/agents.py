@@ -467,9 +467,20 @@ def agent_world_model(robot_world: WorldModel, layout: GridLayout, *, max_states
 
     shape5 = next_state.shape
 
+    # `reward NAME N` for an agent: paid on every step in which the robot runs into it (moves
+    # into its cell, is walked into, or they swap), the two ways `never enter NAME` forbids.
+    agent_rewards = {name: float(value) for name, value in layout.rewards.items() if name in motion.names and value}
+
     def reward_table() -> np.ndarray:
         lifted = np.broadcast_to(np.asarray(robot_world.reward, dtype=np.float64)[None, :, :, :, None], shape5)
-        return np.where(possible, lifted, 0.0).reshape(n_states, n_actions, -1)
+        table = np.where(possible, lifted, 0.0).reshape(n_states, n_actions, -1)
+        if agent_rewards:
+            successors = next_state.reshape(n_states, n_actions, -1)
+            live = (possible & ~stops).reshape(n_states, n_actions, -1)
+            for name, value in agent_rewards.items():
+                met = transition_labels[name] | state_labels[name][successors]
+                table = table + np.where(met & live, value, 0.0)
+        return table
 
     bump = None if robot_world.bump is None else np.tile(np.asarray(robot_world.bump, dtype=bool), (n_configs, 1))
     crash = None if robot_world.crash is None else np.tile(np.asarray(robot_world.crash, dtype=bool), n_configs)
