@@ -703,8 +703,8 @@ class Shield:
         a = _as_array(proposed, "proposals")
         if s.ndim != 1 or a.shape != s.shape:
             raise DataError(f"decide_batch needs states and proposals as vectors of one length, got shapes {s.shape} and {a.shape}")
-        if s.size == 0:  # `[]` arrives as float64
-            s, a = s.astype(np.int64), a.astype(np.int64)
+        if s.size == 0:  # no rows: `[]` arrives as float64; nothing to read, whatever the dtype
+            s = a = np.zeros(0, dtype=np.int64)
         _check_index_vector(s, self._n_states, "state")
         _check_index_vector(a, self._n_actions, "proposed action")
         n = s.shape[0]
