@@ -698,3 +698,16 @@ def test_the_float_list_decider_decides_as_the_array_decider() -> None:
         for state in range(30):
             for proposed in range(4):
                 words(state, proposed)
+
+
+def test_an_empty_batch_is_no_rows_whatever_its_dtype() -> None:
+    import warnings
+
+    import shieldlang
+    from tests.conftest import ROOT
+
+    shield = shieldlang.compile(shieldlang.load(ROOT / "specs" / "paper_clockwise.shield"), seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no cast of complex values to integers, not even of none
+        for dtype in (float, complex, np.int8, object):
+            assert len(shield.decide_batch(np.array([], dtype=dtype), np.array([], dtype=dtype)).action) == 0
