@@ -107,6 +107,14 @@ def compile_tables(spec: Spec, *, max_states: int | None = None, world: WorldMod
     world = base
     safety = compile_safety(world, spec.safety_rules, spec.lookahead, source=spec.source, filename=spec.filename)
     prefs = compile_preferences(world, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)
+    return _result(spec, world, world, safety, prefs)
+
+
+def _result(
+    spec: Spec, world: WorldModel, described: WorldModel, safety: SafetyResult, prefs: PreferenceResult, product: Product | None = None
+) -> CompileResult:
+    """The tables of a compile over `world` (the product world for a spec with history), their
+    meta from `described` (the world itself, not the product), and the warnings."""
     tables = CompiledTables(
         safe=safety.safe,
         winning=safety.winning,
@@ -115,13 +123,14 @@ def compile_tables(spec: Spec, *, max_states: int | None = None, world: WorldMod
         violation=safety.violation,
         violation_state=safety.violation_state,
         terminal=np.asarray(world.terminal, dtype=bool).copy(),
-        meta=build_meta(spec, world, safety),
+        meta=build_meta(spec, described, safety),
         forced_in=safety.forced_in,
         witness_action=safety.witness_action,
         witness_next=safety.witness_next,
+        product=None if product is None else product.map,
     )
     diagnostics = _Warnings(spec, world, safety, prefs).all()
-    return CompileResult(tables=tables, world=world, diagnostics=diagnostics, safety=safety, preferences=prefs)
+    return CompileResult(tables=tables, world=world, diagnostics=diagnostics, safety=safety, preferences=prefs, product=product)
 
 
 def _compile_product(spec: Spec, product: Product) -> CompileResult:
@@ -139,22 +148,7 @@ def _compile_product(spec: Spec, product: Product) -> CompileResult:
         history=product.rules,
     )
     prefs = compile_product_preferences(product, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)
-    tables = CompiledTables(
-        safe=safety.safe,
-        winning=safety.winning,
-        preferred=prefs.preferred,
-        preference_rule=prefs.preference_rule,
-        violation=safety.violation,
-        violation_state=safety.violation_state,
-        terminal=np.asarray(world.terminal, dtype=bool).copy(),
-        meta=build_meta(spec, product.base, safety),
-        forced_in=safety.forced_in,
-        witness_action=safety.witness_action,
-        witness_next=safety.witness_next,
-        product=product.map,
-    )
-    diagnostics = _Warnings(spec, world, safety, prefs).all()
-    return CompileResult(tables=tables, world=world, diagnostics=diagnostics, safety=safety, preferences=prefs, product=product)
+    return _result(spec, world, product.base, safety, prefs, product)
 
 
 def strict_error(diagnostics: Sequence[Diagnostic]) -> SpecError:
