@@ -297,8 +297,21 @@ class EpsilonGreedyAgent:
 
     @q.setter
     def q(self, table: np.ndarray) -> None:
-        self._q = contiguous_table(table)
+        self._q = self.checked_table(table)
         self._flat = flat_view(self._q)
+
+    def checked_table(self, table: Any) -> np.ndarray:
+        """`table` as a C-contiguous float64 `[S, A]` array of this agent's size: the flat view
+        reads `s * A + a`, so a table of another shape would be read from the wrong cells."""
+        array = contiguous_table(table)
+        if array.shape != (self.n_states, self.n_actions):
+            from shieldlang.errors import DataError
+
+            raise DataError(
+                f"a Q-table of shape {array.shape} for an agent of {self.n_states} states and {self.n_actions} actions",
+                hint=f"assign an array of shape ({self.n_states}, {self.n_actions})",
+            )
+        return array
 
     #: Per state, the actions the greedy choice and the targets range over: None for a state
     #: where that is every action; None as a whole when unrestricted (no shield, or `paper`).

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.base import EpsilonGreedyAgent, _bad_index, contiguous_table, flat_view, greedy_index
+from agents.base import EpsilonGreedyAgent, _bad_index, flat_view, greedy_index
 
 
 class DoubleQLearning(EpsilonGreedyAgent):
@@ -36,7 +36,7 @@ class DoubleQLearning(EpsilonGreedyAgent):
 
     @qa.setter
     def qa(self, table: np.ndarray) -> None:
-        self._qa = contiguous_table(table)
+        self._qa = self.checked_table(table)
         self._flat_a = flat_view(self._qa)
 
     @property
@@ -45,7 +45,7 @@ class DoubleQLearning(EpsilonGreedyAgent):
 
     @qb.setter
     def qb(self, table: np.ndarray) -> None:
-        self._qb = contiguous_table(table)
+        self._qb = self.checked_table(table)
         self._flat_b = flat_view(self._qb)
 
     def tables(self) -> tuple[np.ndarray, ...]:

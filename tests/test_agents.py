@@ -511,6 +511,17 @@ def test_an_index_outside_the_table_is_refused_not_read_from_a_neighbouring_row(
     assert np.all(agent.q == 0.0)  # nothing was written anywhere
 
 
+@pytest.mark.parametrize("name", ["q-learning", "double-q"])
+def test_a_table_of_another_shape_is_refused(name: str) -> None:
+    agent = agents.make_agent(name, 3, 2, seed=0)
+    for shape in [(2, 3), (6,), (3, 2, 1)]:
+        with pytest.raises(DataError, match="shape"):
+            if name == "double-q":
+                agent.qa = np.zeros(shape)  # type: ignore[attr-defined]
+            else:
+                agent.q = np.zeros(shape)
+
+
 def test_a_table_assigned_whole_is_the_one_the_agent_learns_in() -> None:
     agent = agents.QLearning(2, 2, seed=0, params=agents.TabularParams(learning_rate=0.5, gamma=0.9))
     agent.q = np.array([[0.0, 0.0], [2.0, 4.0]])
