@@ -207,7 +207,7 @@ def _render_agents_text(tables: CompiledTables, *, limit: int, title: str | None
     cells = cell_kinds(view)
     if cells is not None and rows <= TERMINAL_LIMIT and cols <= TERMINAL_LIMIT:
         lines.extend(_grid_lines(view, cells, rows, cols, marks=_agent_marks(agents, config)))
-        lines.append(LEGEND)
+        lines.append(legend(tables.action_names))
         lines.extend(_label_lines(view))
     elif cells is not None:
         lines.append(f"(too large to draw in a terminal: {rows} x {cols}; use --png PATH)")
