@@ -10,7 +10,6 @@ few runs (the machine may be shared); nothing here is asserted by the test suite
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -21,16 +20,9 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 
-
-def _compile_bench() -> Any:
-    """bench_compile.py's helpers (map, timing, a measured command)."""
-    spec = importlib.util.spec_from_file_location("bench_compile", HERE / "bench_compile.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
+import bench_compile as bench  # noqa: E402  (bench_compile.py's helpers (map, timing, a measured command))
 
 _MEASURE = """
 import json, resource, subprocess, sys, time
@@ -67,7 +59,6 @@ def loop(top: int, left: int, side: int) -> list[tuple[int, int]]:
 
 def agents_spec_text(side: int, agent_lines: list[str], clear: list[tuple[int, int]], rules: list[str], name: str) -> str:
     """A random `side` x `side` map (5 % obstacles, `clear` cells kept free) with agents."""
-    bench = _compile_bench()
     rows = [list(row) for row in bench.random_map(side, seed=side)]
     for r, c in clear:
         if rows[r][c] == "#":
@@ -105,7 +96,6 @@ def routes_text() -> str:
 
 
 def bench_compile(folder: Path, name: str, text: str, target: str) -> list[dict[str, Any]]:
-    bench = _compile_bench()
     spec = folder / f"{name}.shield"
     spec.write_text(text)
     command = [bench.sys.executable, "-m", "shieldlang", "compile", str(spec), "-o", str(folder / f"{name}.npz"), "-q"]
@@ -139,7 +129,6 @@ def bench_compile(folder: Path, name: str, text: str, target: str) -> list[dict[
 
 def bench_refusal(folder: Path) -> list[dict[str, Any]]:
     """`shieldlang check` of a 200 x 200 grid with three people wandering 100 x 100 each."""
-    bench = _compile_bench()
     spec = folder / "too_big.shield"
     lines = ["world grid 200 by 200 {", "  start (0, 0)", "  goal (199, 199)", "  region hall rows 0..99 cols 0..99"]
     lines += [f"  agent p{i} starts ({i + 1}, {i + 1}) wanders in hall" for i in range(3)]

@@ -9,7 +9,7 @@ few runs (the machine may be shared); nothing here is asserted by the test suite
 
 from __future__ import annotations
 
-import importlib.util
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -17,21 +17,14 @@ from typing import Any
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 
-
-def _compile_bench() -> Any:
-    """bench_compile.py's helpers (map, spec text, timing, a measured command)."""
-    spec = importlib.util.spec_from_file_location("bench_compile", HERE / "bench_compile.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+import bench_compile as bench  # noqa: E402  (bench_compile.py's helpers (map, spec text, timing, a measured command))
 
 
 def v2_spec_text(side: int, world_lines: list[str], safety: list[str], preferences: list[str], name: str) -> str:
     """A random `side` x `side` map (5 % obstacles) with a few `H` cells (human), extra world
     lines, and rules."""
-    bench = _compile_bench()
     rows = [list(row) for row in bench.random_map(side, seed=side)]
     rng = np.random.default_rng(1)
     for r, c in rng.integers(1, side - 1, size=(max(1, side // 100), 2)):
@@ -54,7 +47,6 @@ PREFERENCES = ["prefer avoiding obstacles clockwise", "prefer going towards goal
 
 
 def bench_slippery_command(folder: Path) -> list[dict[str, Any]]:
-    bench = _compile_bench()
     side = 500
     spec = folder / "slippery.shield"
     spec.write_text(v2_spec_text(side, SLIPPERY_WORLD, SLIPPERY_RULES, PREFERENCES, "slippery"))
@@ -85,7 +77,6 @@ def bench_slippery_command(folder: Path) -> list[dict[str, Any]]:
 
 
 def bench_walking(folder: Path) -> list[dict[str, Any]]:
-    bench = _compile_bench()
     from shieldlang.lang.loading import loads
     from shieldlang.synthesis.compiler import world_model
 
