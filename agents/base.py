@@ -360,7 +360,7 @@ class EpsilonGreedyAgent:
         """Q(state, .) as a list of floats, from the flat view (the agents' hot path)."""
         n = self.n_actions
         if not 0 <= state < self.n_states:
-            raise _bad_index("state", state, self.n_states)
+            raise index_error("state", state, self.n_states)
         base = state * n
         return self._flat[base : base + n].tolist()  # type: ignore[return-value]  # floats: a "d" view
 
@@ -368,7 +368,7 @@ class EpsilonGreedyAgent:
         draws = self.draws
         n = self.n_actions
         if not 0 <= state < self.n_states:
-            raise _bad_index("state", state, self.n_states)
+            raise index_error("state", state, self.n_states)
         if draws.random() < self.epsilon:
             return int(draws.random() * n)
         return greedy_index(self._flat[state * n : state * n + n].tolist(), draws)
@@ -387,15 +387,15 @@ class EpsilonGreedyAgent:
             ("state", next_state, self.n_states),
         ):
             if not 0 <= value < size:
-                return _bad_index(what, value, size)
-        return _bad_index("state", state, self.n_states)
+                return index_error(what, value, size)
+        return index_error("state", state, self.n_states)
 
     def learn_towards(self, state: int, action: int, target: float) -> None:
         """Q(state, action) += learning_rate * (target - Q(state, action)), in the flat view."""
         if not 0 <= action < self.n_actions:
-            raise _bad_index("action", action, self.n_actions)
+            raise index_error("action", action, self.n_actions)
         if not 0 <= state < self.n_states:
-            raise _bad_index("state", state, self.n_states)
+            raise index_error("state", state, self.n_states)
         flat = self._flat
         index = state * self.n_actions + action
         flat[index] += self.params.learning_rate * (target - flat[index])
@@ -429,7 +429,7 @@ def float_rows(agent: Any) -> Any:
     return agent.row if issubclass(row_owner, q_owner) else None
 
 
-def _bad_index(what: str, value: Any, size: int) -> Exception:
+def index_error(what: str, value: Any, size: int) -> Exception:
     from shieldlang.errors import DataError
 
     return DataError(f"{what} {value!r} is out of range: this agent has {size} {what}s (0 to {size - 1})")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.base import EpsilonGreedyAgent, _bad_index, flat_view, greedy_index
+from agents.base import EpsilonGreedyAgent, flat_view, greedy_index, index_error
 
 
 class DoubleQLearning(EpsilonGreedyAgent):
@@ -62,7 +62,7 @@ class DoubleQLearning(EpsilonGreedyAgent):
     def act(self, state: int) -> int:
         draws = self.draws
         if not 0 <= state < self.n_states:
-            raise _bad_index("state", state, self.n_states)
+            raise index_error("state", state, self.n_states)
         if draws.random() < self.epsilon:
             return int(draws.random() * self.n_actions)
         return greedy_index(self.row(state), draws)
@@ -70,7 +70,7 @@ class DoubleQLearning(EpsilonGreedyAgent):
     def row(self, state: int) -> list[float]:
         """The mean of the two tables' rows, as floats (the values `act` and `greedy` use)."""
         if not 0 <= state < self.n_states:
-            raise _bad_index("state", state, self.n_states)
+            raise index_error("state", state, self.n_states)
         n = self.n_actions
         a = self._flat_a[state * n : state * n + n].tolist()
         b = self._flat_b[state * n : state * n + n].tolist()
