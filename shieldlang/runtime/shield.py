@@ -52,8 +52,6 @@ NO_EXPLANATION, EXPLAIN_UNSAFE, EXPLAIN_PREFERRED, EXPLAIN_BLOCKED = range(4)
 
 _RANDOM_BUFFER = 1024
 
-#: One `decide_batch` outcome word: kind, explanation code, rule + 2 (packed in 4 bytes).
-_OUTCOME = np.dtype([("kind", "i1"), ("explanation", "i1"), ("rule", "<i2")])
 _KEEP: Any = object()
 
 
@@ -207,6 +205,37 @@ class BatchDecision:
         return [self[i].explanation if self.explanation[i] else None for i in range(len(self))]
 
 
+@dataclass(frozen=True, eq=False)
+class _BatchTables:
+    """`decide_batch`'s per-pair tables (see `Shield._build_batch_tables`)."""
+
+    record: np.dtype[Any]  # the fields of one row's result, 8 bytes while A < 128
+    with_q: np.ndarray  # [S * A * 2] raw records, by (pair, Q[p] >= Q[a])
+    without_q: np.ndarray  # [S * A] raw records, when no Q-values are given
+    compare: np.ndarray  # [S * A, 2] intp: the two actions whose Q-values a pair compares
+    n_safe: np.ndarray  # [S] int32
+    kth_safe: np.ndarray  # [S * A] int32: the safe actions of each state first, in order
+    replaced: np.ndarray  # [S * A] bool: the proposal is unsafe and some action is safe
+    rule: np.ndarray  # [S * A] int16: the rule an unsafe proposal breaks (-1 if safe)
+
+
+def _batch_record(action_type: type[np.signedinteger[Any]]) -> tuple[np.dtype[Any], np.dtype[Any]]:
+    """One row of a `decide_batch` result, and a plain dtype of its size for `take` (a
+    gather of int64 words is faster than one of structured records)."""
+    size = np.dtype(action_type).itemsize
+    itemsize = 8 if 2 * size + 4 <= 8 else 16
+    record = np.dtype(
+        {
+            "names": ["action", "preferred", "kind", "explanation", "rule"],
+            "formats": [action_type, action_type, np.int8, np.int8, np.int16],
+            "offsets": [0, size, 2 * size, 2 * size + 1, 2 * size + 2],
+            "itemsize": itemsize,
+        }
+    )
+    raw = np.dtype(np.int64) if itemsize == 8 else np.dtype((np.void, itemsize))
+    return record, raw
+
+
 class Shield:
     """Compiled tables plus the decision algorithm; built by `shieldlang.compile` or `Shield.load`.
 
@@ -251,59 +280,82 @@ class Shield:
         self._decisions: dict[int, Decision] = {}
         self._why: WhyExplainer | None = None
         self._lists: ProductLists | None = None
-        # For decide_batch: per-pair tables packed into int32 words (see `_pair_tables`).
+        # For decide_batch: per-pair records (see `_build_batch_tables`).
         act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
         self._batch_action_type = act
-        self._batch: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # built by the first decide_batch
+        self._batch: _BatchTables | None = None  # built by the first decide_batch
+        self._offsets = np.zeros(0, dtype=np.intp)
         self.reseed(seed)
 
-    def _batch_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(pair info, outcomes, safe count per state, safe actions first per state): what
-        `decide_batch` gathers from, built on its first call (seconds for a million-state
-        product, which a shield used step by step never needs)."""
+    def _batch_tables(self) -> _BatchTables:
+        """What `decide_batch` gathers from, built on its first call (seconds for a
+        million-state product, which a shield used step by step never needs)."""
         batch = self._batch
         if batch is None:
-            safe = self._safe_np
-            n_safe = safe.sum(axis=1).astype(np.int32)
-            order = np.argsort(~safe, axis=1, kind="stable")  # safe actions first, in index order
-            info, outcome = self._pair_tables(safe, self._preferred_np)
-            batch = self._batch = (info, outcome, n_safe, order.astype(np.int32).ravel())
+            batch = self._batch = self._build_batch_tables()
         return batch
 
-    def _pair_tables(self, safe: np.ndarray, preferred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per (state, proposal) pair: `info` = ok | some_safe << 1 | p_safe << 2 | (p + 1) << 8,
-        and per (pair, swap) the outcome word (`_OUTCOME`: kind, explanation code, rule + 2).
+    def _build_batch_tables(self) -> _BatchTables:
+        """Whole-array numpy over the S * A (state, proposal) pairs, once per shield.
 
-        Written once per shield as whole-array numpy (S * A entries), so that `decide_batch`
-        only gathers. The outcome ignores the random replacement: it never changes the kind,
-        rule or explanation of a row.
+        A row's result depends on its pair and on one comparison, Q[p] >= Q[a] (p the
+        preferred action), so every field of the result is precomputed per (pair, comparison)
+        as one 8-byte record, and `compare[pair]` names the two actions to compare: (a, a)
+        where the comparison cannot change anything (p missing or unsafe, p == a, a unsafe).
+        Rows whose unsafe proposal is replaced at random are fixed up afterwards.
         """
+        safe = self._safe_np
         n_states, n_actions = safe.shape
-        a = np.arange(n_actions)[None, :]
-        ok = safe
-        some = np.broadcast_to(np.asarray(safe.any(axis=1))[:, None], safe.shape)
+        preferred = self._preferred_np
+        a = np.broadcast_to(np.arange(n_actions)[None, :], safe.shape)
         p = np.broadcast_to(preferred[:, None], safe.shape)
-        p_safe = (p >= 0) & np.take_along_axis(safe, np.maximum(p, 0), axis=1)
-        info = ok.astype(np.int32) | (some.astype(np.int32) << 1) | (p_safe.astype(np.int32) << 2)
-        info |= (p.astype(np.int32) + 1) << 8
-        explain = self._explanations
-        # swap = 0: the preferred action did not win.
-        kind0 = np.where(ok, KEPT, np.where(some, UNSAFE, NO_SAFE_ACTION))
+        p_safe_state = (preferred >= 0) & safe[np.arange(n_states), np.maximum(preferred, 0)]
+        p_safe = np.broadcast_to(p_safe_state[:, None], safe.shape)
+        ok, some = safe, np.broadcast_to(np.asarray(safe.any(axis=1))[:, None], safe.shape)
+        swappable = ok & p_safe & (p != a)
+        explain = int(self._explanations)
         blocked = (p >= 0) & ~p_safe & (p != a)
-        expl0 = np.where(~ok & some, EXPLAIN_UNSAFE, np.where(blocked, EXPLAIN_BLOCKED, NO_EXPLANATION))
-        rule0 = np.where(ok, -1, self._violation_np)
-        # swap = 1: only possible where p is safe (so `some`), p differs from the action.
-        kind1 = np.where(ok, PREFERRED, UNSAFE)
-        expl1 = np.where(ok, EXPLAIN_PREFERRED, EXPLAIN_UNSAFE)
-        rule1 = rule0  # "preferred" rows get their preference rule in decide_batch
-        if not explain:
-            expl0 = np.zeros_like(expl0)
-            expl1 = np.zeros_like(expl1)
-        outcome = np.empty((n_states, n_actions, 2), dtype=_OUTCOME)
-        outcome["kind"] = np.stack([kind0, kind1], axis=-1)
-        outcome["explanation"] = np.stack([expl0, expl1], axis=-1)
-        outcome["rule"] = np.stack([rule0, rule1], axis=-1).astype(np.int32) + 2
-        return info.astype(np.int32).ravel(), outcome.ravel().view(np.int32)
+        kind = np.where(ok, KEPT, np.where(some, UNSAFE, NO_SAFE_ACTION))
+        explanation = np.where(~ok & some, EXPLAIN_UNSAFE, np.where(blocked, EXPLAIN_BLOCKED, NO_EXPLANATION)) * explain
+        rule = np.where(ok, -1, self._violation_np)
+        record, raw = _batch_record(self._batch_action_type)
+        with_q = np.zeros((n_states, n_actions, 2), dtype=record)
+        fields = {
+            "action": (a, np.where(swappable, p, a)),
+            "preferred": (p, p),
+            "kind": (kind, np.where(swappable, PREFERRED, kind)),
+            "explanation": (explanation, np.where(swappable, EXPLAIN_PREFERRED * explain, explanation)),
+            "rule": (rule, np.where(swappable, self._preference_rule_np[:, None], rule)),
+        }
+        for name, (lost, won) in fields.items():
+            with_q[name][..., 0] = lost
+            with_q[name][..., 1] = won
+        without_q = with_q[..., 0].copy()  # no Q-values: nothing is compared, preferred or blocked
+        without_q["preferred"] = -1
+        without_q["explanation"] *= without_q["explanation"] != EXPLAIN_BLOCKED
+        compare = np.empty((n_states * n_actions, 2), dtype=np.intp)
+        compare[:, 0] = np.where(swappable, p, a).ravel()
+        compare[:, 1] = a.ravel()
+        order = np.argsort(~safe, axis=1, kind="stable")  # safe actions first, in index order
+        return _BatchTables(
+            record,
+            with_q.ravel().view(raw),
+            without_q.ravel().view(raw),
+            compare,
+            safe.sum(axis=1).astype(np.int32),
+            order.astype(np.int32).ravel(),
+            (~ok & some).ravel(),
+            rule.astype(np.int16).ravel(),
+        )
+
+    def _row_offsets(self, n: int) -> np.ndarray:
+        """[2n] intp: row * A twice per row, where each row's two compared Q-values start in a
+        flat [N, A] array. Kept for the largest batch so far (16 bytes a row): rebuilding it
+        costs as much as the gather it serves."""
+        offsets = self._offsets
+        if offsets.shape[0] < 2 * n:
+            offsets = self._offsets = np.repeat(np.arange(0, n * self._n_actions, self._n_actions, dtype=np.intp), 2)
+        return offsets[: 2 * n]
 
     # ------------------------------------------------------------------ tables
 
@@ -719,81 +771,64 @@ class Shield:
                     f"decide_batch needs real q_values, got {_dtype_words(q.dtype)}",
                     hint="pass one float per action and row, e.g. np.asarray(q, dtype=float)",
                 )
-        # Everything that depends only on (state, proposal) is precomputed per pair and packed
-        # into int32 words, so a row costs two `take`s from pair tables plus the two Q-value
-        # reads; selections are arithmetic, not boolean masks (those are slow on random data).
-        pair_info, outcomes, n_safe, kth_safe = self._batch_tables()
-        pair = np.multiply(s, n_actions, dtype=np.int32, casting="unsafe")
+        # A row costs one gather of its pair's compared actions, one of its two Q-values and
+        # one of its result record; the random replacements are fixed up in a second, short
+        # pass. No boolean masks over all rows: those are slow on random data.
+        tables = self._batch_tables()
+        # Every index below is in range by construction (states and proposals are checked):
+        # `mode="clip"` skips numpy's bounds check, a third of a large gather's time.
+        pair = np.multiply(s, n_actions, dtype=np.intp, casting="unsafe")
         np.add(pair, a, out=pair, casting="unsafe")
-        info = pair_info.take(pair)
-        action0 = a.astype(np.int32)
-        rows = np.flatnonzero((info & 3) == 2)  # unsafe proposal, some safe action exists
+        rows = np.flatnonzero(tables.replaced.take(pair, mode="clip"))  # unsafe proposal, some safe action exists
+        start = pair  # from here: the pair of the action before the preference part
         if rows.size:
+            row_pairs = np.multiply(s.take(rows, mode="clip"), n_actions, dtype=np.intp, casting="unsafe")  # (state, 0)
             pick = self._rng.random(rows.size)
-            pick *= n_safe.take(s[rows])
-            first = pair.take(rows)
-            first -= action0.take(rows)  # = state * n_actions
-            first += pick.astype(np.int32)
-            action0[rows] = kth_safe.take(first)
-        np.multiply(pair, 2, out=pair)
+            pick *= tables.n_safe.take(row_pairs // n_actions, mode="clip")
+            kth = pick.astype(np.intp)
+            kth += row_pairs
+            replaced_rules = tables.rule.take(pair.take(rows, mode="clip"), mode="clip")
+            start[rows] = tables.kth_safe.take(kth, mode="clip") + row_pairs
         if q is None:
-            p = np.full(n, -1, dtype=np.int32)
-            action = action0
+            record = tables.without_q.take(start, mode="clip").view(tables.record)
         else:
-            p = info >> 8
-            p -= 1
-            flat_q = q.reshape(-1)
-            # Both Q-values of a row in one take, side by side: the second read hits the cache.
-            index_type = np.int64 if n * n_actions >= 2**31 else np.int32
-            row_start = np.arange(0, n * n_actions, n_actions, dtype=index_type)
-            index = np.empty((n, 2), dtype=index_type)
-            np.add(row_start, p, out=index[:, 0])  # p == -1 reads the previous row: p_safe is 0 there
-            np.add(row_start, action0, out=index[:, 1])
-            both = flat_q.take(index)
-            swap = np.greater_equal(both[:, 0], both[:, 1]).view(np.int8).astype(np.int32)
-            info >>= 2
-            info &= 1  # the preferred action is safe
-            swap *= info
-            swap *= p != action0
-            if both.dtype.kind == "f" and np.isnan(both).any():
-                self._refuse_compared_nan(both, info, p, action0, s)
-            pair += swap
-            step = p - action0
-            step *= swap
-            action0 += step  # action0 + swap * (p - action0)
-            action = action0
-        out = outcomes.take(pair).view(_OUTCOME)
-        kind = np.ascontiguousarray(out["kind"])
-        explanation = np.ascontiguousarray(out["explanation"])
-        rule = np.ascontiguousarray(out["rule"])
-        rule -= 2
-        if q is None:
-            # No Q-values: the preference part does not run, so nothing is "blocked" either.
-            explanation *= explanation != EXPLAIN_BLOCKED
-        else:
-            # "preferred" rows report the preference rule of their state.
-            promoted = (kind == PREFERRED).view(np.int8)
-            rule += promoted * (self._preference_rule_np.take(s) - rule)
+            # Q[p] >= Q[a] for the starting pair, then that pair's record for the outcome.
+            index = tables.compare.take(start, axis=0, mode="clip").reshape(-1)
+            index += self._row_offsets(n)
+            both = q.reshape(-1).take(index, mode="clip").reshape(n, 2)
+            if q.dtype.kind == "f" and np.isnan(both.sum()):
+                self._refuse_compared_nan(q, s, start, tables)
+            key = np.multiply(start, 2)
+            np.add(key, np.greater_equal(both[:, 0], both[:, 1]), out=key, casting="unsafe")
+            record = tables.with_q.take(key, mode="clip").view(tables.record)
+        action = record["action"]
+        if rows.size:  # a replaced row reports its own proposal: unsafe, and the rule it breaks
+            record["kind"][rows] = UNSAFE
+            record["explanation"][rows] = EXPLAIN_UNSAFE * self._explanations
+            record["rule"][rows] = replaced_rules
         return BatchDecision(
-            action.astype(self._batch_action_type),
+            action,
             a,
             s,
-            kind,
-            rule,
-            p.astype(self._batch_action_type),
-            explanation,
+            record["kind"],
+            record["rule"],
+            record["preferred"],
+            record["explanation"],
             self,
             q is not None,
         )
 
-    def _refuse_compared_nan(self, both: np.ndarray, p_safe: np.ndarray, p: np.ndarray, action: np.ndarray, states: np.ndarray) -> None:
-        """Raise if a row compares a NaN Q-value (rows that compare nothing may hold NaN)."""
-        compared = (p_safe != 0) & (p != action) & np.isnan(both).any(axis=1)
-        rows = np.flatnonzero(compared)
-        if rows.size:
-            i = int(rows[0])
-            error = self._nan_error(int(states[i]), int(p[i]), int(action[i]))
-            raise DataError(f"row {i}: {error.message}" + (f" ({rows.size} rows like it)" if rows.size > 1 else ""), hint=error.hint)
+    def _refuse_compared_nan(self, q: np.ndarray, states: np.ndarray, start: np.ndarray, tables: _BatchTables) -> None:
+        """Raise for the first row that compared a NaN Q-value, if any did: worked out again,
+        as a NaN was seen among the values read (rows that compare nothing may hold NaN)."""
+        actions = tables.compare.take(start, axis=0)
+        values = np.take_along_axis(q, actions, axis=1)
+        rows = np.flatnonzero((actions[:, 0] != actions[:, 1]) & np.isnan(values).any(axis=1))
+        if rows.size == 0:
+            return
+        i = int(rows[0])
+        error = self._nan_error(int(states[i]), int(actions[i, 0]), int(actions[i, 1]))
+        raise DataError(f"row {i}: {error.message}" + (f" ({rows.size} rows like it)" if rows.size > 1 else ""), hint=error.hint)
 
     # ------------------------------------------------------------------ errors
 
@@ -938,6 +973,10 @@ def _check_index_vector(values: np.ndarray, n: int, what: str) -> None:
         return
     if not np.issubdtype(values.dtype, np.integer):
         raise DataError(f"every {what} must be an integer, got an array of {values.dtype}")
+    # One pass: read as unsigned, a negative index is larger than any valid one.
+    unsigned = values.view(values.dtype.str.replace("i", "u")) if values.dtype.kind == "i" else values
+    if int(unsigned.max()) < n:
+        return
     low, high = int(values.min()), int(values.max())
     if low < 0 or high >= n:
         bad = low if low < 0 else high
