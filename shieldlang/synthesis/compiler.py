@@ -25,7 +25,7 @@ from shieldlang.synthesis.preferences import PreferenceResult, compile_preferenc
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
 from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
-from shieldlang.worlds.graph import Deduper, forward_reachable
+from shieldlang.worlds.graph import Deduper, forward_reachable, row_any
 from shieldlang.worlds.model import WorldModel
 
 if TYPE_CHECKING:
@@ -248,7 +248,8 @@ def reachable(world: WorldModel, allowed: np.ndarray, start: np.ndarray | None =
     """bool [S]: states reachable from the starts taking only `allowed` pairs (forward BFS,
     one numpy step per level, each state expanded once); terminal states are not left."""
     moving = ~np.asarray(world.terminal, dtype=bool)
-    step = (world.probability > 0) & (allowed & moving[:, None])[:, :, None]
+    step = world.probability > 0
+    step &= (allowed & moving[:, None])[:, :, None]
     return forward_reachable(world.next_state, step, world.start if start is None else start)
 
 
@@ -284,43 +285,67 @@ def preference_loops(
     their lowest state), the walk from that state (at most NAMED_CELLS + 1 states) and every
     member; and how many loops there are.
 
-    numpy over the functional graph (each state has at most one edge), on the states that have
-    an edge only: the states on loops by peeling off the others (`_on_cycles`, linear), then
-    each loop labelled by pointer doubling over its members only; no Python loop per state, so
-    a 1000 x 1000 grid stays cheap (networkx would build a Python object per edge, seconds
-    there)."""
-    preferred = np.asarray(preferred, dtype=np.int64)
-    states = np.flatnonzero(preferred >= 0)
-    actions = preferred[states]
+    numpy over the functional graph (each state has at most one edge; a state without one, or
+    whose edge stays put, leads to a sink `S`), built one action at a time over [S] arrays
+    (no [S, A, K] gathers, int32 where the states fit): the states on loops by peeling off the
+    others (`_on_cycles`, linear), then each loop labelled by pointer doubling over its members
+    only; no Python loop per state, so a 1000 x 1000 grid stays cheap (networkx would build a
+    Python object per edge, seconds there)."""
+    preferred = np.asarray(preferred)
+    safe = np.asarray(safe, dtype=bool)
+    next_state = np.asarray(world.next_state)
     probability = np.asarray(world.probability)
-    keep = np.asarray(safe, dtype=bool)[states, actions] & (probability[states, actions].max(axis=1) >= 1.0)
-    nodes, actions = states[keep], actions[keep]  # ascending: compact index i is state nodes[i]
-    m = int(nodes.size)
-    if m < 2:
+    n_states = world.n_states
+    sink = n_states
+    index_type = np.int32 if n_states < np.iinfo(np.int32).max else np.int64
+    successor = np.full(n_states + 1, sink, dtype=index_type)
+    edges = 0
+    for action in range(world.n_actions):
+        chosen = preferred == action
+        chosen &= safe[:, action]
+        if world.n_successors == 1:
+            chosen &= probability[:, action, 0] >= 1.0
+            target = next_state[:, action, 0]
+        else:
+            outcomes = probability[:, action, :]
+            chosen &= outcomes.max(axis=1) >= 1.0
+            target = np.take_along_axis(next_state[:, action, :], outcomes.argmax(axis=1)[:, None], axis=1)[:, 0]
+        edges += int(np.count_nonzero(chosen))
+        np.copyto(successor[:n_states], target, where=chosen, casting="unsafe")
+    if edges < 2:
         return [], 0
-    target = np.asarray(world.next_state)[nodes, actions, probability[nodes, actions].argmax(axis=1)]
-    position = np.full(world.n_states, m, dtype=np.int64)  # m: the sink, for states without an edge
-    position[nodes] = np.arange(m)
-    successor = np.append(np.where(target == nodes, m, position[target]), m)  # staying put is no loop
+    here = np.arange(n_states, dtype=index_type)
+    successor[:n_states][successor[:n_states] == here] = sink  # staying put is no loop
+    del here
     on_loop = _on_cycles(successor)
-    on_loop[m] = False
+    on_loop[sink] = False
     members = np.flatnonzero(on_loop)
+    del on_loop
     if members.size == 0:
         return [], 0
-    # Label each loop by its lowest member: the minimum over 2^k steps, doubling k.
-    label = np.arange(m + 1)
-    step = successor
+    # Label each loop by its lowest member: the minimum over 2^k steps, doubling k, over the
+    # members only (a member's successor is a member). Once a doubling changes no label, every
+    # label is its loop's minimum already (the windows of 2^k steps that start 2^k apart cover
+    # the loop and all have the same minimum), so short loops stop after a few rounds.
+    place = np.zeros(n_states + 1, dtype=index_type)
+    place[members] = np.arange(members.size, dtype=index_type)
+    step = place[successor[members]]
+    del place
+    label = members.copy()
     for _ in range(int(members.size).bit_length()):
-        label[members] = np.minimum(label[members], label[step[members]])
+        lower = np.minimum(label, label[step])
+        if np.array_equal(lower, label):
+            break
+        label = lower
         step = step[step]
-    firsts = np.unique(label[members])
+    firsts = members[label == members]  # each loop's lowest member, ascending
     loops: list[tuple[list[int], np.ndarray]] = []
     for first in firsts[:shown].tolist():
-        inside = members[label[members] == first]
+        inside = members[label == first]
         walk = [int(first)]
         while len(walk) <= min(inside.size, NAMED_CELLS):
             walk.append(int(successor[walk[-1]]))
-        loops.append(([int(nodes[i]) for i in walk], nodes[inside]))
+        loops.append((walk, inside))
     return loops, int(firsts.size)
 
 
@@ -328,9 +353,11 @@ def _on_cycles(successor: np.ndarray) -> np.ndarray:
     """bool [n]: the nodes of a functional graph (one edge per node) that lie on a cycle. The
     others are peeled off, a whole frontier of nodes nothing points at any more per step: linear
     in the nodes (pointer doubling, log2(n) gathers of the whole graph, cost seconds on a
-    product of millions of states), a step per node of the longest tail."""
+    product of millions of states), a step per node of the longest tail. A large frontier (the
+    first one usually: every node nothing points at) is a dense step, whose next frontier is
+    every live node left without an incoming edge; small ones go through the dedupe."""
     n = successor.size
-    indegree = np.bincount(successor, minlength=n)
+    indegree = np.bincount(successor, minlength=n).astype(np.int32)
     alive = np.ones(n, dtype=bool)
     frontier = np.flatnonzero(indegree == 0)
     dedupe = Deduper(n)
@@ -338,9 +365,11 @@ def _on_cycles(successor: np.ndarray) -> np.ndarray:
         alive[frontier] = False
         reached = successor[frontier]
         if reached.size > n // 64:
-            indegree -= np.bincount(reached, minlength=n)
-        else:
-            np.subtract.at(indegree, reached, 1)
+            indegree -= np.bincount(reached, minlength=n).astype(np.int32)
+            del reached
+            frontier = np.flatnonzero(alive & (indegree == 0))
+            continue
+        np.subtract.at(indegree, reached, np.int32(1))  # a Python 1 would miss numpy's fast path (20x)
         reached = reached[(indegree[reached] == 0) & alive[reached]]
         frontier = dedupe(reached)
     return alive
@@ -358,9 +387,9 @@ class _Warnings:
 
     def all(self) -> list[Diagnostic]:
         safe = self.safety.safe
-        has_safe: np.ndarray = np.asarray(safe.any(axis=1))
+        has_safe = row_any(safe)
         # Under the shield: safe moves where there are any, any move where there is none.
-        under_shield = reachable(self.world, np.where(has_safe[:, None], safe, True))
+        under_shield = reachable(self.world, safe | ~has_safe[:, None])
         self._no_safe_action(under_shield, has_safe)
         self._outside_winning(under_shield)
         # Where every reachable moving state has a safe action, "safe moves only" reaches the same.

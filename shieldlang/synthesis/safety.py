@@ -42,7 +42,7 @@ from shieldlang.synthesis.monitors import is_temporal, temporal_consequence, tem
 from shieldlang.synthesis.oriented import going_pairs
 from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
-from shieldlang.worlds.graph import FORCED_NEVER, forcing_levels
+from shieldlang.worlds.graph import FORCED_NEVER, forcing_levels, slots_all, slots_any
 from shieldlang.worlds.model import WorldModel
 
 #: Tolerance when comparing a risk with a probabilistic rule's bound.
@@ -149,8 +149,8 @@ def compile_safety(
     if world.available is not None:
         # An action the state does not offer (a PRISM model's) is never safe: as a forbidden pair.
         forbidden |= ~np.asarray(world.available, dtype=bool)
-    reaches_bad = (possible & bad[next_state]).any(axis=2)
-    one_step_safe = ~forbidden & ~reaches_bad
+    reaches_bad = slots_any(bad, next_state, possible)
+    one_step_safe = ~(forbidden | reaches_bad)
 
     if lookahead == 1:
         winning = ~bad
@@ -158,8 +158,11 @@ def compile_safety(
         forced_in = np.where(bad, 0, FORCED_NEVER).astype(np.int32)
     else:
         winning, forced_in = forcing_levels(next_state, possible, world.terminal, bad, forbidden)
-        stays = (~possible | winning[next_state]).all(axis=2)
-        safe = np.where(winning[:, None], ~forbidden & stays, one_step_safe)
+        # In W a pair is safe when it is not forbidden and every successor stays in W; W holds
+        # no bad state, so that is one-step safe as well: safe = one-step safe & (stays or not in W).
+        safe = slots_all(winning, next_state, possible)
+        safe |= ~winning[:, None]
+        safe &= one_step_safe
     witness_action, witness_next = _witness_moves(next_state, possible, forbidden, forced_in, world.available)
 
     pmin: dict[int, np.ndarray] = {}
@@ -172,25 +175,30 @@ def compile_safety(
     violation_state = np.full((n_states, n_actions), -1, dtype=np.int32)
     state_index = np.arange(n_states, dtype=np.int32)[:, None]
     entries: list[tuple[int, np.ndarray, np.ndarray]] = []
+    # With one state rule, `bad` is its states: its pairs are the ones that reach `bad`.
+    one_state_rule = sum(rule_pairs is None for _, _, rule_pairs in rule_hits) == 1
     for index, rule_mask, rule_pairs in rule_hits:
         if rule_pairs is not None:
-            entries.append((index, rule_pairs, np.broadcast_to(state_index, rule_pairs.shape)))
+            entries.append((index, rule_pairs, state_index))
+        elif next_state.shape[2] == 1:  # one slot: it is the first where the rule is hit
+            entries.append((index, reaches_bad if one_state_rule else slots_any(rule_mask, next_state, possible), next_state[:, :, 0]))
         else:
             hit = possible & rule_mask[next_state]
             entries.append((index, hit.any(axis=2), _first_slot(next_state, hit)))
     entries.extend(entry_hits)
     entries.extend(prob_masks)
+    # Each unsafe pair gets the first rule (in the spec's order) it breaks; a safe pair explains
+    # nothing, even one that a fallback allowed, so it keeps NO_VIOLATION and -1.
+    unexplained = ~safe
     for index, mask, where in sorted(entries, key=lambda entry: entry[0]):
-        fresh = mask & (violation == NO_VIOLATION)
-        violation[fresh] = index
-        violation_state[fresh] = where[fresh]
-    leaves = ~safe & (violation == NO_VIOLATION)
+        fresh = mask & unexplained
+        np.copyto(violation, index, where=fresh)
+        np.copyto(violation_state, where, where=fresh, casting="unsafe")
+        unexplained &= ~mask
+    leaves = unexplained
     if leaves.any():
         violation[leaves] = LEAVES_WINNING
         violation_state[leaves] = _worst_successors(next_state, possible, winning, forced_in, leaves)
-    # A safe pair explains nothing, even one that a fallback allowed.
-    violation[safe] = NO_VIOLATION
-    violation_state[safe] = -1
     if world.available is not None:
         # An action the state does not offer (a PRISM model's): no rule, no successor. The
         # runtime reads LEAVES_WINNING with no state as "not possible here".

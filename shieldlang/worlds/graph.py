@@ -23,6 +23,67 @@ from shieldlang.errors import DataError
 #: Distance of a state from which the target cannot be reached.
 UNREACHED = np.int64(1 << 40)
 
+#: States per block of the blocked gathers below: a block's temporaries (the int32 successors
+#: widened to intp by numpy, the gathered flags) stay in the cache instead of being 40 MB
+#: arrays at 10 million states, and a whole-array `values[next_state]` with int32 indices is
+#: about three times slower than the blocks.
+BLOCK = 16384
+
+
+def gather(values: np.ndarray, index: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """`values[index]` (index of any shape, first axis the states), gathered block by block of
+    `BLOCK` rows (`np.take`, the same result as fancy indexing, negative indices included)."""
+    values = np.asarray(values)
+    if out is None:
+        out = np.empty(index.shape + values.shape[1:], dtype=values.dtype)
+    for low in range(0, index.shape[0], BLOCK):
+        np.take(values, index[low : low + BLOCK], axis=0, out=out[low : low + BLOCK])
+    return out
+
+
+def slots_any(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -> np.ndarray:
+    """bool [S, A]: whether some possible slot of the pair leads into a `flags` state;
+    `(possible & flags[next_state]).any(axis=2)` without its three [S, A, K] temporaries."""
+    n_states, n_actions, n_slots = next_state.shape
+    out = np.empty((n_states, n_actions), dtype=bool)
+    flags = np.asarray(flags, dtype=bool)
+    for low in range(0, n_states, BLOCK):
+        hit = np.take(flags, next_state[low : low + BLOCK])
+        hit &= possible[low : low + BLOCK]
+        if n_slots == 1:
+            out[low : low + BLOCK] = hit[:, :, 0]
+        else:
+            np.any(hit, axis=2, out=out[low : low + BLOCK])
+    return out
+
+
+def slots_all(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -> np.ndarray:
+    """bool [S, A]: whether every possible slot of the pair leads into a `flags` state;
+    `(~possible | flags[next_state]).all(axis=2)` without its [S, A, K] temporaries."""
+    n_states, n_actions, n_slots = next_state.shape
+    out = np.empty((n_states, n_actions), dtype=bool)
+    flags = np.asarray(flags, dtype=bool)
+    for low in range(0, n_states, BLOCK):
+        stays = np.take(flags, next_state[low : low + BLOCK])
+        stays |= ~possible[low : low + BLOCK]
+        if n_slots == 1:
+            out[low : low + BLOCK] = stays[:, :, 0]
+        else:
+            np.all(stays, axis=2, out=out[low : low + BLOCK])
+    return out
+
+
+def row_any(mask: np.ndarray) -> np.ndarray:
+    """bool [S]: whether any entry of each row of a bool [S, A] holds; an OR of its A columns
+    (`mask.any(axis=1)` is about ten times slower on rows this short)."""
+    n_rows, n_columns = mask.shape
+    if n_columns == 0 or n_columns > 64:
+        return np.asarray(mask.any(axis=1))
+    out = mask[:, 0].copy()
+    for column in range(1, n_columns):
+        out |= mask[:, column]
+    return out
+
 
 @dataclass(frozen=True, eq=False)
 class PredecessorIndex:
@@ -100,12 +161,14 @@ class Deduper:
     (np.unique sorts; this is what keeps a long chain of tiny frontiers cheap)."""
 
     def __init__(self, size: int) -> None:
-        self.scratch = np.zeros(size, dtype=np.int64)
+        self.scratch = np.zeros(size, dtype=np.int32)  # ranks: positions in one call's array
 
     def __call__(self, values: np.ndarray) -> np.ndarray:
         if values.size < 2:
             return values
-        rank = np.arange(values.size, dtype=np.int64)
+        if values.size > np.iinfo(np.int32).max:
+            return np.unique(values)
+        rank = np.arange(values.size, dtype=np.int32)
         self.scratch[values] = rank
         return values[self.scratch[values] == rank]
 
@@ -138,22 +201,35 @@ def backward_reachable(next_state: np.ndarray, step: np.ndarray, targets: np.nda
 def forward_reachable(next_state: np.ndarray, step: np.ndarray, start: np.ndarray) -> np.ndarray:
     """bool [S]: states reachable from `start` through the slots where `step` holds.
 
-    A slot that does not step leads to a sentinel state `S`, seen from the start, so a level
-    is one gather, one filter and the dedupe (a grid has a level per step of its diameter,
-    thousands of them: the number of numpy calls per level is what it costs)."""
+    Level by level (a grid has a level per step of its diameter, thousands of them), each state
+    expanded once. One array `owner` is both the seen set and the dedupe: -1 for a state not
+    seen yet; a state found at a level is stamped with a number no other candidate of any
+    level gets, so the candidates of a level that read their own stamp back are the new states,
+    each once. The frontier's successors are read from `next_state` and `step` rows directly
+    (no successor table: it would be 16 bytes per pair, 160 MB at 10 million states)."""
     n_states = next_state.shape[0]
-    successors = np.where(step, next_state, n_states).reshape(n_states, -1)
-    seen = np.zeros(n_states + 1, dtype=bool)
-    seen[n_states] = True
+    successors = next_state.reshape(n_states, -1)
+    allowed = np.asarray(step, dtype=bool).reshape(n_states, -1)
+    wide = n_states * successors.shape[1] >= np.iinfo(np.int32).max
+    stamp_type = np.int64 if wide else np.int32
+    owner: np.ndarray = np.full(n_states, -1, dtype=stamp_type)
     frontier = np.unique(np.asarray(start, dtype=np.int64))
-    seen[frontier] = True
-    dedupe = Deduper(n_states + 1)
+    owner[frontier] = 0
+    stamps = np.arange(1, 1 + max(1024, 4 * successors.shape[1] * frontier.size), dtype=stamp_type)
+    base = 0
     while frontier.size:
-        found = successors.take(frontier, axis=0).ravel()
-        found = dedupe(found[~seen.take(found)])
-        seen[found] = True
-        frontier = found
-    return seen[:n_states]
+        found = successors.take(frontier, axis=0).reshape(-1)
+        fresh = allowed.take(frontier, axis=0).reshape(-1)
+        fresh &= owner.take(found) < 0
+        found = found[fresh]
+        if found.size > stamps.size:
+            stamps = np.arange(1, 1 + 2 * found.size, dtype=stamp_type)
+        mine = stamps[: found.size] + base
+        base += found.size
+        owner[found] = mine
+        frontier = found[owner.take(found) == mine]
+    reached: np.ndarray = owner >= 0
+    return reached
 
 
 #: `forced_in` of a state in the winning region: no violation can be forced from it.
@@ -230,7 +306,8 @@ def _worklist(
     """
     n_states, n_actions, _ = next_state.shape
     winning = ~np.asarray(bad, dtype=bool)
-    pair_good = ~forbidden & (~possible | winning[next_state]).all(axis=2)
+    pair_good = slots_all(winning, next_state, possible)
+    pair_good &= ~forbidden
     good_count = _row_counts(pair_good)
     removable = winning & ~terminal
     frontier = np.flatnonzero(removable & (good_count == 0))
@@ -243,7 +320,8 @@ def _worklist(
     # The first frontier, by one pass: the good pairs with a slot into it become bad.
     into = np.zeros(n_states, dtype=bool)
     into[frontier] = True
-    hit = pair_good & (possible & into[next_state]).any(axis=2)
+    hit = slots_any(into, next_state, possible)
+    hit &= pair_good
     pair_good &= ~hit
     good_count -= _row_counts(hit)
     frontier = np.flatnonzero(winning & removable & (good_count == 0))
@@ -256,7 +334,9 @@ def _worklist(
     # The cascade goes on: index the slots that can still change a count (from a non-terminal
     # state still in W, through a good pair, into a removable state) and follow it frontier by
     # frontier. Terminal states never leave W, so their pairs need no counting.
-    relevant = possible & (pair_good & (removable & winning)[:, None])[:, :, None] & removable[next_state]
+    relevant = gather(removable, next_state)
+    relevant &= possible
+    relevant &= (pair_good & (removable & winning)[:, None])[:, :, None]
     preds = PredecessorIndex.build(next_state, relevant)
     pair_good_flat = pair_good.reshape(-1)
     pair_dedupe = Deduper(n_states * n_actions) if next_state.shape[2] > 1 else None
