@@ -3,10 +3,12 @@
     shieldlang experiment --compare none,north,south,clockwise,anticlockwise \
         --seeds 10 --episodes 300 --csv out.csv --plot out.png
 
-Target (issue 6): at most 30 s of wall time on a 2-core machine, with every core in use. The
-command is run as a subprocess (`python -m shieldlang`, the checkout on PYTHONPATH), best of
-REPEATS; wall time, because the work is spread over processes. A second row runs the same with
-`--jobs 1`, so the gain from the process pool shows; a third gives the training throughput.
+Target (issue 17; issue 6 asked for 30 s): at most 1.5 s of wall time on a 2-core machine,
+with every core in use. The command is run as a subprocess (`python -m shieldlang`, the checkout
+on PYTHONPATH), best of REPEATS; wall time, because the work is spread over processes. Beside it,
+the CPU time of all its processes (user + system, the parent, the workers and the plot
+process), which a busy machine disturbs less than wall time. A row with `--jobs 1` shows the
+gain from the workers; the last gives the training throughput.
 
     PYTHONPATH=. .venv/bin/python benchmarks/bench_experiment.py
 """
@@ -25,8 +27,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 CONDITIONS = "none,north,south,clockwise,anticlockwise"
 SEEDS, EPISODES = 10, 300
-TARGET_SECONDS = 30.0
-REPEATS = 3
+TARGET_SECONDS = 1.5
+REPEATS = 5
 
 
 def _command(folder: Path, jobs: int | None) -> list[str]:
@@ -40,15 +42,21 @@ def _command(folder: Path, jobs: int | None) -> list[str]:
     return command
 
 
-def _time(jobs: int | None) -> tuple[float, Path]:
+def _time(jobs: int | None) -> tuple[float, float, Path]:
+    """Best wall time and best CPU time (all processes) of REPEATS runs, and their folder."""
+    import resource
+
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
-    best = float("inf")
+    best = best_cpu = float("inf")
     folder = Path(tempfile.mkdtemp(prefix="bench_experiment_"))
     for _ in range(REPEATS):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         subprocess.run(_command(folder, jobs), cwd=ROOT, env=env, check=True, capture_output=True, text=True)
         best = min(best, time.perf_counter() - start)
-    return best, folder
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the command and every process it waited for
+        best_cpu = min(best_cpu, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return best, best_cpu, folder
 
 
 def _episodes(folder: Path) -> int:
@@ -61,8 +69,8 @@ def run() -> list[dict[str, Any]]:
     """Rows: benchmark, figure, value, unit, target (None where there is none)."""
     label = f"experiment: 5 paper conditions x {SEEDS} seeds x {EPISODES} episodes, CSV + PNG"
     cores = os.cpu_count() or 1
-    parallel, folder = _time(None)
-    serial, _ = _time(1)
+    parallel, cpu, folder = _time(None)
+    serial, _, _ = _time(1)
     episodes = _episodes(folder)
     return [
         {
@@ -71,6 +79,13 @@ def run() -> list[dict[str, Any]]:
             "value": round(parallel, 2),
             "unit": "s",
             "target": TARGET_SECONDS,
+        },
+        {
+            "benchmark": label,
+            "figure": f"CPU time of all processes, {cores} processes (best of {REPEATS})",
+            "value": round(cpu, 2),
+            "unit": "s",
+            "target": None,
         },
         {"benchmark": label, "figure": f"wall time, --jobs 1 (best of {REPEATS})", "value": round(serial, 2), "unit": "s", "target": None},
         {

@@ -443,3 +443,41 @@ def test_a_gym_worlds_goal_label_marks_its_goals() -> None:
     assert np.flatnonzero(goal_states(world_model(spec))).tolist() == [15]
     result = run_experiment(spec, ["none", "spec", "north"], seeds=1, episodes=3, jobs=1)
     assert result.runs["spec"][0].violations.sum() == 0
+
+
+# ------------------------------------------------------------------ what the runs share
+
+
+def test_plan_compiles_each_variant_once_so_the_runs_compile_nothing(paper) -> None:  # type: ignore[no-untyped-def]
+    """The parent fills the cache before the workers fork: a run finds its variant there."""
+    from shieldlang.experiment import compare
+
+    compare._prepared.cache_clear()
+    _, _, tasks = compare.plan(paper, "none,north,L3", [3, 4], Settings(episodes=2))
+    assert compare._prepared.cache_info().currsize == 2  # none and L3 train on the file's own text
+    misses = compare._prepared.cache_info().misses
+    for task in tasks:
+        compare.run_one(task)
+    assert compare._prepared.cache_info().misses == misses
+
+
+def test_a_run_from_the_shared_cache_is_the_run_from_a_fresh_one(paper) -> None:  # type: ignore[no-untyped-def]
+    from shieldlang.experiment import compare
+
+    _, _, tasks = compare.plan(paper, "north,none", [7], Settings(episodes=30))
+    warm = [compare.run_one(task) for task in tasks]
+    compare._prepared.cache_clear()
+    cold = [compare.run_one(task) for task in tasks]
+    for a, b in zip(warm, cold):
+        assert np.array_equal(a.rewards, b.rewards) and np.array_equal(a.eval_steps, b.eval_steps) and a.budget == b.budget
+
+
+def test_the_variants_keep_the_specs_own_state_limit() -> None:
+    """`--max-states`: a variant is checked against the limit its spec was loaded with."""
+    from shieldlang.experiment import compare
+
+    spec = loads(BUILTIN, "<built-in>", max_states=123_456)
+    assert variant_spec(spec, condition("north")).max_states == 123_456
+    _, _, tasks = compare.plan(spec, "none,north", [0], Settings(episodes=1))
+    assert {task.max_states for task in tasks} == {123_456}
+    assert compare._prepared(tasks[1].text, tasks[1].filename, False, 123_456).spec.max_states == 123_456

@@ -92,30 +92,30 @@ check_output = arguments.check_output
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    helper = None
+    if args.plot:  # first: matplotlib is imported there while this process loads and trains
+        from shieldlang.experiment.plots import check_matplotlib, plot_helper
 
+        check_matplotlib()
+        helper = plot_helper()
+    try:
+        return _run(args, helper)
+    finally:
+        if helper is not None:
+            helper.close()
+
+
+def _run(args: argparse.Namespace, helper: Any) -> int:
     from shieldlang.experiment.compare import parse_conditions, run_experiment
 
     conditions = parse_conditions(args.compare)
     if args.plot:
-        from shieldlang.experiment.plots import require_matplotlib
-
-        require_matplotlib()
         check_output(args.plot, "plot")
     if args.csv:
         check_output(args.csv, "csv")
     spec = arguments.load_spec(args.file, args.allow_import, args.max_states)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    tqdm.monitor_interval = 0  # no monitor thread: the worker processes are forked after this
-    bar = tqdm(
-        total=len(conditions) * len(seeds),
-        desc="experiment",
-        unit="run",
-        file=sys.stderr,
-        disable=True if args.quiet else None,  # None: no bar when stderr is not a terminal
-        dynamic_ncols=True,
-        leave=False,
-    )
+    bar = _progress_bar(args.quiet, len(conditions) * len(seeds))
 
     from shieldlang.experiment.compare import CsvStream
 
@@ -152,14 +152,39 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     if stream is not None:
         stream.close()
+    if args.plot:  # drawn in the helper while this process writes the CSV
+        from shieldlang.experiment.plots import plot_experiment
+
+        plot_experiment(result, args.plot, band=args.band, helper=helper)
     print(result.format_summary())
     if args.csv:
         result.write_csv(args.csv)
         rows = sum(len(runs) for runs in result.runs.values()) * args.episodes
         print(f"wrote {args.csv} ({rows} rows)")
     if args.plot:
-        from shieldlang.experiment.plots import plot_experiment
-
-        plot_experiment(result, args.plot, band=args.band)
+        helper.result()
         print(f"wrote {args.plot}")
     return 0
+
+
+class _NoBar:
+    """What the experiment asks of a progress bar, doing nothing (tqdm's import is 30 ms)."""
+
+    def set_postfix_str(self, text: str, refresh: bool = True) -> None:
+        pass
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(quiet: bool, total: int) -> Any:
+    """tqdm on stderr when it is a terminal and not --quiet, else a bar that does nothing."""
+    if quiet or not sys.stderr.isatty():
+        return _NoBar()
+    from tqdm import tqdm
+
+    tqdm.monitor_interval = 0  # no monitor thread: the worker processes are forked after this
+    return tqdm(total=total, desc="experiment", unit="run", file=sys.stderr, dynamic_ncols=True, leave=False)

@@ -53,6 +53,7 @@ import numpy as np
 
 from shieldlang.errors import DataError, closest
 from shieldlang.lang import syntax as ast
+from shieldlang.lang.limits import DEFAULT_MAX_STATES
 from shieldlang.lang.printer import format_number
 from shieldlang.lang.spec import Spec
 from shieldlang.runtime.conditions import CONDITIONS as PRESETS
@@ -146,7 +147,7 @@ def variant_spec(spec: Spec, cond: Condition, *, allow_import: bool = False) -> 
     text = variant_text(spec, cond)
     from shieldlang.lang.loading import loads
 
-    return loads(text, filename=f"{spec.filename} [{cond.name}]", allow_import=allow_import)
+    return loads(text, filename=f"{spec.filename} [{cond.name}]", allow_import=allow_import, max_states=spec.max_states)
 
 
 def variant_text(spec: Spec, cond: Condition) -> str:
@@ -199,6 +200,8 @@ class Task:
     filename: str
     settings: Settings
     allow_import: bool = False
+    max_states: int = DEFAULT_MAX_STATES
+    """the spec's own grid size limit (`--max-states`), which the variant keeps"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,14 +259,32 @@ def seed_streams(seed: int) -> tuple[int, int, int, int]:
     return int(a), int(b), int(c), int(d)
 
 
-@functools.lru_cache(maxsize=32)
-def _prepared(text: str, filename: str, allow_import: bool) -> tuple[Spec, Any]:
-    """The checked spec and compiled tables of a task, once per process (many seeds share them)."""
-    from shieldlang.lang.loading import loads
-    from shieldlang.synthesis.compiler import compile_tables
+@dataclass(frozen=True, eq=False)
+class _Prepared:
+    """What every seed of a variant shares: read only, so runs in one process can share it."""
 
-    spec = loads(text, filename=filename, allow_import=allow_import)
-    return spec, compile_tables(spec).tables
+    spec: Spec
+    tables: Any
+    goals: np.ndarray
+    """bool [world states]: `goal_states` of the world"""
+    budget: int | None
+    """`shortest_safe_path` from a start to a goal"""
+
+
+@functools.lru_cache(maxsize=32)
+def _prepared(text: str, filename: str, allow_import: bool, max_states: int = DEFAULT_MAX_STATES) -> _Prepared:
+    """A task's checked spec, compiled tables, goals and shortest safe path, once per process
+    (many seeds share them). `plan` fills this cache in the parent before the workers fork, so
+    a worker compiles nothing (a parent run from `--jobs 1` neither)."""
+    from shieldlang.lang.loading import loads
+    from shieldlang.synthesis.compiler import compile_tables, world_model
+
+    spec = loads(text, filename=filename, allow_import=allow_import, max_states=max_states)
+    tables = compile_tables(spec).tables
+    world = world_model(spec)
+    goals = goal_states(world)
+    goals.flags.writeable = False
+    return _Prepared(spec, tables, goals, shortest_safe_path(world, spec.safety_rules, goals))
 
 
 def run_one(task: Task) -> RunResult:
@@ -271,10 +292,10 @@ def run_one(task: Task) -> RunResult:
     import agents
     from shieldlang.envs.grid_env import episode_step_limit, make_env
     from shieldlang.runtime.shield import Shield
-    from shieldlang.synthesis.compiler import world_model
 
     cond, settings = task.condition, task.settings
-    spec, tables = _prepared(task.text, task.filename, task.allow_import)
+    prepared = _prepared(task.text, task.filename, task.allow_import, task.max_states)
+    spec, tables, goals, budget = prepared.spec, prepared.tables, prepared.goals, prepared.budget
     agent_seed, shield_seed, world_seed, eval_seed = seed_streams(task.seed)
     shield = eval_shield = None
     if cond.shielded:
@@ -287,9 +308,6 @@ def run_one(task: Task) -> RunResult:
     n_states, n_actions = int(env.observation_space.n), int(env.action_space.n)  # type: ignore[attr-defined]
     limit = episode_step_limit(env, settings.max_steps)
     agent = agents.make_agent(settings.agent, n_states, n_actions, seed=agent_seed, **settings.agent_params())
-    world = world_model(spec)
-    goals = goal_states(world)
-    budget = shortest_safe_path(world, spec.safety_rules, goals)
     product = getattr(env, "product", None)
     if product is not None:  # a spec with history: the env observes product states
         goals = goals[np.asarray(product.world_state)]
@@ -534,7 +552,6 @@ def plan(
     """Check everything a run could trip on, in this process, before any work starts: the
     conditions, each variant spec (parsed, checked and compiled), the agent and its parameters."""
     import agents
-    from shieldlang.synthesis.compiler import compile_tables
 
     if not isinstance(spec, Spec):
         raise DataError(f"run_experiment needs a checked Spec, got {type(spec).__name__}", hint="shieldlang.load(path)")
@@ -548,10 +565,9 @@ def plan(
     for cond in chosen:
         text = variant_text(spec, cond)
         filename = spec.filename if cond.rule is None else f"{spec.filename} [{cond.name}]"
-        variant = variant_spec(spec, cond, allow_import=allow_import)
-        compile_tables(variant)
+        _prepared(text, filename, allow_import, spec.max_states)  # the checks, and the work the runs share
         for seed in seed_list:
-            tasks.append(Task(cond, seed, text, filename, settings, allow_import))
+            tasks.append(Task(cond, seed, text, filename, settings, allow_import, spec.max_states))
     from shieldlang.envs.grid_env import make_env
 
     env = make_env(spec, max_steps=settings.max_steps, allow_import=allow_import)

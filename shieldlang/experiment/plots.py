@@ -20,6 +20,7 @@ from shieldlang.errors import DataError
 
 if TYPE_CHECKING:
     from shieldlang.experiment.compare import ExperimentResult
+    from shieldlang.experiment.workers import Helper
 
 #: The bands `plot_curves` can draw around the mean, and how the legend names them.
 BANDS: Mapping[str, str] = {
@@ -53,6 +54,33 @@ def require_matplotlib() -> None:
         import matplotlib  # noqa: F401
     except ImportError:
         raise DataError("drawing a plot needs matplotlib, which is not installed", hint=INSTALL_HINT) from None
+
+
+def check_matplotlib() -> None:
+    """`require_matplotlib` without importing it (70 ms): only whether it is installed; a
+    broken installation is reported when the picture is drawn."""
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec("matplotlib") is not None
+    except (ImportError, ValueError):
+        found = False
+    if not found:
+        raise DataError("drawing a plot needs matplotlib, which is not installed", hint=INSTALL_HINT)
+
+
+def plot_helper() -> Helper:
+    """A process that imports matplotlib now, while this one loads the spec and trains, and
+    later draws the picture (`plot_experiment(..., helper=)`): the import is two thirds of a
+    plot's cost. Only `shieldlang experiment --plot` uses it; see `workers.Helper`."""
+    from shieldlang.experiment.workers import Helper
+
+    return Helper(_import_matplotlib, what="plot")
+
+
+def _import_matplotlib() -> None:
+    import matplotlib.figure  # noqa: F401
+    from matplotlib.backends import backend_agg  # noqa: F401
 
 
 def band_of(curves: np.ndarray, band: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | tuple[np.ndarray, None, None]:
@@ -131,9 +159,12 @@ def plot_experiment(
     band: str = "se",
     title: str | None = None,
     dpi: int = 100,
+    helper: Helper | None = None,
 ) -> None:
     """The paper's figure for `result`: each condition's mean accumulated reward per episode,
-    the band over seeds, and its violations in the legend, so the picture reads on its own."""
+    the band over seeds, and its violations in the legend, so the picture reads on its own.
+    With a `helper` (`plot_helper()`), the picture is drawn there and this returns at once:
+    `helper.result()` waits for it (and raises its error)."""
     curves: dict[str, np.ndarray] = {}
     labels: dict[str, str] = {}
     for cond in result.conditions:
@@ -146,7 +177,17 @@ def plot_experiment(
         f"Accumulated reward on {result.spec_name!r}: {settings.agent}, {seeds} seed{'s' * (seeds != 1)} x {settings.episodes} episodes"
     )
     caption = "violations: steps that crashed or broke a safety rule, all seeds together"
-    plot_curves(curves, path, labels=labels, title=heading, band=band, caption=caption, dpi=dpi)
+    if helper is None:
+        plot_curves(curves, path, labels=labels, title=heading, band=band, caption=caption, dpi=dpi)
+    else:
+        helper.submit(_plot_curves, curves, os.fspath(path), labels, heading, band, caption, dpi)
+
+
+def _plot_curves(
+    curves: Mapping[str, np.ndarray], path: str, labels: Mapping[str, str], title: str, band: str, caption: str, dpi: int
+) -> None:
+    """`plot_curves` with positional arguments, for `Helper.submit`."""
+    plot_curves(curves, path, labels=labels, title=title, band=band, caption=caption, dpi=dpi)
 
 
 def _save(fig: Any, path: str | os.PathLike[str], dpi: int) -> None:
@@ -162,4 +203,13 @@ def _save(fig: Any, path: str | os.PathLike[str], dpi: int) -> None:
         raise DataError(f"cannot write the plot: {error}", hint="give a .png, .svg or .pdf path", where=target) from None
 
 
-__all__: Sequence[str] = ("BANDS", "COLOURS", "band_of", "plot_curves", "plot_experiment", "require_matplotlib")
+__all__: Sequence[str] = (
+    "BANDS",
+    "COLOURS",
+    "band_of",
+    "check_matplotlib",
+    "plot_curves",
+    "plot_experiment",
+    "plot_helper",
+    "require_matplotlib",
+)

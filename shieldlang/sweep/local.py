@@ -1,10 +1,10 @@
 """Running batches of sweep runs on this machine: in this process, or one process per core.
 
 Several processes share the experiment's watched workers (`experiment.workers.run_tasks`), so a
-sweep holds up the way `experiment --jobs N` does: each batch runs in its own process, forked
-with everything imported; a batch's rows are handed on (and written) the moment it finishes; a
-worker killed by a signal, out of memory or stopped (SIGSTOP) for long is reported, and its
-batch is run again once, then named in the error that ends the sweep after every other batch
+sweep holds up the way `experiment --jobs N` does: long-lived worker processes, forked once
+with everything imported, take one batch at a time; a batch's rows are handed on (and written)
+the moment it finishes; a worker killed by a signal, out of memory or stopped (SIGSTOP) for long
+is reported, and its batch is run again once in a fresh worker, then named in the error that ends the sweep after every other batch
 has finished (a rerun of the sweep then runs only what is missing); and no worker outlives the
 sweep (PR_SET_PDEATHSIG on Linux, a watchdog elsewhere, and every worker killed when the sweep
 ends by any path).
