@@ -26,7 +26,7 @@ from shieldlang.lang.syntax import (
 )
 from shieldlang.studio import grids
 from shieldlang.synthesis.compiler import compile_tables
-from shieldlang.tables.artifact import ARRAYS, CHECKSUM_KEY, save_tables, tables_checksum
+from shieldlang.tables.artifact import ARRAYS, CHECKSUM_KEY, members_checksum, save_tables, tables_checksum
 from shieldlang.tables.compiled import CompiledTables
 from shieldlang.testing import DIRECTION_WORDS, grid_maps, specs
 from shieldlang.testing import safety_rules as rule_lines
@@ -294,6 +294,10 @@ def _members(tables: Any) -> dict[str, bytes]:
 
 GOOD = _members(compile_tables(paper_spec()).tables)
 
+#: The same kind of artifact in `shieldlang/2` (every array as it is): the reader still hardens it.
+with zipfile.ZipFile(ROOT / "tests" / "fixtures" / "paper_v2.npz") as _archive:
+    GOOD_PLAIN = {info.filename: _archive.read(info) for info in _archive.infolist()}
+
 
 def _npy(array: np.ndarray) -> bytes:
     buffer = io.BytesIO()
@@ -301,22 +305,38 @@ def _npy(array: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
+def _encoded(members: dict[str, bytes]) -> bool:
+    """A `shieldlang/3` artifact: its meta is UTF-8 bytes (older ones hold a string)."""
+    return bool(np.load(io.BytesIO(members["meta.npy"])).dtype == np.uint8)
+
+
 def _meta_of(members: dict[str, bytes]) -> dict[str, Any]:
-    return json.loads(str(np.load(io.BytesIO(members["meta.npy"]))))
+    meta = np.load(io.BytesIO(members["meta.npy"]))
+    return json.loads(meta.tobytes() if meta.dtype == np.uint8 else str(meta))
 
 
 def _arrays_of(members: dict[str, bytes]) -> dict[str, np.ndarray]:
     return {name: np.load(io.BytesIO(members[name + ".npy"]), allow_pickle=False) for name in ARRAYS}
 
 
+def _meta_npy(members: dict[str, bytes], text: str) -> bytes:
+    if _encoded(members):
+        return _npy(np.frombuffer(text.encode("utf-8", "surrogatepass"), dtype=np.uint8))
+    return _npy(np.array(text))
+
+
 def _with_meta(members: dict[str, bytes], meta: dict[str, Any], *, recompute: bool) -> dict[str, bytes]:
     if recompute:
         try:
-            meta[CHECKSUM_KEY] = tables_checksum(_arrays_of(members), meta)
+            if _encoded(members):
+                stored = {n.removesuffix(".npy"): np.load(io.BytesIO(d), allow_pickle=False) for n, d in members.items() if n != "meta.npy"}
+                meta[CHECKSUM_KEY] = members_checksum(stored, meta)
+            else:
+                meta[CHECKSUM_KEY] = tables_checksum(_arrays_of(members), meta)
         except (ValueError, TypeError, RecursionError):
             pass
     out = dict(members)
-    out["meta.npy"] = _npy(np.array(json.dumps(meta)))
+    out["meta.npy"] = _meta_npy(members, json.dumps(meta))
     return out
 
 
@@ -327,7 +347,7 @@ JSON = st.recursive(
 )
 
 
-META_KEYS = st.sampled_from(sorted(_meta_of(GOOD)) + ["world.rows", "world.kind", "templates.unsafe", "surprise"])
+META_KEYS = st.sampled_from(sorted(_meta_of(GOOD)) + ["world.rows", "world.kind", "templates.unsafe", "surprise", "sizes.S", "sizes.A"])
 
 
 DTYPES = st.sampled_from(["bool", "int8", "int16", "int32", "int64", "float64", "<U3", ">i2", "complex64", "object"])
@@ -336,7 +356,7 @@ DTYPES = st.sampled_from(["bool", "int8", "int16", "int32", "int64", "float64", 
 @st.composite
 def mutations(draw: st.DrawFn) -> tuple[str, dict[str, bytes] | bytes]:
     kind = draw(st.sampled_from(["truncate", "flip", "array", "object", "lying header", "bomb", "meta", "deep meta", "drop"]))
-    members = dict(GOOD)
+    members = dict(draw(st.sampled_from([GOOD, GOOD_PLAIN])))
     name = draw(st.sampled_from(sorted(members)))
     if kind == "truncate":
         return kind, zip_artifact(members)[: draw(st.integers(0, len(zip_artifact(members)) - 1))]
@@ -368,7 +388,7 @@ def mutations(draw: st.DrawFn) -> tuple[str, dict[str, bytes] | bytes]:
     meta = _meta_of(members)
     if kind == "deep meta":
         depth = draw(st.integers(10, 200_000))
-        members["meta.npy"] = _npy(np.array('{"format": "shieldlang/1", "x": ' + "[" * depth + "]" * depth + "}"))
+        members["meta.npy"] = _meta_npy(members, '{"format": "shieldlang/3", "x": ' + "[" * depth + "]" * depth + "}")
         return kind, members
     key = draw(META_KEYS)
     value = draw(JSON)

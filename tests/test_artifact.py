@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,6 +20,12 @@ from shieldlang.tables.compiled import CompiledTables
 from tests.reference import grid_from_rows, make_spec
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def _any(members: dict[str, Any]) -> dict[str, Any]:
+    """`members` as numpy's `savez` types its keyword arguments."""
+    return members
+
 
 RULES = (ast.NeverEnter("obstacle"), ast.NeverLeaveGrid())
 PREFS = (ast.PreferAvoiding(ast.Rotation.CLOCKWISE),)
@@ -37,8 +44,28 @@ def saved(tmp_path: Path) -> tuple[Path, CompiledTables]:
     return path, tables
 
 
+def as_plain(path: Path) -> None:
+    """Turn a `shieldlang/3` artifact into the `shieldlang/2` artifact of the same tables (every
+    array as it is, the meta a string, the checksum over the arrays; an HMAC is kept as it was,
+    so it no longer matches): the hostile-file tests below edit what `shieldlang/2` stores,
+    which this version must still refuse. test_artifact_formats.py edits `shieldlang/3` members."""
+    from shieldlang.tables.artifact import SIZES_KEY, decode_members, tables_checksum
+
+    with np.load(path, allow_pickle=False) as data:
+        members = {name: data[name] for name in data.files}
+    if members["meta"].dtype != np.uint8:
+        return
+    meta = json.loads(members.pop("meta").tobytes())
+    arrays = decode_members(members, meta.pop(SIZES_KEY))
+    meta["format"] = "shieldlang/2"
+    meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
+    np.savez_compressed(path, **_any({"meta": np.array(json.dumps(meta)), **arrays}))
+
+
 def rewrite(path: Path, change) -> None:  # type: ignore[no-untyped-def]
-    """Load every member with plain numpy, let `change` edit the dict, write it back."""
+    """Load every member (of the artifact as `shieldlang/2` stores it) with plain numpy, let
+    `change` edit the dict, write it back."""
+    as_plain(path)
     with np.load(path, allow_pickle=False) as data:
         arrays = {name: data[name] for name in data.files}
     change(arrays)
@@ -67,14 +94,20 @@ def test_round_trip(saved) -> None:  # type: ignore[no-untyped-def]
 
 
 def test_plain_numpy_reads_it(saved) -> None:  # type: ignore[no-untyped-def]
+    """What docs/compiling.md shows: the members are plain `.npy` arrays, decoded in a line each."""
+    from shieldlang.tables.artifact import member_names
+
     path, tables = saved
     with np.load(path, allow_pickle=False) as data:
-        assert set(data.files) == {"meta", *ARRAYS, *WITNESS_ARRAYS}
-        assert data["forced_in"].dtype == np.int32 and data["witness_next"].dtype == np.int32
-        assert data["safe"].dtype == bool and data["violation"].dtype == np.int16
-        assert data["violation_state"].dtype == np.int32
-        meta = json.loads(str(data["meta"]))
-    assert meta["format"] == "shieldlang/2"
+        assert set(data.files) == {"meta", *member_names((*ARRAYS, *WITNESS_ARRAYS))}
+        meta = json.loads(data["meta"].tobytes())
+        n_states, n_actions = meta["sizes"]["S"], meta["sizes"]["A"]
+        safe = np.unpackbits(data["safe"], count=n_states * n_actions).reshape(n_states, n_actions).astype(bool)
+        unsafe = np.unpackbits(data["violation.mask"] ^ data["safe"], count=n_states * n_actions).astype(bool)
+        violation = np.full(n_states * n_actions, -1, dtype=np.int16)
+        violation[unsafe] = data["violation.values"]
+    assert meta["format"] == "shieldlang/3" and (n_states, n_actions) == tables.safe.shape
+    assert np.array_equal(safe, tables.safe) and np.array_equal(violation.reshape(n_states, n_actions), tables.violation)
     assert zipfile.is_zipfile(path)
 
 
@@ -289,6 +322,7 @@ def test_wrong_types_in_meta_name_the_field(saved, field, value, words) -> None:
 
 def test_meta_nested_very_deep(saved) -> None:  # type: ignore[no-untyped-def]
     path, _ = saved
+    as_plain(path)
     with np.load(path, allow_pickle=False) as data:
         arrays = {name: data[name] for name in data.files}
     arrays["meta"] = np.array('{"format": "shieldlang/1", "x": ' + "[" * 100_000 + "]" * 100_000 + "}")
@@ -321,7 +355,7 @@ def test_a_header_that_lies_about_its_size(saved) -> None:  # type: ignore[no-un
     path, _ = saved
     with zipfile.ZipFile(path) as archive:
         members = {info.filename: archive.read(info) for info in archive.infolist()}
-    header = {"descr": "|b1", "fortran_order": False, "shape": (2**20, 2**20)}
+    header = {"descr": "|u1", "fortran_order": False, "shape": (2**40,)}
     import io
 
     buffer = io.BytesIO()
@@ -330,13 +364,15 @@ def test_a_header_that_lies_about_its_size(saved) -> None:  # type: ignore[no-un
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for name, data in members.items():
             archive.writestr(name, data)
-    assert "says it holds (1048576, 1048576)" in error_of(path).message
+    assert "says it holds (1099511627776,)" in error_of(path).message
 
 
 def test_declared_sizes_are_checked_before_reading(saved) -> None:  # type: ignore[no-untyped-def]
     path, _ = saved
-    with pytest.raises(DataError, match="declares .* bytes uncompressed, more than the 5,000 allowed"):
-        load_tables(path, max_bytes=5000)
+    as_plain(path)  # deflated members: the file is smaller than what they declare (test_artifact_formats.py: shieldlang/3)
+    size = path.stat().st_size
+    with pytest.raises(DataError, match=f"declares .* bytes uncompressed, more than the {size:,} allowed"):
+        load_tables(path, max_bytes=size)
 
 
 def test_a_spec_given_as_artifact(tmp_path: Path) -> None:
@@ -532,13 +568,14 @@ def product_saved(tmp_path: Path) -> tuple[Path, CompiledTables]:
 
 
 def test_a_product_round_trips(tmp_path: Path) -> None:
-    from shieldlang.tables.artifact import PRODUCT_ARRAYS
+    from shieldlang.tables.artifact import PRODUCT_ARRAYS, member_names
 
     path, tables = product_saved(tmp_path)
     with np.load(path, allow_pickle=False) as data:
-        assert set(data.files) == {"meta", *ARRAYS, *WITNESS_ARRAYS, *PRODUCT_ARRAYS}
-        meta = json.loads(str(data["meta"]))
-    assert meta["format"] == "shieldlang/2" and meta["monitor_names"][1] == "charger visited"
+        assert set(data.files) == {"meta", *member_names((*ARRAYS, *WITNESS_ARRAYS, *PRODUCT_ARRAYS))}
+        assert "product_index" not in data.files  # rebuilt on load from the product states' pairs
+        meta = json.loads(data["meta"].tobytes())
+    assert meta["format"] == "shieldlang/3" and meta["monitor_names"][1] == "charger visited"
     loaded = load_tables(path)
     assert loaded.product is not None and tables.product is not None
     for name in PRODUCT_ARRAYS:
@@ -552,7 +589,7 @@ def test_a_product_round_trips(tmp_path: Path) -> None:
 def test_a_spec_without_history_writes_no_product_arrays(saved) -> None:  # type: ignore[no-untyped-def]
     path, _ = saved
     with np.load(path, allow_pickle=False) as data:
-        assert not [n for n in data.files if n.startswith("product_")]
+        assert not [n for n in data.files if n.startswith("product_")] and "sizes" not in load_tables(path).meta
     assert load_tables(path).product is None
 
 
@@ -673,6 +710,7 @@ def test_any_product_edit_is_refused_or_caught_against_the_spec(tmp_path_factory
     spec = load(ROOT / "specs" / "household_over_time.shield")
     path = tmp_path_factory.mktemp("fuzz") / "hh.npz"
     Shield(compile_tables(spec).tables).save(path)
+    as_plain(path)
     with np.load(path, allow_pickle=False) as stored:
         name = data.draw(st.sampled_from(sorted(PRODUCT_ARRAYS)))
         array = stored[name]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -40,8 +41,8 @@ def test_compile_writes_next_to_the_spec_and_summarises(paper: Path) -> None:
     assert out.exists()
     for word in ("states", "actions", "unsafe pairs", "winning", "preferences", "time", "30 (5 x 6 grid"):
         assert word in result.stdout
-    with np.load(out, allow_pickle=False) as data:
-        assert data["safe"].shape == (30, 4)
+    with np.load(out, allow_pickle=False) as data:  # shieldlang/3: the meta says the tables' sizes
+        assert json.loads(data["meta"].tobytes())["sizes"] == {"S": 30, "A": 4}
 
 
 def test_compile_output_option_and_warnings_on_stderr(tmp_path: Path) -> None:

@@ -309,7 +309,7 @@ def test_cli_check_compile_show(robot_copy: Path, tmp_path: Path, capsys: pytest
     assert main(["compile", str(robot_copy), "-o", str(artifact)]) == 0
     out = capsys.readouterr().out
     assert "actions       5: east, north, west, south, charge" in out and "warnings      0" in out
-    meta = json.loads(str(np.load(artifact, allow_pickle=False)["meta"]))
+    meta = json.loads(np.load(artifact, allow_pickle=False)["meta"].tobytes())
     assert meta["world"]["kind"] == "prism" and meta["world"]["options"]["constants"] == {"W": 6}
     assert main(["show", str(robot_copy)]) == 0
     assert "charge" in capsys.readouterr().out

@@ -37,7 +37,7 @@ import stat
 import tempfile
 import threading
 import zipfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +99,41 @@ PRODUCT_ARRAYS: Mapping[str, tuple[np.dtype[Any], str]] = {
 #: The meta key holding the product's monitor state names (moved into `ProductMap` on load).
 MONITOR_NAMES_KEY = "monitor_names"
 
+#: `shieldlang/3`: the meta key holding the sizes the arrays' shapes are written in (S, A, and
+#: for a product W, M, L); moved out of the meta on load, like `monitor_names`.
+SIZES_KEY = "sizes"
+
+#: `shieldlang/3` encodings, fixed by array name (never read from the file). Every member is a
+#: 1-d `.npy` array of the C-order flattened table:
+#: - BITS: a boolean table as `np.packbits` bytes;
+#: - SPARSE: a table that is mostly -1 as `NAME.mask` (packed bits: the entry is not -1) and
+#:   `NAME.values` (the other entries, in order); for RELATIVE tables (they hold state numbers)
+#:   each value is stored as its offset from the entry's own state (a neighbour is a small number).
+#:   Where MASK_OF names another table, the mask is stored XORed with that table's packed bits
+#:   (its BITS, or its own mask): they nearly always agree (a pair is unsafe exactly where it
+#:   violates something), so what is stored is runs of one byte, which deflate about 20 times faster;
+#: - DELTA: the differences of consecutive entries (the first against 0);
+#: - DERIVED: not stored, rebuilt on load (`product_index` is the inverse of
+#:   `product_world_state` and `product_monitor_state`);
+#: - every other table: its entries.
+#: Integers are stored in the smallest signed dtype that holds them (int8 ... int64) and widened
+#: back to the table's own dtype on load.
+BITS = frozenset({"safe", "winning", "terminal"})
+SPARSE = frozenset({"preferred", "preference_rule", "violation", "violation_state", "forced_in", "witness_action", "witness_next"})
+RELATIVE = frozenset({"violation_state", "witness_next"})
+DELTA = frozenset({"product_world_state"})
+DERIVED = frozenset({"product_index"})
+MASK_OF: Mapping[str, str] = {
+    "violation": "safe",
+    "violation_state": "violation",
+    "preference_rule": "preferred",
+    "forced_in": "winning",
+    "witness_next": "witness_action",
+}
+
+#: Members smaller than this are stored, not deflated: zlib gains nothing on them.
+_STORE_BELOW = 1 << 12
+
 #: The environment variable holding the key of signed artifacts.
 KEY_ENV = "SHIELDLANG_KEY"
 
@@ -139,6 +174,35 @@ def tables_checksum(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -
 def _tables_hmac(key: bytes, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
     mac = hmac.new(key, digestmod=hashlib.sha256)
     for chunk in _digest_input(arrays, meta):
+        mac.update(chunk)
+    return mac.hexdigest()
+
+
+def _member_digest_input(members: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Iterator[bytes | memoryview]:
+    """`shieldlang/3`: what the checksum and the HMAC cover: every encoded member but the meta
+    (sorted by name, with dtype and shape) and the meta without the checksum and the HMAC. The
+    encoded bytes are a fraction of the tables', so hashing them is that much cheaper; the
+    meta's `sizes` and the fixed encodings make them stand for exactly one set of tables."""
+    for name in sorted(n for n in members if n != "meta"):
+        array = np.ascontiguousarray(members[name])
+        yield f"{name}:{array.dtype.str}:{array.shape}\n".encode()
+        yield array.data.cast("B") if array.size else b""  # the bytes themselves, not a copy
+    rest = {k: v for k, v in meta.items() if k not in (CHECKSUM_KEY, HMAC_KEY)}
+    yield json.dumps(rest, sort_keys=True, ensure_ascii=False).encode("utf-8", "surrogatepass")
+
+
+def members_checksum(members: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
+    """SHA-256 of a `shieldlang/3` artifact's encoded members and meta (without the checksum and
+    HMAC themselves): what its meta `tables_sha256` holds."""
+    digest = hashlib.sha256()
+    for chunk in _member_digest_input(members, meta):
+        digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _members_hmac(key: bytes, members: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
+    mac = hmac.new(key, digestmod=hashlib.sha256)
+    for chunk in _member_digest_input(members, meta):
         mac.update(chunk)
     return mac.hexdigest()
 
@@ -237,11 +301,13 @@ def save_tables(tables: CompiledTables, path: str | os.PathLike[str], *, key: by
         for name, (dtype, _) in PRODUCT_ARRAYS.items():
             arrays[name] = np.ascontiguousarray(np.asarray(getattr(product, name.removeprefix("product_"))).astype(dtype, copy=False))
         meta[MONITOR_NAMES_KEY] = list(product.monitor_names)
+    meta[SIZES_KEY] = _sizes_of(arrays)
+    members = encode_members(arrays)
     where = os.fspath(path)
     try:
-        meta[CHECKSUM_KEY] = tables_checksum(arrays, meta)
+        meta[CHECKSUM_KEY] = members_checksum(members, meta)
         if signing_key is not None:
-            meta[HMAC_KEY] = _tables_hmac(signing_key, arrays, meta)
+            meta[HMAC_KEY] = _members_hmac(signing_key, members, meta)
         text = json.dumps(meta, ensure_ascii=False, allow_nan=False)
     except (TypeError, ValueError) as error:
         raise DataError(f"the tables' meta cannot be stored as JSON: {error}", where=where) from None
@@ -256,7 +322,7 @@ def save_tables(tables: CompiledTables, path: str | os.PathLike[str], *, key: by
         raise DataError(f"cannot write the artifact: {error.strerror or error}", where=where) from None
     try:
         with _terminate_raises(), os.fdopen(handle, "wb") as file:
-            _write_npz(file, {"meta": np.array(text), **arrays})
+            _write_npz(file, {"meta": np.frombuffer(text.encode("utf-8", "surrogatepass"), dtype=np.uint8), **members})
             file.flush()
             os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it private; give it the usual mode
             os.replace(temporary, target)
@@ -346,12 +412,77 @@ def _umask() -> int:
 
 
 def _write_npz(file: Any, arrays: Mapping[str, np.ndarray]) -> None:
-    """What `np.savez_compressed` writes, at zlib level 1: the tables are long runs of the
-    same few values, so level 1 is about as small and several times faster."""
+    """What `np.savez_compressed` writes, at zlib level 1 (the members are long runs of the same
+    few values: level 1 is about as small and several times faster), with members under
+    `_STORE_BELOW` bytes stored as they are."""
     with zipfile.ZipFile(file, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
         for name, array in arrays.items():
+            array = np.asanyarray(array)
+            archive.compression = zipfile.ZIP_STORED if array.nbytes < _STORE_BELOW else zipfile.ZIP_DEFLATED
             with archive.open(name + ".npy", mode="w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
+                np.lib.format.write_array(member, array, allow_pickle=False)
+
+
+def _sizes_of(arrays: Mapping[str, np.ndarray]) -> dict[str, int]:
+    """The meta `sizes` of `shieldlang/3`: S and A, and for a product W, M and L."""
+    n_states, n_actions = arrays["safe"].shape
+    sizes = {"S": int(n_states), "A": int(n_actions)}
+    if "product_update" in arrays:
+        update = arrays["product_update"]
+        sizes.update(W=int(arrays["product_letter"].shape[0]), M=int(update.shape[0]), L=int(update.shape[1]))
+    return sizes
+
+
+def _narrow(values: np.ndarray) -> np.ndarray:
+    """`values` (integers) in the smallest signed dtype that holds every one of them."""
+    if not values.size:
+        return values.astype(np.int8)
+    low, high = int(values.min()), int(values.max())
+    for dtype in (np.int8, np.int16, np.int32):
+        info = np.iinfo(dtype)
+        if info.min <= low and high <= info.max:
+            return values.astype(dtype, copy=False)
+    return values.astype(np.int64, copy=False)
+
+
+def encode_members(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The `shieldlang/3` members (all 1-d) of the tables' arrays (in their `ARRAYS`,
+    `WITNESS_ARRAYS`, `PRODUCT_ARRAYS` dtypes), encoded as `BITS`, `SPARSE`, `DELTA` and
+    `DERIVED` say. `decode_members` is its inverse."""
+    members: dict[str, np.ndarray] = {}
+    packed: dict[str, np.ndarray] = {}  # each BITS table and each mask, packed (before any XOR)
+    for name, array in arrays.items():
+        flat = np.ascontiguousarray(array).reshape(-1)
+        if name in DERIVED:
+            continue
+        if name in BITS:
+            members[name] = packed[name] = np.packbits(flat.view(np.uint8) if flat.dtype == bool else flat.astype(bool))
+        elif name in SPARSE:
+            mask = flat != -1
+            at = np.flatnonzero(mask)
+            values = flat[at]
+            if name in RELATIVE:
+                values = values.astype(np.int64) - (at // array.shape[1] if array.ndim == 2 else at)
+            packed[name] = np.packbits(mask)
+            reference = packed.get(MASK_OF.get(name, ""))
+            same = reference is not None and reference.shape == packed[name].shape
+            members[name + ".mask"] = packed[name] ^ reference if same else packed[name]  # type: ignore[operator]
+            members[name + ".values"] = _narrow(values)
+        elif name in DELTA:
+            members[name] = _narrow(np.diff(flat.astype(np.int64), prepend=np.int64(0)))
+        else:
+            members[name] = _narrow(flat)
+    return members
+
+
+def member_names(names: Iterator[str] | tuple[str, ...]) -> list[str]:
+    """The `shieldlang/3` members that hold the arrays `names`."""
+    out: list[str] = []
+    for name in names:
+        if name in DERIVED:
+            continue
+        out.extend((name + ".mask", name + ".values") if name in SPARSE else (name,))
+    return out
 
 
 # ---------------------------------------------------------------- reading
@@ -374,33 +505,11 @@ def load_tables(
     if size > max_bytes:
         raise DataError(f"the file is {size:,} bytes, more than the {max_bytes:,} an artifact may have", None, where)
     with _open_zip(where) as archive:
-        infos = _members(archive, where, max_bytes)
-        meta_array = _read_member(archive, infos["meta"], np.dtype("U"), 0, where)
-        arrays = {name: _read_member(archive, infos[name], dtype, len(dims), where) for name, (dtype, dims) in ARRAYS.items()}
-        for name, (dtype, dims) in (*WITNESS_ARRAYS.items(), *PRODUCT_ARRAYS.items()):
-            if name in infos:
-                arrays[name] = _read_member(archive, infos[name], dtype, len(dims), where)
-    raw = _parse_meta(meta_array, where)
-    _check_shapes(arrays, where)
-    expected = raw.get(CHECKSUM_KEY)
-    if not isinstance(expected, str):
-        raise DataError("the artifact has no checksum (meta `tables_sha256`)", _RECOMPILE, where)
-    if tables_checksum(arrays, raw) != expected:
-        raise DataError("the artifact's contents do not match its checksum: the file was damaged or edited", _RECOMPILE, where)
-    if signing_key is not None:
-        signature = raw.get(HMAC_KEY)
-        if not isinstance(signature, str):
-            raise DataError(
-                "the artifact is not signed, and a key was given: refusing it",
-                "sign it when compiling: shieldlang compile SPEC -o ARTIFACT --key-file KEY",
-                where,
-            )
-        if not hmac.compare_digest(signature, _tables_hmac(signing_key, arrays, raw)):
-            raise DataError(
-                "the artifact's signature does not match the key: it was edited, or signed with another key",
-                "compile and sign it again with the right key (--key-file KEY)",
-                where,
-            )
+        infos = _infos(archive, where)
+        if "meta" in infos and _is_bytes_meta(archive, infos["meta"], where):
+            raw, arrays = _read_encoded(archive, infos, where, max_bytes, signing_key)
+        else:
+            raw, arrays = _read_plain(archive, infos, where, max_bytes, signing_key)
     product = _product_of(arrays, raw, where)
     meta = Meta.from_json(raw, where, complete=True)
     n_states, n_actions = arrays["safe"].shape
@@ -425,6 +534,197 @@ def load_tables(
     if spec is not None:
         check_matches(tables, spec, where)
     return tables
+
+
+def _check_digests(
+    raw: Mapping[str, Any], where: str, signing_key: bytes | None, checksum: Callable[[], str], signed: Callable[[bytes], str]
+) -> None:
+    """The meta's checksum, and with a key its HMAC, against what the contents give."""
+    expected = raw.get(CHECKSUM_KEY)
+    if not isinstance(expected, str):
+        raise DataError("the artifact has no checksum (meta `tables_sha256`)", _RECOMPILE, where)
+    if checksum() != expected:
+        raise DataError("the artifact's contents do not match its checksum: the file was damaged or edited", _RECOMPILE, where)
+    if signing_key is not None:
+        signature = raw.get(HMAC_KEY)
+        if not isinstance(signature, str):
+            raise DataError(
+                "the artifact is not signed, and a key was given: refusing it",
+                "sign it when compiling: shieldlang compile SPEC -o ARTIFACT --key-file KEY",
+                where,
+            )
+        if not hmac.compare_digest(signature, signed(signing_key)):
+            raise DataError(
+                "the artifact's signature does not match the key: it was edited, or signed with another key",
+                "compile and sign it again with the right key (--key-file KEY)",
+                where,
+            )
+
+
+def _read_plain(
+    archive: zipfile.ZipFile, infos: Mapping[str, zipfile.ZipInfo], where: str, max_bytes: int, signing_key: bytes | None
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """A `shieldlang/1` or `shieldlang/2` artifact: every array as it is, the meta a 0-d str."""
+    infos = _members(infos, where, max_bytes)
+    meta_array = _read_member(archive, infos["meta"], np.dtype("U"), 0, where)
+    arrays = {name: _read_member(archive, infos[name], dtype, len(dims), where) for name, (dtype, dims) in ARRAYS.items()}
+    for name, (dtype, dims) in (*WITNESS_ARRAYS.items(), *PRODUCT_ARRAYS.items()):
+        if name in infos:
+            arrays[name] = _read_member(archive, infos[name], dtype, len(dims), where)
+    raw = _parse_meta(meta_array, where)
+    if raw.get("format") not in ("shieldlang/1", "shieldlang/2"):
+        raise DataError(f"a `{raw.get('format')}` artifact stores its meta as UTF-8 bytes, not as this string", _RECOMPILE, where)
+    _check_shapes(arrays, where)
+    _check_digests(raw, where, signing_key, lambda: tables_checksum(arrays, raw), lambda key: _tables_hmac(key, arrays, raw))
+    return raw, arrays
+
+
+_INTEGERS = (np.dtype(np.int8), np.dtype(np.int16), np.dtype(np.int32), np.dtype(np.int64))
+_BYTES = np.dtype(np.uint8)
+
+
+def _is_bytes_meta(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str) -> bool:
+    """Whether the meta member is `shieldlang/3`'s UTF-8 bytes (else the older 0-d string)."""
+    try:
+        with archive.open(info) as member:
+            version = np.lib.format.read_magic(member)
+            read = np.lib.format.read_array_header_2_0 if version == (2, 0) else np.lib.format.read_array_header_1_0
+            _, _, found = read(member, max_header_size=_HEADER_LIMIT)
+    except Exception:  # the plain reader reads it again and says what is wrong
+        return False
+    return bool(found == _BYTES)
+
+
+def _read_encoded(
+    archive: zipfile.ZipFile, infos: Mapping[str, zipfile.ZipInfo], where: str, max_bytes: int, signing_key: bytes | None
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """A `shieldlang/3` artifact: the members read (each within its declared size), the
+    checksum and HMAC checked over them, then decoded within `max_bytes`."""
+    infos = _members(infos, where, max_bytes, encoded=True)
+    data = _read_member(archive, infos["meta"], _BYTES, 1, where)
+    try:
+        text = data.tobytes().decode("utf-8", "surrogatepass")
+    except UnicodeDecodeError as error:
+        raise DataError(f"the artifact's `meta` is not UTF-8 text: {_reason(error)}", _RECOMPILE, where) from None
+    raw = _parse_meta(text, where)
+    if raw.get("format") != "shieldlang/3":
+        raise DataError(f"a `{raw.get('format')}` artifact stores its meta as a string, not as UTF-8 bytes", _RECOMPILE, where)
+    members: dict[str, np.ndarray] = {}
+    for name, info in infos.items():
+        if name != "meta":
+            members[name] = _read_member(archive, info, _BYTES if name in BITS or name.endswith(".mask") else _INTEGERS, 1, where)
+    _check_digests(raw, where, signing_key, lambda: members_checksum(members, raw), lambda key: _members_hmac(key, members, raw))
+    sizes = _check_sizes(raw.pop(SIZES_KEY, None), "product_update" in members, where)
+    budget = _decoded_bytes(sizes, "witness_next.mask" in members, "product_update" in members)
+    if budget > max_bytes:
+        raise DataError(
+            f"the artifact's tables take {budget:,} bytes decoded, more than the {max_bytes:,} allowed; refused before decoding",
+            "if you trust this file and have the memory, pass a larger max_bytes to load_tables",
+            where,
+        )
+    return raw, decode_members(members, sizes, where)
+
+
+def _check_sizes(value: Any, product: bool, where: str) -> dict[str, int]:
+    """The meta `sizes` of a `shieldlang/3` artifact: S and A at least 1, and W, M, L for a product."""
+    keys = ("S", "A", "W", "M", "L") if product else ("S", "A")
+    if not isinstance(value, dict) or sorted(value) != sorted(keys):
+        raise DataError(f"meta `{SIZES_KEY}` must give exactly " + ", ".join(keys), _RECOMPILE, where)
+    for key in keys:
+        size = value[key]
+        if not isinstance(size, int) or isinstance(size, bool) or not 1 <= size < 1 << 40:
+            raise DataError(f"meta `{SIZES_KEY}.{key}` must be a whole number >= 1", _RECOMPILE, where)
+    return {key: int(value[key]) for key in keys}
+
+
+def _decoded_bytes(sizes: Mapping[str, int], witnesses: bool, product: bool) -> int:
+    """What the tables of `sizes` take in memory, decoded: the budget `max_bytes` bounds."""
+    groups = [ARRAYS, *([WITNESS_ARRAYS] if witnesses else []), *([PRODUCT_ARRAYS] if product else [])]
+    total = 0
+    for group in groups:
+        for dtype, dims in group.values():
+            count = 1
+            for dim in dims:
+                count *= sizes[dim]
+            total += count * dtype.itemsize
+    return total
+
+
+def _bits(members: Mapping[str, np.ndarray], name: str, count: int, where: str) -> np.ndarray:
+    packed = members[name]
+    if packed.shape[0] != (count + 7) // 8:
+        raise DataError(f"`{name}` holds {packed.shape[0]:,} bytes; {count:,} bits take {(count + 7) // 8:,}", _RECOMPILE, where)
+    return np.unpackbits(packed, count=count).view(bool)
+
+
+def _fit(values: np.ndarray, dtype: np.dtype[Any], name: str, where: str) -> np.ndarray:
+    """`values` in `dtype`, refused when one does not fit (it would wrap around)."""
+    if values.dtype.itemsize > dtype.itemsize and values.size:
+        info = np.iinfo(dtype)
+        if int(values.min()) < info.min or int(values.max()) > info.max:
+            raise DataError(f"`{name}` holds a value outside {dtype}", _RECOMPILE, where)
+    return values.astype(dtype, copy=False)
+
+
+def decode_members(members: Mapping[str, np.ndarray], sizes: Mapping[str, int], where: str | None = None) -> dict[str, np.ndarray]:
+    """The tables' arrays (in their own dtypes and shapes) from `shieldlang/3` members and the
+    meta `sizes`: the inverse of `encode_members`, with every length checked."""
+    groups = [ARRAYS]
+    if "witness_next.mask" in members:
+        groups.append(WITNESS_ARRAYS)
+    if "product_update" in members:
+        groups.append(PRODUCT_ARRAYS)
+    arrays: dict[str, np.ndarray] = {}
+    packed: dict[str, np.ndarray] = {}  # each BITS table and each mask, packed (after the XOR)
+    for group in groups:
+        for name, (dtype, dims) in group.items():
+            if name in DERIVED:
+                continue
+            shape = tuple(sizes[d] for d in dims)
+            count = 1
+            for side in shape:
+                count *= side
+            if name in BITS:
+                packed[name] = members[name]
+                arrays[name] = _bits(members, name, count, where or "artifact").reshape(shape)
+                continue
+            if name in SPARSE:
+                stored = members[name + ".mask"]
+                reference = packed.get(MASK_OF.get(name, ""))
+                if reference is not None and reference.shape == stored.shape:
+                    stored = stored ^ reference
+                packed[name] = stored
+                at = np.flatnonzero(_bits({name + ".mask": stored}, name + ".mask", count, where or "artifact"))
+                values = members[name + ".values"]
+                if values.shape[0] != at.shape[0]:
+                    raise DataError(f"`{name}.values` holds {values.shape[0]:,} entries, its mask marks {at.shape[0]:,}", _RECOMPILE, where)
+                if name in RELATIVE:
+                    values = values.astype(np.int64) + (at // shape[1] if len(shape) == 2 else at)
+                out = np.full(count, -1, dtype=dtype)
+                out[at] = _fit(values, dtype, name, where or "artifact")
+                arrays[name] = out.reshape(shape)
+                continue
+            values = members[name]
+            if values.shape[0] != count:
+                raise DataError(f"`{name}` holds {values.shape[0]:,} entries, expected {count:,}", _RECOMPILE, where)
+            if name in DELTA:
+                values = np.cumsum(values, dtype=np.int64)
+            arrays[name] = _fit(values, dtype, name, where or "artifact").reshape(shape)
+    if "product_update" in members:
+        arrays["product_index"] = _product_index(arrays, sizes, where)
+    return arrays
+
+
+def _product_index(arrays: Mapping[str, np.ndarray], sizes: Mapping[str, int], where: str | None) -> np.ndarray:
+    """`product_index`, the inverse of `product_world_state` and `product_monitor_state`
+    (check_product then refuses a pair held by two product states)."""
+    for name, size in (("product_world_state", sizes["W"]), ("product_monitor_state", sizes["M"])):
+        array = arrays[name]
+        if array.size and (int(array.min()) < 0 or int(array.max()) >= size):
+            raise DataError(f"`{name}` holds an index outside 0..{size - 1}", _RECOMPILE, where)
+    index = np.full((sizes["W"], sizes["M"]), -1, dtype=PRODUCT_ARRAYS["product_index"][0])
+    index[arrays["product_world_state"], arrays["product_monitor_state"]] = np.arange(sizes["S"], dtype=index.dtype)
+    return index
 
 
 def _check_input_file(where: str) -> int:
@@ -483,28 +783,37 @@ def _open_zip(where: str) -> Iterator[zipfile.ZipFile]:
         archive.close()
 
 
-def _members(archive: zipfile.ZipFile, where: str, max_bytes: int) -> dict[str, zipfile.ZipInfo]:
-    """The members to read, by array name; refused before reading when any is missing, is
-    compressed in a way numpy never writes, or when together they declare more than
-    `max_bytes` uncompressed."""
+def _infos(archive: zipfile.ZipFile, where: str) -> dict[str, zipfile.ZipInfo]:
+    """The archive's members by name (without `.npy`); a name held twice is refused."""
     infos: dict[str, zipfile.ZipInfo] = {}
     for info in archive.infolist():
         name = info.filename.removesuffix(".npy")
         if name in infos:
             raise DataError(f"the artifact holds `{name}` twice", _RECOMPILE, where)
         infos[name] = info
-    missing = [n for n in ("meta", *ARRAYS) if n not in infos]
+    return infos
+
+
+def _members(infos: Mapping[str, zipfile.ZipInfo], where: str, max_bytes: int, *, encoded: bool = False) -> dict[str, zipfile.ZipInfo]:
+    """The members to read, by name (the arrays' own, or with `encoded` the `shieldlang/3`
+    members holding them); refused before reading when any is missing, is compressed in a way
+    numpy never writes, or when together they declare more than `max_bytes` uncompressed."""
+
+    def held(names: Any) -> list[str]:
+        return member_names(tuple(names)) if encoded else list(names)
+
+    missing = [n for n in ("meta", *held(ARRAYS)) if n not in infos]
     if missing:
         raise DataError("this is not a shield artifact: it lacks " + ", ".join(f"`{n}`" for n in missing), _RECOMPILE, where)
-    witnesses = [n for n in WITNESS_ARRAYS if n in infos]
-    if witnesses and len(witnesses) != len(WITNESS_ARRAYS):
-        lacking = ", ".join(f"`{n}`" for n in WITNESS_ARRAYS if n not in infos)
+    witnesses = [n for n in held(WITNESS_ARRAYS) if n in infos]
+    if witnesses and len(witnesses) != len(held(WITNESS_ARRAYS)):
+        lacking = ", ".join(f"`{n}`" for n in held(WITNESS_ARRAYS) if n not in infos)
         raise DataError(f"the artifact has some of the witness arrays but lacks {lacking}", _RECOMPILE, where)
-    product = [n for n in PRODUCT_ARRAYS if n in infos]
-    if product and len(product) != len(PRODUCT_ARRAYS):
-        lacking = ", ".join(f"`{n}`" for n in PRODUCT_ARRAYS if n not in infos)
+    product = [n for n in held(PRODUCT_ARRAYS) if n in infos]
+    if product and len(product) != len(held(PRODUCT_ARRAYS)):
+        lacking = ", ".join(f"`{n}`" for n in held(PRODUCT_ARRAYS) if n not in infos)
         raise DataError(f"the artifact has some of the product arrays but lacks {lacking}", _RECOMPILE, where)
-    names = ("meta", *ARRAYS, *witnesses, *product)
+    names = ("meta", *held(ARRAYS), *witnesses, *product)
     wanted = [infos[n] for n in names]
     for info in wanted:
         if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
@@ -520,7 +829,9 @@ def _members(archive: zipfile.ZipFile, where: str, max_bytes: int) -> dict[str, 
     return {n: infos[n] for n in names}
 
 
-def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, dtype: np.dtype[Any], ndim: int, where: str) -> np.ndarray:
+def _read_member(
+    archive: zipfile.ZipFile, info: zipfile.ZipInfo, dtype: np.dtype[Any] | tuple[np.dtype[Any], ...], ndim: int, where: str
+) -> np.ndarray:
     """One `.npy` member, read only after its header's dtype, rank and size check out against
     the member's declared size (so the header cannot make numpy allocate more than the file
     holds). Object arrays are refused without reading a byte of them."""
@@ -564,14 +875,18 @@ def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, dtype: np.dtyp
     return array.reshape(shape, order="F" if fortran else "C")
 
 
-def _check_header(name: str, shape: Any, found: np.dtype[Any], dtype: np.dtype[Any], ndim: int, where: str) -> None:
+def _check_header(
+    name: str, shape: Any, found: np.dtype[Any], dtype: np.dtype[Any] | tuple[np.dtype[Any], ...], ndim: int, where: str
+) -> None:
     if found.hasobject:
         raise DataError(f"`{name}` holds Python objects; an artifact never does, and shieldlang will not unpickle them", _RECOMPILE, where)
-    if name == "meta":
+    dtypes = dtype if isinstance(dtype, tuple) else (dtype,)
+    if name == "meta" and ndim == 0:
         if found.kind != "U" or found.byteorder == ">":
             raise DataError("the artifact's `meta` is not a JSON string", _RECOMPILE, where)
-    elif found != dtype:
-        raise DataError(f"`{name}` has dtype {found}, expected {dtype}", _RECOMPILE, where)
+    elif found not in dtypes:
+        expected = " or ".join(str(d) for d in dtypes)
+        raise DataError(f"`{name}` has dtype {found}, expected {expected}", _RECOMPILE, where)
     if len(shape) != ndim:
         what = "a JSON string" if name == "meta" else f"a {ndim}-d array"
         raise DataError(f"`{name}` must be {what}, not shape {tuple(shape)}", _RECOMPILE, where)
@@ -586,8 +901,8 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
 
 
-def _parse_meta(meta_array: np.ndarray, where: str) -> dict[str, Any]:
-    text = str(meta_array[()])
+def _parse_meta(meta_array: np.ndarray | str, where: str) -> dict[str, Any]:
+    text = meta_array if isinstance(meta_array, str) else str(meta_array[()])
     try:
         raw = json.loads(text, parse_constant=_reject_constant)
     except RecursionError:

@@ -25,12 +25,12 @@ from shieldlang.tables.joint import AGENTS_KEY, AgentLayout, agent_configs
 from shieldlang.tables.product_map import ProductMap
 from shieldlang.worlds.graph import FORCED_NEVER as FORCED_NEVER  # -1: winning, nothing forced
 
-#: The format this version writes: `shieldlang/2` adds the product map of specs with history
-#: (absent for specs without: their artifact holds exactly the arrays of `shieldlang/1`).
-FORMAT = "shieldlang/2"
+#: The format this version writes: `shieldlang/2` added the product map of specs with history;
+#: `shieldlang/3` stores the same tables compactly encoded (tables/artifact.py says how).
+FORMAT = "shieldlang/3"
 
 #: The formats this version reads.
-READ_FORMATS: tuple[str, ...] = ("shieldlang/1", "shieldlang/2")
+READ_FORMATS: tuple[str, ...] = ("shieldlang/1", "shieldlang/2", "shieldlang/3")
 
 #: `violation` value of a pair that breaks no rule itself but leaves the winning region.
 LEAVES_WINNING = -2
