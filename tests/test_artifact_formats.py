@@ -229,7 +229,7 @@ def _change(meta: dict[str, Any], members: dict[str, np.ndarray], name: str, val
         ("violation.mask", lambda a: a ^ np.uint8(1), "its mask marks"),
         ("violation_state.values", lambda a: a.astype(np.int64) + 10**6, "`violation_state` holds a state index outside"),
         ("preferred.values", lambda a: np.full_like(a, 9), "`preferred` holds an action index outside"),
-        ("forced_in.values", lambda a: np.full(a.shape, 2**40, dtype=np.int64), "`forced_in` holds a value outside int32"),
+        ("forced_in.values", lambda a: np.full(a.shape, 2**40, dtype=np.int64), "`forced_in.values` holds a value outside int32"),
         ("product_world_state", lambda a: a.astype(np.int64) + 10**6, "`product_world_state` holds an index outside"),
         ("product_monitor_state", lambda a: np.zeros_like(a), "disagree"),
         ("product_letter", lambda a: a[:-1], "`product_letter` holds"),
@@ -319,3 +319,41 @@ def test_a_product_state_pair_held_twice_is_refused(encoded: Path) -> None:
     members["product_monitor_state"] = monitor
     _write(encoded, meta, members)
     assert "disagree" in _error(encoded)
+
+
+def test_a_few_values_that_do_not_fit_are_stored_apart() -> None:
+    """A product's world states step by about a row but jump at a few level changes: int16 with
+    the jumps apart, not int32 for all; the jumps are checked on load."""
+    from shieldlang.tables.artifact import _narrow_member, _with_exceptions
+
+    values = np.array([1000, -1000] * 500 + [10**6, -(10**6)], dtype=np.int64)
+    members = _narrow_member("x", values)
+    assert members["x"].dtype == np.int16 and members["x.at"].tolist() == [1000, 1001]
+    assert np.array_equal(_with_exceptions(members, "x", np.dtype(np.int32), None), values)
+    assert set(_narrow_member("y", values[:1000])) == {"y"}  # nothing apart when all fit
+    members["x.at"] = np.array([5000, 1], dtype=np.int16)
+    with pytest.raises(DataError, match="do not fit"):
+        _with_exceptions(members, "x", np.dtype(np.int32), None)
+
+
+def test_an_exception_member_without_its_partner_is_refused(encoded: Path) -> None:
+    meta, members = _members_of(encoded)
+    members["violation.values.at"] = np.zeros(1, dtype=np.int8)
+    _write(encoded, meta, members)
+    assert "`violation.values.at` but lacks its partner" in _error(encoded)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.integers(-200, 200) | st.integers(-(2**31), 2**31 - 1), max_size=300),
+    st.sampled_from([np.int16, np.int32]),
+)
+def test_narrow_members_round_trip(values: list[int], dtype: Any) -> None:
+    from shieldlang.tables.artifact import _narrow_member, _with_exceptions
+
+    info = np.iinfo(dtype)
+    array = np.clip(np.array(values, dtype=np.int64), info.min, info.max)
+    members = _narrow_member("x", array)
+    assert sum(m.nbytes for m in members.values()) <= max(array.astype(dtype).nbytes, 1)
+    decoded = _with_exceptions(members, "x", np.dtype(dtype), None)
+    assert decoded.dtype == dtype and np.array_equal(decoded, array)

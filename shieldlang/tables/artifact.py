@@ -37,6 +37,7 @@ import stat
 import tempfile
 import threading
 import zipfile
+import zlib
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -133,6 +134,9 @@ MASK_OF: Mapping[str, str] = {
 
 #: Members smaller than this are stored, not deflated: zlib gains nothing on them.
 _STORE_BELOW = 1 << 12
+
+#: Bytes of each of the three samples `_worth_deflating` compresses to decide.
+_SAMPLE = 1 << 14
 
 #: The environment variable holding the key of signed artifacts.
 KEY_ENV = "SHIELDLANG_KEY"
@@ -418,9 +422,23 @@ def _write_npz(file: Any, arrays: Mapping[str, np.ndarray]) -> None:
     with zipfile.ZipFile(file, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
         for name, array in arrays.items():
             array = np.asanyarray(array)
-            archive.compression = zipfile.ZIP_STORED if array.nbytes < _STORE_BELOW else zipfile.ZIP_DEFLATED
+            archive.compression = zipfile.ZIP_DEFLATED if _worth_deflating(array) else zipfile.ZIP_STORED
             with archive.open(name + ".npy", mode="w", force_zip64=True) as member:
                 np.lib.format.write_array(member, array, allow_pickle=False)
+
+
+def _worth_deflating(array: np.ndarray) -> bool:
+    """Whether deflating `array` pays: not under `_STORE_BELOW` bytes, nor when three samples of
+    it (start, middle, end) shrink by less than a fifth (packed bits of an irregular map: zlib
+    would spend 20 ms a megabyte to save a tenth of it)."""
+    if array.nbytes < _STORE_BELOW:
+        return False
+    data = np.ascontiguousarray(array).reshape(-1).view(np.uint8)
+    if data.size <= 3 * _SAMPLE:
+        return True
+    middle = data.size // 2
+    sample = b"".join(data[i : i + _SAMPLE].tobytes() for i in (0, middle, data.size - _SAMPLE))
+    return len(zlib.compress(sample, 1)) < 0.8 * len(sample)
 
 
 def _sizes_of(arrays: Mapping[str, np.ndarray]) -> dict[str, int]:
@@ -445,6 +463,44 @@ def _narrow(values: np.ndarray) -> np.ndarray:
     return values.astype(np.int64, copy=False)
 
 
+def _narrow_member(name: str, values: np.ndarray) -> dict[str, np.ndarray]:
+    """The member `name` holding `values` narrowly: in the smallest dtype that holds them all,
+    or, when that is smaller, in a smaller one with the few that do not fit as `NAME.at`
+    (their positions) and `NAME.big` (their values), where the member itself holds 0. (A
+    product's world states step by a row, about 1000, except at a few thousand level changes:
+    int16 and a few exceptions take half the bytes of int32.)"""
+    whole = _narrow(values)
+    best, cost = None, whole.nbytes
+    for dtype in (np.int8, np.int16):
+        if np.dtype(dtype).itemsize >= whole.dtype.itemsize:
+            break
+        info = np.iinfo(dtype)
+        fits = (values >= info.min) & (values <= info.max)
+        price = values.size * np.dtype(dtype).itemsize + (values.size - int(np.count_nonzero(fits))) * 12
+        if price < cost:
+            best, cost = (dtype, fits), price
+    if best is None:
+        return {name: whole}
+    dtype, fits = best
+    outside = np.flatnonzero(~fits)
+    stored = values.astype(dtype)  # wraps where it does not fit: those entries are set to 0
+    stored[outside] = 0
+    return {name: stored, name + ".at": _narrow(outside), name + ".big": _narrow(values[outside])}
+
+
+def _with_exceptions(members: Mapping[str, np.ndarray], name: str, dtype: np.dtype[Any], where: str | None) -> np.ndarray:
+    """The member `name` in `dtype`, its `NAME.at` entries set to `NAME.big` (when it has them)."""
+    values = members[name]
+    if name + ".at" not in members:
+        return _fit(values, dtype, name, where)
+    at, big = members[name + ".at"], members[name + ".big"]
+    if at.shape != big.shape or (at.size and (int(at.min()) < 0 or int(at.max()) >= values.shape[0])):
+        raise DataError(f"`{name}.at` and `{name}.big` do not fit `{name}`", _RECOMPILE, where)
+    out = values.astype(dtype)
+    out[at] = _fit(big, dtype, name, where)
+    return out
+
+
 def encode_members(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The `shieldlang/3` members (all 1-d) of the tables' arrays (in their `ARRAYS`,
     `WITNESS_ARRAYS`, `PRODUCT_ARRAYS` dtypes), encoded as `BITS`, `SPARSE`, `DELTA` and
@@ -467,11 +523,11 @@ def encode_members(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
             reference = packed.get(MASK_OF.get(name, ""))
             same = reference is not None and reference.shape == packed[name].shape
             members[name + ".mask"] = packed[name] ^ reference if same else packed[name]  # type: ignore[operator]
-            members[name + ".values"] = _narrow(values)
+            members.update(_narrow_member(name + ".values", values))
         elif name in DELTA:
-            members[name] = _narrow(np.diff(flat.astype(np.int64), prepend=np.int64(0)))
+            members.update(_narrow_member(name, np.diff(flat.astype(np.int64), prepend=np.int64(0))))
         else:
-            members[name] = _narrow(flat)
+            members.update(_narrow_member(name, flat))
     return members
 
 
@@ -657,7 +713,7 @@ def _bits(members: Mapping[str, np.ndarray], name: str, count: int, where: str) 
     return np.unpackbits(packed, count=count).view(bool)
 
 
-def _fit(values: np.ndarray, dtype: np.dtype[Any], name: str, where: str) -> np.ndarray:
+def _fit(values: np.ndarray, dtype: np.dtype[Any], name: str, where: str | None) -> np.ndarray:
     """`values` in `dtype`, refused when one does not fit (it would wrap around)."""
     if values.dtype.itemsize > dtype.itemsize and values.size:
         info = np.iinfo(dtype)
@@ -695,7 +751,7 @@ def decode_members(members: Mapping[str, np.ndarray], sizes: Mapping[str, int], 
                     stored = stored ^ reference
                 packed[name] = stored
                 at = np.flatnonzero(_bits({name + ".mask": stored}, name + ".mask", count, where or "artifact"))
-                values = members[name + ".values"]
+                values = _with_exceptions(members, name + ".values", np.dtype(np.int64) if name in RELATIVE else dtype, where)
                 if values.shape[0] != at.shape[0]:
                     raise DataError(f"`{name}.values` holds {values.shape[0]:,} entries, its mask marks {at.shape[0]:,}", _RECOMPILE, where)
                 if name in RELATIVE:
@@ -704,7 +760,7 @@ def decode_members(members: Mapping[str, np.ndarray], sizes: Mapping[str, int], 
                 out[at] = _fit(values, dtype, name, where or "artifact")
                 arrays[name] = out.reshape(shape)
                 continue
-            values = members[name]
+            values = _with_exceptions(members, name, np.dtype(np.int64) if name in DELTA else dtype, where)
             if values.shape[0] != count:
                 raise DataError(f"`{name}` holds {values.shape[0]:,} entries, expected {count:,}", _RECOMPILE, where)
             if name in DELTA:
@@ -813,7 +869,13 @@ def _members(infos: Mapping[str, zipfile.ZipInfo], where: str, max_bytes: int, *
     if product and len(product) != len(held(PRODUCT_ARRAYS)):
         lacking = ", ".join(f"`{n}`" for n in held(PRODUCT_ARRAYS) if n not in infos)
         raise DataError(f"the artifact has some of the product arrays but lacks {lacking}", _RECOMPILE, where)
-    names = ("meta", *held(ARRAYS), *witnesses, *product)
+    names: tuple[str, ...] = ("meta", *held(ARRAYS), *witnesses, *product)
+    if encoded:  # an integer member's exceptions (`_narrow_member`): both or neither
+        for name in names[1:]:
+            pair = [n for n in (name + ".at", name + ".big") if n in infos]
+            if len(pair) == 1:
+                raise DataError(f"the artifact has `{pair[0]}` but lacks its partner", _RECOMPILE, where)
+            names += tuple(pair)
     wanted = [infos[n] for n in names]
     for info in wanted:
         if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
