@@ -448,17 +448,20 @@ def test_a_gym_worlds_goal_label_marks_its_goals() -> None:
 # ------------------------------------------------------------------ what the runs share
 
 
-def test_plan_compiles_each_variant_once_so_the_runs_compile_nothing(paper) -> None:  # type: ignore[no-untyped-def]
+def test_plan_compiles_each_variant_once_so_the_runs_compile_nothing(paper, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
     """The parent fills the cache before the workers fork: a run finds its variant there."""
     from shieldlang.experiment import compare
+    from shieldlang.synthesis import compiler
 
-    compare._prepared.cache_clear()
+    compare._PREPARED.clear()
     _, _, tasks = compare.plan(paper, "none,north,L3", [3, 4], Settings(episodes=2))
-    assert compare._prepared.cache_info().currsize == 2  # none and L3 train on the file's own text
-    misses = compare._prepared.cache_info().misses
+    assert len(compare._PREPARED) == 2  # none and L3 train on the file's own text
+    compiled: list[object] = []
+    real = compiler.compile_tables
+    monkeypatch.setattr(compiler, "compile_tables", lambda spec: compiled.append(spec) or real(spec))
     for task in tasks:
         compare.run_one(task)
-    assert compare._prepared.cache_info().misses == misses
+    assert compiled == []
 
 
 def test_a_run_from_the_shared_cache_is_the_run_from_a_fresh_one(paper) -> None:  # type: ignore[no-untyped-def]
@@ -466,10 +469,30 @@ def test_a_run_from_the_shared_cache_is_the_run_from_a_fresh_one(paper) -> None:
 
     _, _, tasks = compare.plan(paper, "north,none", [7], Settings(episodes=30))
     warm = [compare.run_one(task) for task in tasks]
-    compare._prepared.cache_clear()
+    compare._PREPARED.clear()
     cold = [compare.run_one(task) for task in tasks]
     for a, b in zip(warm, cold):
         assert np.array_equal(a.rewards, b.rewards) and np.array_equal(a.eval_steps, b.eval_steps) and a.budget == b.budget
+
+
+def test_the_shared_cache_keeps_the_last_few_variants_within_its_memory_budget(
+    paper,  # type: ignore[no-untyped-def]
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from shieldlang.experiment import compare
+
+    compare._PREPARED.clear()
+    texts = [variant_text(paper, condition(name)) for name in ("north", "south", "clockwise", "anticlockwise")]
+    monkeypatch.setattr(compare, "PREPARED_ENTRIES", 3)
+    for text in texts:
+        compare._prepared(text, "x", False)
+    assert [key[0] for key in compare._PREPARED] == texts[1:]  # the oldest went first
+    assert compare._prepared(texts[1], "x", False) is compare._PREPARED[(texts[1], "x", False, compare.DEFAULT_MAX_STATES)]
+    assert [key[0] for key in compare._PREPARED] == [texts[2], texts[3], texts[1]]  # used: now the newest
+    assert all(p.nbytes > 0 for p in compare._PREPARED.values())
+    monkeypatch.setattr(compare, "PREPARED_BYTES", 1)
+    compare._prepared(texts[0], "x", False)
+    assert [key[0] for key in compare._PREPARED] == [texts[0]]  # over the budget: only the newest stays
 
 
 def test_the_variants_keep_the_specs_own_state_limit() -> None:

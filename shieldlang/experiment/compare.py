@@ -41,8 +41,8 @@ the same whatever process runs it and whatever else runs: rows do not depend on 
 
 from __future__ import annotations
 
+import collections
 import dataclasses
-import functools
 import math
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -269,13 +269,28 @@ class _Prepared:
     """bool [world states]: `goal_states` of the world"""
     budget: int | None
     """`shortest_safe_path` from a start to a goal"""
+    nbytes: int = 0
+    """the arrays' bytes, for the cache's budget"""
 
 
-@functools.lru_cache(maxsize=32)
+#: What `_prepared` keeps per process: the last few variants (the paper's experiment has five),
+#: within a memory budget, since a long-lived worker of a sweep meets spec after spec and a big
+#: grid's tables take tens of MB. The newest entry is always kept.
+PREPARED_ENTRIES = 8
+PREPARED_BYTES = 256 * 1024 * 1024
+
+_PREPARED: collections.OrderedDict[tuple[str, str, bool, int], _Prepared] = collections.OrderedDict()
+
+
 def _prepared(text: str, filename: str, allow_import: bool, max_states: int = DEFAULT_MAX_STATES) -> _Prepared:
     """A task's checked spec, compiled tables, goals and shortest safe path, once per process
     (many seeds share them). `plan` fills this cache in the parent before the workers fork, so
     a worker compiles nothing (a parent run from `--jobs 1` neither)."""
+    key = (text, filename, allow_import, max_states)
+    found = _PREPARED.get(key)
+    if found is not None:
+        _PREPARED.move_to_end(key)
+        return found
     from shieldlang.lang.loading import loads
     from shieldlang.synthesis.compiler import compile_tables, world_model
 
@@ -284,7 +299,12 @@ def _prepared(text: str, filename: str, allow_import: bool, max_states: int = DE
     world = world_model(spec)
     goals = goal_states(world)
     goals.flags.writeable = False
-    return _Prepared(spec, tables, goals, shortest_safe_path(world, spec.safety_rules, goals))
+    arrays = [v for v in vars(tables).values() if isinstance(v, np.ndarray)] + [goals]
+    made = _Prepared(spec, tables, goals, shortest_safe_path(world, spec.safety_rules, goals), sum(a.nbytes for a in arrays))
+    _PREPARED[key] = made
+    while len(_PREPARED) > 1 and (len(_PREPARED) > PREPARED_ENTRIES or sum(p.nbytes for p in _PREPARED.values()) > PREPARED_BYTES):
+        _PREPARED.popitem(last=False)
+    return made
 
 
 def run_one(task: Task) -> RunResult:
