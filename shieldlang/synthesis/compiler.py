@@ -25,7 +25,7 @@ from shieldlang.synthesis.preferences import PreferenceResult, compile_preferenc
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
 from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
-from shieldlang.worlds.graph import Deduper, forward_reachable, row_any
+from shieldlang.worlds.graph import Deduper, forward_reachable, possible_slots, row_any
 from shieldlang.worlds.model import WorldModel
 
 if TYPE_CHECKING:
@@ -247,9 +247,15 @@ def name_states(world: WorldModel, states: np.ndarray, limit: int = NAMED_CELLS)
 def reachable(world: WorldModel, allowed: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
     """bool [S]: states reachable from the starts taking only `allowed` pairs (forward BFS,
     one numpy step per level, each state expanded once); terminal states are not left."""
-    moving = ~np.asarray(world.terminal, dtype=bool)
-    step = world.probability > 0
-    step &= (allowed & moving[:, None])[:, :, None]
+    moves = np.asarray(allowed, dtype=bool) & ~np.asarray(world.terminal, dtype=bool)[:, None]
+    return _reachable_by(world, moves, start)
+
+
+def _reachable_by(world: WorldModel, moves: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """`reachable` through the pairs `moves` (bool [S, A], terminal states' already left out)."""
+    possible = possible_slots(world.probability)
+    # Every slot possible (a grid without slip): the pairs' mask is the slots' (no [S, A, K] mask).
+    step = moves[:, :, None] if not any(possible.strides) else moves[:, :, None] & possible
     return forward_reachable(world.next_state, step, world.start if start is None else start)
 
 
@@ -314,13 +320,13 @@ def preference_loops(
         np.copyto(successor[:n_states], target, where=chosen, casting="unsafe")
     if edges < 2:
         return [], 0
-    here = np.arange(n_states, dtype=index_type)
-    successor[:n_states][successor[:n_states] == here] = sink  # staying put is no loop
-    del here
     on_loop = _on_cycles(successor)
     on_loop[sink] = False
     members = np.flatnonzero(on_loop)
     del on_loop
+    # Staying put is no loop: a state whose edge stays put is a cycle of its own, which changes
+    # no other state's (the states leading into it are on no cycle either way).
+    members = members[successor[members] != members]
     if members.size == 0:
         return [], 0
     # Label each loop by its lowest member: the minimum over 2^k steps, doubling k, over the
@@ -353,25 +359,34 @@ def _on_cycles(successor: np.ndarray) -> np.ndarray:
     """bool [n]: the nodes of a functional graph (one edge per node) that lie on a cycle. The
     others are peeled off, a whole frontier of nodes nothing points at any more per step: linear
     in the nodes (pointer doubling, log2(n) gathers of the whole graph, cost seconds on a
-    product of millions of states), a step per node of the longest tail. A large frontier (the
-    first one usually: every node nothing points at) is a dense step, whose next frontier is
-    every live node left without an incoming edge; small ones go through the dedupe."""
+    product of millions of states), a step per node of the longest tail."""
     n = successor.size
-    indegree = np.bincount(successor, minlength=n).astype(np.int32)
+    count_type = np.int32 if n < np.iinfo(np.int32).max else np.int64
+    one = count_type(1)  # the counts' own dtype: numpy's fast path of `add.at` (a Python 1 is 20x slower)
+    indegree = np.zeros(n, dtype=count_type)
+    np.add.at(indegree, successor, one)  # no bincount: its intp output is 8 bytes per node
     alive = np.ones(n, dtype=bool)
-    frontier = np.flatnonzero(indegree == 0)
-    dedupe = Deduper(n)
-    while frontier.size:
-        alive[frontier] = False
-        reached = successor[frontier]
-        if reached.size > n // 64:
-            indegree -= np.bincount(reached, minlength=n).astype(np.int32)
-            del reached
-            frontier = np.flatnonzero(alive & (indegree == 0))
-            continue
-        np.subtract.at(indegree, reached, np.int32(1))  # a Python 1 would miss numpy's fast path (20x)
-        reached = reached[(indegree[reached] == 0) & alive[reached]]
-        frontier = dedupe(reached)
+    # A large frontier (the first: every node nothing points at) is a mask, a small one the
+    # nodes' indices (no 8-byte index per node of a large one).
+    dead: np.ndarray | None = indegree == 0
+    frontier = np.empty(0, dtype=np.int64)
+    dedupe: Deduper | None = None
+    while dead is not None or frontier.size:
+        if dead is not None:
+            alive &= ~dead
+            reached = successor[dead]
+        else:
+            alive[frontier] = False
+            reached = successor[frontier]
+        np.subtract.at(indegree, reached, one)
+        if reached.size > n // 64:  # dense: every live node left without an incoming edge
+            dead = alive & (indegree == 0)
+            if not dead.any():
+                break
+        else:
+            dead = None
+            dedupe = dedupe or Deduper(n)
+            frontier = dedupe(reached[(indegree[reached] == 0) & alive[reached]])
     return alive
 
 
@@ -388,8 +403,12 @@ class _Warnings:
     def all(self) -> list[Diagnostic]:
         safe = self.safety.safe
         has_safe = row_any(safe)
-        # Under the shield: safe moves where there are any, any move where there is none.
-        under_shield = reachable(self.world, safe | ~has_safe[:, None])
+        # Under the shield: safe moves where there are any, any move where there is none
+        # (built in place: one [S, A] array, 40 MB at 10 million states).
+        moves = safe | ~has_safe[:, None]
+        moves &= ~np.asarray(self.world.terminal, dtype=bool)[:, None]
+        under_shield = _reachable_by(self.world, moves)
+        del moves
         self._no_safe_action(under_shield, has_safe)
         self._outside_winning(under_shield)
         # Where every reachable moving state has a safe action, "safe moves only" reaches the same.

@@ -42,7 +42,7 @@ from shieldlang.synthesis.monitors import is_temporal, temporal_consequence, tem
 from shieldlang.synthesis.oriented import going_pairs
 from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
-from shieldlang.worlds.graph import FORCED_NEVER, forcing_levels, slots_all, slots_any
+from shieldlang.worlds.graph import BLOCK, FORCED_NEVER, forcing_levels, possible_slots, slots_all, slots_any
 from shieldlang.worlds.model import WorldModel
 
 #: Tolerance when comparing a risk with a probabilistic rule's bound.
@@ -111,7 +111,7 @@ def compile_safety(
     ctx = _Context(source, filename, regions)
     n_states, n_actions = world.n_states, world.n_actions
     next_state = world.next_state
-    possible = world.probability > 0
+    possible = possible_slots(world.probability)
 
     bad = np.zeros(n_states, dtype=bool)
     forbidden = np.zeros((n_states, n_actions), dtype=bool)
@@ -142,7 +142,12 @@ def compile_safety(
             forbidden |= pairs
             entry_hits.append((index, pairs, _first_slot(next_state, slots)))
         else:
-            pairs = forbidden_pairs(world, rule, ctx)
+            # `never leave grid`: the world's own bump table, read only here (no 40 MB copy at 10M)
+            pairs = (
+                np.asarray(world.bump, dtype=bool)
+                if isinstance(rule, NeverLeaveGrid) and world.bump is not None
+                else forbidden_pairs(world, rule, ctx)
+            )
             forbidden |= pairs
             rule_hits.append((index, pairs, pairs))
 
@@ -150,7 +155,8 @@ def compile_safety(
         # An action the state does not offer (a PRISM model's) is never safe: as a forbidden pair.
         forbidden |= ~np.asarray(world.available, dtype=bool)
     reaches_bad = slots_any(bad, next_state, possible)
-    one_step_safe = ~(forbidden | reaches_bad)
+    one_step_safe = forbidden | reaches_bad
+    np.logical_not(one_step_safe, out=one_step_safe)
 
     if lookahead == 1:
         winning = ~bad
@@ -173,13 +179,13 @@ def compile_safety(
 
     violation = np.full((n_states, n_actions), NO_VIOLATION, dtype=np.int16)
     violation_state = np.full((n_states, n_actions), -1, dtype=np.int32)
-    state_index = np.arange(n_states, dtype=np.int32)[:, None]
-    entries: list[tuple[int, np.ndarray, np.ndarray]] = []
+    # (rule index, the pairs that break it, where the violation happens: None for the state itself)
+    entries: list[tuple[int, np.ndarray, np.ndarray | None]] = []
     # With one state rule, `bad` is its states: its pairs are the ones that reach `bad`.
     one_state_rule = sum(rule_pairs is None for _, _, rule_pairs in rule_hits) == 1
     for index, rule_mask, rule_pairs in rule_hits:
         if rule_pairs is not None:
-            entries.append((index, rule_pairs, state_index))
+            entries.append((index, rule_pairs, None))
         elif next_state.shape[2] == 1:  # one slot: it is the first where the rule is hit
             entries.append((index, reaches_bad if one_state_rule else slots_any(rule_mask, next_state, possible), next_state[:, :, 0]))
         else:
@@ -189,12 +195,21 @@ def compile_safety(
     entries.extend(prob_masks)
     # Each unsafe pair gets the first rule (in the spec's order) it breaks; a safe pair explains
     # nothing, even one that a fallback allowed, so it keeps NO_VIOLATION and -1.
+    # Block by block of states: at 10 million states every [S, A] temporary would be 40 MB of
+    # fresh pages; a block's stay in the cache.
     unexplained = ~safe
-    for index, mask, where in sorted(entries, key=lambda entry: entry[0]):
-        fresh = mask & unexplained
-        np.copyto(violation, index, where=fresh)
-        np.copyto(violation_state, where, where=fresh, casting="unsafe")
-        unexplained &= ~mask
+    ordered = sorted(entries, key=lambda entry: entry[0])
+    for low in range(0, n_states, BLOCK):
+        high = min(low + BLOCK, n_states)
+        still = unexplained[low:high]
+        if not still.any():
+            continue
+        here = np.arange(low, high, dtype=np.int32)[:, None]
+        for index, mask, where in ordered:
+            fresh = mask[low:high] & still
+            np.copyto(violation[low:high], index, where=fresh)
+            np.copyto(violation_state[low:high], here if where is None else where[low:high], where=fresh, casting="unsafe")
+            still ^= fresh  # still & ~mask: fresh is the part of mask in it
     leaves = unexplained
     if leaves.any():
         violation[leaves] = LEAVES_WINNING

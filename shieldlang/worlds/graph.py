@@ -41,6 +41,16 @@ def gather(values: np.ndarray, index: np.ndarray, out: np.ndarray | None = None)
     return out
 
 
+def possible_slots(probability: np.ndarray) -> np.ndarray:
+    """bool [S, A, K]: the slots with a positive probability. A read-only broadcast of True
+    when `probability` is itself a broadcast of one positive value (a grid without slip: every
+    move certain), so the mask costs no memory (40 MB at 10 million states otherwise)."""
+    probability = np.asarray(probability)
+    if probability.size and not any(probability.strides) and probability.flat[0] > 0:
+        return np.broadcast_to(np.True_, probability.shape)
+    return probability > 0
+
+
 def slots_any(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -> np.ndarray:
     """bool [S, A]: whether some possible slot of the pair leads into a `flags` state;
     `(possible & flags[next_state]).any(axis=2)` without its three [S, A, K] temporaries."""
@@ -259,15 +269,16 @@ def forcing_levels(
 
 
 def _row_counts(mask: np.ndarray) -> np.ndarray:
-    """int64 [S]: how many entries of each row of a bool [S, A] hold. A sum of its A
-    columns: `np.count_nonzero(axis=1)` is about ten times slower on rows this short."""
+    """int [S]: how many entries of each row of a bool [S, A] hold, int8 when A <= 127 (1
+    byte per state, not 8). A sum of its A columns: `np.count_nonzero(axis=1)` is about ten
+    times slower on rows this short."""
     n_rows, n_columns = mask.shape
     if n_columns > 127:
         return np.count_nonzero(mask, axis=1)
     counts = np.zeros(n_rows, dtype=np.int8)
     for column in range(n_columns):
         counts += mask[:, column].view(np.int8)
-    return counts.astype(np.int64)
+    return counts
 
 
 def winning_region(
@@ -307,7 +318,7 @@ def _worklist(
     n_states, n_actions, _ = next_state.shape
     winning = ~np.asarray(bad, dtype=bool)
     pair_good = slots_all(winning, next_state, possible)
-    pair_good &= ~forbidden
+    np.greater(pair_good, forbidden, out=pair_good)  # pair_good & ~forbidden, in place
     good_count = _row_counts(pair_good)
     removable = winning & ~terminal
     frontier = np.flatnonzero(removable & (good_count == 0))
@@ -322,7 +333,7 @@ def _worklist(
     into[frontier] = True
     hit = slots_any(into, next_state, possible)
     hit &= pair_good
-    pair_good &= ~hit
+    np.greater(pair_good, hit, out=pair_good)  # pair_good & ~hit
     good_count -= _row_counts(hit)
     frontier = np.flatnonzero(winning & removable & (good_count == 0))
     if frontier.size == 0:
@@ -352,7 +363,7 @@ def _worklist(
             pairs = pair_dedupe(pairs)  # a pair with two slots into the frontier loses one count
         pair_good_flat[pairs] = False
         sources = pairs // n_actions
-        np.subtract.at(good_count, sources, 1)
+        np.subtract.at(good_count, sources, good_count.dtype.type(1))  # its own dtype: numpy's fast path
         frontier = state_dedupe(sources[(good_count[sources] == 0) & winning[sources]])
         winning[frontier] = False
         if forced_in is not None:
