@@ -36,8 +36,11 @@ is the plain learner's). Finite rather than -inf, so that `unsafe_penalty` updat
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
-from collections.abc import Sequence
+import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
 
@@ -171,30 +174,32 @@ UNSAFE_Q = -1e300
 class UniformStream:
     """Uniform draws in [0, 1) from `rng`, a block at a time: `stream.random()` returns the
     numbers successive `rng.random()` calls would, about three times as fast (one numpy call
-    per `BLOCK` draws). It has `random()` only, so it can stand wherever a generator's
-    `random()` is all that is used. The generator runs ahead by up to a block: draw from the
-    stream, not from the generator, once a stream is made."""
+    per `BLOCK` draws, and `random` is a C iterator's `__next__`, no Python frame per draw).
+    It has `random()` only, so it can stand wherever a generator's `random()` is all that is
+    used. The generator runs ahead by up to a block: draw from the stream, not from the
+    generator, once a stream is made."""
 
     BLOCK = 1024
 
     def __init__(self, rng: np.random.Generator) -> None:
         self.rng = rng
-        self._draws: list[float] = []
-        self._next = 0
+        blocks = iter(functools.partial(_block, rng, self.BLOCK), None)  # endless: a block is never None
+        self.random: Callable[[], float] = itertools.chain.from_iterable(blocks).__next__
 
-    def random(self) -> float:
-        index = self._next
-        if index < len(self._draws):
-            self._next = index + 1
-            return self._draws[index]
-        self._draws = self.rng.random(self.BLOCK).tolist()
-        self._next = 1
-        return self._draws[0]
+
+def _block(rng: np.random.Generator, size: int) -> list[float]:
+    return rng.random(size).tolist()  # type: ignore[no-any-return]
 
 
 def flat_view(table: np.ndarray) -> memoryview[float]:
     """A flat float64 `memoryview` of a C-contiguous `[S, A]` table, sharing its memory."""
     return table.data.cast("B").cast("d")
+
+
+def row_reader(n_actions: int) -> Callable[[memoryview[float], int], tuple[float, ...]]:
+    """`read(flat, state * 8 * n_actions)`: Q(state, .) from a flat view as a tuple of floats,
+    in one C call (`struct.unpack_from`; slicing the view and `tolist()` makes an object more)."""
+    return struct.Struct(f"{n_actions}d").unpack_from
 
 
 def contiguous_table(table: Any) -> np.ndarray:
@@ -203,9 +208,9 @@ def contiguous_table(table: Any) -> np.ndarray:
     return array if array.flags.c_contiguous and array.ndim == 2 else np.ascontiguousarray(array, dtype=np.float64)
 
 
-def greedy_index(values: list[Any], draw: Any) -> int:
-    """argmax of the plain list `values`, ties broken by `draw.random()`; the hot path of
-    `greedy_action`."""
+def greedy_index(values: Sequence[Any], draw: Any) -> int:
+    """argmax of the plain list or tuple `values`, ties broken by `draw.random()`; the hot
+    path of `greedy_action`."""
     best = max(values)
     if best != best:  # NaN
         raise _not_finite(values)
@@ -282,6 +287,8 @@ class EpsilonGreedyAgent:
         self.params.check()
         self.rng = np.random.default_rng(seed)
         self.draws = UniformStream(self.rng)
+        self._read_row = row_reader(self.n_actions)  # Q(s, .) is _read_row(flat, s * _row_bytes)
+        self._row_bytes = 8 * self.n_actions
         self.reset_tables()
         self.schedule = self.params.schedule()
         self.episode = 0
@@ -358,20 +365,21 @@ class EpsilonGreedyAgent:
 
     def row(self, state: int) -> list[float]:
         """Q(state, .) as a list of floats, from the flat view (the agents' hot path)."""
-        n = self.n_actions
         if not 0 <= state < self.n_states:
             raise index_error("state", state, self.n_states)
-        base = state * n
-        return self._flat[base : base + n].tolist()  # type: ignore[return-value]  # floats: a "d" view
+        return list(self._read_row(self._flat, state * self._row_bytes))
 
     def act(self, state: int) -> int:
-        draws = self.draws
-        n = self.n_actions
         if not 0 <= state < self.n_states:
             raise index_error("state", state, self.n_states)
-        if draws.random() < self.epsilon:
-            return int(draws.random() * n)
-        return greedy_index(self._flat[state * n : state * n + n].tolist(), draws)
+        random = self.draws.random
+        if random() < self.epsilon:
+            return int(random() * self.n_actions)
+        values = self._read_row(self._flat, state * self._row_bytes)
+        best = max(values)
+        if values.count(best) == 1 and best == best:  # one greedy action: `greedy_index`'s first case
+            return values.index(best)
+        return greedy_index(values, self.draws)  # ties, broken at random (or NaN, an error)
 
     def greedy(self, state: int, rng: np.random.Generator | None = None) -> int:
         """The greedy action; ties broken from `rng` (default: the agent's own draws,

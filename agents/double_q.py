@@ -60,20 +60,21 @@ class DoubleQLearning(EpsilonGreedyAgent):
         return (self.qa[state] + self.qb[state]) / 2.0
 
     def act(self, state: int) -> int:
-        draws = self.draws
         if not 0 <= state < self.n_states:
             raise index_error("state", state, self.n_states)
-        if draws.random() < self.epsilon:
-            return int(draws.random() * self.n_actions)
+        draws = self.draws
+        random = draws.random
+        if random() < self.epsilon:
+            return int(random() * self.n_actions)
         return greedy_index(self.row(state), draws)
 
     def row(self, state: int) -> list[float]:
         """The mean of the two tables' rows, as floats (the values `act` and `greedy` use)."""
         if not 0 <= state < self.n_states:
             raise index_error("state", state, self.n_states)
-        n = self.n_actions
-        a = self._flat_a[state * n : state * n + n].tolist()
-        b = self._flat_b[state * n : state * n + n].tolist()
+        offset = state * self._row_bytes
+        a = self._read_row(self._flat_a, offset)
+        b = self._read_row(self._flat_b, offset)
         return [(x + y) / 2.0 for x, y in zip(a, b)]
 
     def update(
@@ -93,7 +94,7 @@ class DoubleQLearning(EpsilonGreedyAgent):
         if terminated:
             target = reward
         else:
-            best = greedy_index(learner[next_state * n : next_state * n + n].tolist(), draws)
+            best = greedy_index(self._read_row(learner, next_state * self._row_bytes), draws)
             target = reward + self.params.gamma * critic[next_state * n + best]
         here = state * n + action
         learner[here] += self.params.learning_rate * (target - learner[here])

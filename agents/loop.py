@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -226,6 +227,15 @@ def _decider(agent: TabularAgent, shield: Shield | None) -> Decide | None:
     return lambda state, proposed: shield.decide(state, proposed, q_values(state))
 
 
+def _quiet(shield: Shield | None) -> dict[int, frozenset[int]]:
+    """The proposals `shield` keeps silently whatever the Q-values (`Shield.quiet_proposals`),
+    per state; empty for a shield-like object of another kind, or a subclass with a `decider`
+    of its own (which the loop must then call every step)."""
+    if isinstance(shield, Shield) and type(shield).decider is Shield.decider:
+        return shield.quiet_proposals()
+    return {}
+
+
 def run_episode(
     env: Any,
     agent: TabularAgent,
@@ -248,113 +258,125 @@ def run_episode(
     _check_penalty(unsafe_penalty)
     if learn:
         prepare(agent, shield)
-    return _episode(
+    play = _player(
         env,
         agent,
         _proposer(agent, greedy, rng),
         _decider(agent, shield),
-        episode,
+        _quiet(shield),
         learn,
         greedy,
-        seed,
         on_explanation,
         keep_explanations,
         unsafe_penalty if learn else None,
         max_steps,
     )
+    return play(episode, seed)
 
 
-def _episode(
+def _player(
     env: Any,
     agent: TabularAgent,
     propose: Callable[[int], int],
     decide: Decide | None,
-    episode: int,
+    quiet: dict[int, frozenset[int]],
     learn: bool,
     greedy: bool,
-    seed: int | None,
     on_explanation: OnExplanation | None,
     keep_explanations: bool,
     unsafe_penalty: float | None,
     max_steps: int | None,
-) -> EpisodeStats:
-    # The shielded step is `ShieldedAgent.act` written out, with the bound methods held in
-    # locals: the loop's own overhead is part of what the shield is measured against.
-    epsilon = None if greedy else getattr(agent, "epsilon", None)
+) -> Callable[[int, int | None], EpisodeStats]:
+    """`play(episode, seed)`, which plays one episode of a run.
+
+    A step is the env's `step`, the agent's proposal (through the shield when there is one)
+    and the agent's `update`; everything else is hoisted out of the loop, and what is the same
+    in every episode (bound methods, the agent's kind, the step limit) is looked up here, once
+    per run: with episodes of ten steps, per-episode work counts as much as per-step work.
+    Without a shield the proposal is the agent's own `act`, called directly; with one, the
+    choice is `ShieldedAgent.act` written out, a kept decision without an explanation records
+    nothing, and a proposal the shield keeps so whatever the Q-values (`quiet`, from
+    `Shield.quiet_proposals`; most steps) is executed without asking it."""
     on_policy = bool(getattr(agent, "on_policy", False))
+    reset, step = env.reset, env.step
     update = agent.update
-    overridden: list[Decision] = []  # the shield's non-kept decisions (cached objects)
-    note_override = overridden.append
-    explanations: list[Decision] = []
-    terminated = truncated = False
-    steps = 0
-    total = 0.0
-    violations = 0
+    end_episode = getattr(agent, "end_episode", None) if learn else None
+    learn_first, learn_after = learn and not on_policy, learn and on_policy
+    quiet_in, nothing = quiet.get, frozenset[int]()
+    limit = sys.maxsize if max_steps is None else max_steps
 
-    if decide is None:
-
-        def choose(state: int, record: bool = True) -> int:
-            return propose(state)
-
-    else:
-
-        def choose(state: int, record: bool = True) -> int:
-            proposed = propose(state)
-            decision = decide(state, proposed)
-            if record:
+    def play(episode: int, seed: int | None) -> EpisodeStats:
+        epsilon = None if greedy else getattr(agent, "epsilon", None)
+        overridden: list[Decision] = []  # the shield's non-kept decisions (cached objects)
+        explanations: list[Decision] = []
+        steps = 0
+        total = 0.0
+        violations = 0
+        state = action = 0
+        next_action: int | None
+        reward = 0.0
+        terminated = truncated = False
+        observation, _ = reset(seed=seed)
+        next_state = int(observation)
+        while True:
+            # 1. Choose in the state reached: `ShieldedAgent.act`, written out.
+            proposed = propose(next_state)
+            if decide is None or (proposed.__class__ is int and proposed in quiet_in(next_state, nothing)):
+                next_action = proposed
+            else:
+                decision = decide(next_state, proposed)
+                next_action = decision.action
                 if decision.kind != "kept":
-                    note_override(decision)
+                    overridden.append(decision)
                     if unsafe_penalty is not None and decision.kind == "unsafe":
-                        update(state, proposed, unsafe_penalty, state, True)
+                        update(next_state, proposed, unsafe_penalty, next_state, True)
                 if decision.explanation_kind is not None:
                     if keep_explanations:
                         explanations.append(decision)
                     if on_explanation is not None:
                         on_explanation(decision, episode, steps)
-            return decision.action
+            # 2. On-policy: learn from the last step, towards the action just chosen.
+            if learn_after and steps:
+                update(state, action, reward, next_state, terminated, next_action)
+            # 3. Step.
+            state, action = next_state, next_action
+            observation, reward, terminated, truncated, info = step(action)
+            next_state = observation if observation.__class__ is int else int(observation)
+            reward = float(reward)
+            steps += 1
+            total += reward
+            if info.get("violation", False):
+                violations += 1
+            if terminated or truncated or steps >= limit:
+                truncated = truncated or not terminated  # the limit truncates an episode that did not end
+                next_action = None
+                if on_policy and not terminated:  # SARSA bootstraps from the action it would take next
+                    proposed = propose(next_state)
+                    next_action = proposed if decide is None else decide(next_state, proposed).action  # not recorded
+                if learn:
+                    update(state, action, reward, next_state, terminated, next_action)  # the executed action
+                break
+            # 4. Off-policy: learn from the step before choosing (the choice may read the value just learnt).
+            if learn_first:
+                update(state, action, reward, next_state, terminated, None)
+        if not math.isfinite(total):
+            raise _not_finite_reward(episode, total)
+        if end_episode is not None:
+            end_episode()
+        return EpisodeStats(
+            episode,
+            total,
+            steps,
+            violations,
+            overridden,
+            explanations,
+            bool(terminated),
+            bool(truncated),
+            epsilon,
+            next_state,  # an episode has at least one step
+        )
 
-    observation, _ = env.reset(seed=seed)
-    state = int(observation)
-    action = choose(state)
-    while True:
-        observation, reward, terminated, truncated, info = env.step(action)
-        next_state = int(observation)
-        reward = float(reward)
-        steps += 1
-        total += reward
-        if info.get("violation", False):
-            violations += 1
-        if max_steps is not None and steps >= max_steps and not terminated:
-            truncated = True
-        done = terminated or truncated
-        if on_policy and not terminated:
-            next_action: int | None = choose(next_state, record=not done)
-        else:
-            next_action = None
-        if learn:
-            update(state, action, reward, next_state, terminated, next_action)  # the executed action
-        if done:
-            break
-        state = next_state
-        action = next_action if next_action is not None else choose(state)
-    if not math.isfinite(total):
-        raise _not_finite_reward(episode, total)
-    if learn:
-        end = getattr(agent, "end_episode", None)
-        if end is not None:
-            end()
-    return EpisodeStats(
-        episode,
-        total,
-        steps,
-        violations,
-        overridden,
-        explanations,
-        bool(terminated),
-        bool(truncated),
-        epsilon,
-        next_state if steps else state,
-    )
+    return play
 
 
 def train(
@@ -384,21 +406,21 @@ def train(
     history: list[EpisodeStats] = []
     propose = _proposer(agent, False)
     decide = _decider(agent, shield)
+    play = _player(
+        env,
+        agent,
+        propose,
+        decide,
+        _quiet(shield),
+        learn,
+        False,
+        on_explanation,
+        keep_explanations,
+        unsafe_penalty if learn else None,
+        max_steps,
+    )
     for index in range(int(episodes)):
-        stats = _episode(
-            env,
-            agent,
-            propose,
-            decide,
-            index,
-            learn,
-            False,
-            seed if index == 0 else None,
-            on_explanation,
-            keep_explanations,
-            unsafe_penalty if learn else None,
-            max_steps,
-        )
+        stats = play(index, seed if index == 0 else None)
         history.append(stats)
         if on_episode is not None:
             on_episode(stats)

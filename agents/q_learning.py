@@ -33,7 +33,7 @@ class QLearning(EpsilonGreedyAgent):
         if terminated:
             target = reward
         else:
-            best_next = max(q[next_state * n : next_state * n + n])
+            best_next = max(self._read_row(q, next_state * self._row_bytes))
             target = reward + self.params.gamma * best_next
         here = state * n + action
         q[here] += self.params.learning_rate * (target - q[here])

@@ -602,3 +602,66 @@ def test_the_training_loop_reads_plain_rows_only_where_they_are_the_q_values() -
     assert float_rows(agents.DoubleQLearning(3, 2, seed=0)) is not None
     assert float_rows(Tempered(3, 2, seed=0)) is None
     assert float_rows(object()) is None
+
+
+# ---------------------------------------------------------------- the shield's quiet proposals
+
+
+@given(seed=st.integers(0, 2**16), explanations=st.booleans(), preferences=st.booleans())
+@settings(max_examples=20, deadline=None)
+def test_the_quiet_proposals_are_exactly_those_kept_silently_whatever_the_q_values(
+    seed: int, explanations: bool, preferences: bool
+) -> None:
+    spec, _ = paper()
+    rng = np.random.default_rng(seed)
+    shield = build.compile(spec, preferences=preferences, explanations=explanations, seed=seed)
+    for state in range(30):
+        shield.decide(state, 0, np.zeros(4))  # plan every state
+    quiet = shield.quiet_proposals()
+    assert set(quiet) == set(range(30))
+    for state in range(30):
+        for proposed in range(4):
+            if proposed in quiet[state]:
+                for q in (rng.normal(size=4), np.zeros(4), rng.integers(-2, 2, size=4).astype(float)):
+                    decision = shield.decide(state, proposed, q)
+                    assert (decision.action, decision.kind, decision.explanation_kind) == (proposed, "kept", None)
+            else:  # an override, an explanation, or (equal Q-values) a preferred swap
+                decision = shield.decide(state, proposed, np.zeros(4))
+                assert (decision.action, decision.kind, decision.explanation_kind) != (proposed, "kept", None)
+
+
+@given(seed=st.integers(0, 2**16), pairs=st.lists(st.tuples(st.integers(0, 29), st.integers(0, 3)), max_size=300))
+@settings(max_examples=20, deadline=None)
+def test_skipping_the_quiet_proposals_leaves_every_other_decision_as_it_was(seed: int, pairs: list[tuple[int, int]]) -> None:
+    spec, _ = paper()
+    asked, skipping = (build.compile(spec, seed=seed) for _ in range(2))
+    q = np.random.default_rng(seed).normal(size=(30, 4))
+    for state in range(30):  # plan every state in both, with the same draws
+        asked.decide(state, 1, q[state]), skipping.decide(state, 1, q[state])
+    quiet = skipping.quiet_proposals()
+    for state, proposed in pairs:
+        decision = asked.decide(state, proposed, q[state])
+        if proposed not in quiet[state]:
+            other = skipping.decide(state, proposed, q[state])  # another shield: an equal decision, not the same object
+            assert (other.action, other.kind, other.rule, other.explanation_kind) == (
+                decision.action,
+                decision.kind,
+                decision.rule,
+                decision.explanation_kind,
+            )
+
+
+def test_a_shield_that_decides_its_own_way_has_no_quiet_proposals_and_is_asked_every_step() -> None:
+    spec, env = paper()
+    calls = []
+
+    class Counting(Shield):
+        def decide(self, state: int, proposed: int, q_values: Any = None) -> Any:
+            calls.append(state)
+            return super().decide(state, proposed, q_values)
+
+    shield = Counting(build.compile(spec, seed=0).tables, seed=0)
+    assert shield.quiet_proposals() == {}
+    result = agents.train(env, agents.make_agent("sarsa", 30, 4, seed=0), shield, 5, seed=0)
+    truncated = sum(e.truncated for e in result.episodes)
+    assert len(calls) == result.steps + truncated  # every step's choice, and SARSA's next action at truncation

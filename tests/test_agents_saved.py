@@ -52,7 +52,8 @@ def fingerprint(spec_name: str, shielded: bool, learning: str, penalty: float | 
     spec = shieldlang.load(ROOT / "specs" / f"{spec_name}.shield")
     env = shieldlang.make_env(spec)
     shield = shieldlang.compile(spec, preferences=True, explanations=True, seed=1) if shielded else None
-    agent = agents.make_agent(agent_name, env.observation_space.n, env.action_space.n, seed=7, learning=learning, epsilon_decay_episodes=30)
+    n_states, n_actions = env.observation_space.n, env.action_space.n  # type: ignore[attr-defined]
+    agent = agents.make_agent(agent_name, n_states, n_actions, seed=7, learning=learning, epsilon_decay_episodes=30)
     result = agents.train(env, agent, shield, EPISODES, seed=5, unsafe_penalty=penalty)
     final = agents.evaluate(env, agent, shield, max_steps=200)
     digest = hashlib.sha256()

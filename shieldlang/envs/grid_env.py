@@ -185,7 +185,7 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
             start = self._reset_start(options)
         self._state = start
         self._steps = 0
-        return start, self._where(start)
+        return start, {"cell": divmod(start, self.cols)} if self._cell_of is None else self._where(start)
 
     def step(self, action: int) -> tuple[int, SupportsFloat, bool, bool, dict[str, Any]]:
         state = self._state
@@ -206,15 +206,14 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
             slot = _draw(cumulative, float(self.np_random.random()))
             following, reward, code, bump = targets[slot], rewards[slot], codes[slot], bumps[slot]
         self._state = following
-        self._steps += 1
+        steps = self._steps = self._steps + 1
         terminated = self._terminal[following]
-        truncated = not terminated and self._steps >= self.max_steps
-        info = {
-            "violation": code != NO_RULE,
-            "violation_rule": code if code >= 0 else NO_RULE,
-            "bump": bump,
-            **self._where(following),
-        }
+        truncated = not terminated and steps >= self.max_steps
+        violation, rule = code != NO_RULE, code if code >= 0 else NO_RULE
+        if self._cell_of is None:  # `_where` written out: most grids have no moving agents
+            info = {"violation": violation, "violation_rule": rule, "bump": bump, "cell": divmod(following, self.cols)}
+        else:
+            info = {"violation": violation, "violation_rule": rule, "bump": bump, **self._where(following)}
         return following, reward, terminated, truncated, info
 
     def _where(self, state: int) -> dict[str, Any]:

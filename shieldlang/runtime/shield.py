@@ -277,6 +277,8 @@ class Shield:
         self._preferred_list: list[int] = preferred.tolist()
         self._plans: list[list[Any] | None] = [None] * self._n_states
         self._plans_without_q: list[list[Any] | None] = [None] * self._n_states
+        self._quiet: dict[int, frozenset[int]] = {}  # `quiet_proposals`, per state planned with Q-values
+        self._quiet_sets: dict[frozenset[int], frozenset[int]] = {}
         self._decisions: dict[int, Decision] = {}
         self._why: WhyExplainer | None = None
         self._lists: ProductLists | None = None
@@ -674,6 +676,18 @@ class Shield:
 
         return decide
 
+    def quiet_proposals(self) -> dict[int, frozenset[int]]:
+        """Per state decided so far with Q-values, the proposals `decide` keeps with no
+        explanation due whatever the Q-values and the generator: for such a pair `decide`
+        returns its one cached "kept" Decision and draws nothing, so a loop that records only
+        overrides and explanations may execute the proposal without the call (`agents.train`
+        does, in most of its steps). Live: filled in as states are first decided; a state not
+        in it is one to ask `decide` about. Read it, do not change it. A subclass that
+        overrides `decide` gets an empty dict, never filled."""
+        if type(self).decide is not Shield.decide:
+            return {}
+        return self._quiet
+
     def _draw(self) -> float:
         """One uniform draw in [0, 1) for a random safe replacement (buffered: numpy per draw
         is slow)."""
@@ -709,6 +723,11 @@ class Shield:
             else:
                 row.append([settled(proposed, action) for action in choices])
         (self._plans if with_q else self._plans_without_q)[state] = row
+        if with_q:
+            quiet = frozenset(
+                a for a, plan in enumerate(row) if plan.__class__ is Decision and plan.kind == "kept" and plan.explanation_kind is None
+            )
+            self._quiet[state] = self._quiet_sets.setdefault(quiet, quiet)  # one object per distinct set
         return row
 
     def _decision(self, state: int, proposed: int, action: int, with_q: bool) -> Decision:
