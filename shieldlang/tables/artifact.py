@@ -1,19 +1,25 @@
 """The compiled artifact: `CompiledTables` as one `.npz` file (docs/compiling.md, "The artifact").
 
-Arrays `safe, winning, preferred, preference_rule, violation, violation_state, terminal`, the
-witness arrays `forced_in, witness_action, witness_next` (absent in artifacts written before
-them: those still load, and explain without a witness), and `meta`, a 0-d unicode array holding JSON (`Meta`). Nothing is pickled: the file loads with
+The tables: arrays `safe, winning, preferred, preference_rule, violation, violation_state,
+terminal`, the witness arrays `forced_in, witness_action, witness_next` (absent in artifacts
+written before them: those still load, and explain without a witness), for a spec with history
+the product map (`PRODUCT_ARRAYS`, `product_*`, and meta `monitor_names`; the tables are then
+over product states), and the JSON `meta` (`Meta`). Nothing is pickled: the file loads with
 `numpy.load(path, allow_pickle=False)`.
 
-Format `shieldlang/2` (what this version writes) adds, for a spec with history only, the
-product map (`PRODUCT_ARRAYS`, `product_*`, and meta `monitor_names`): the tables are then over
-product states, and the map is what a runtime needs to follow a run. A spec without history
-writes exactly the arrays of `shieldlang/1`, and `shieldlang/1` artifacts still load. A product
-map that does not fit its tables (a pair mapped twice, a monitor update out of range) is a
-`DataError`, never a shield that tracks the wrong monitor state.
+Formats:
+- `shieldlang/1` and `shieldlang/2` (read): every table as it is, the meta a 0-d unicode
+  string; `/2` added the product map. They load exactly as they did.
+- `shieldlang/3` (written): the same tables compactly encoded (`encode_members`: packed bits,
+  the -1 entries of mostly -1 tables left out, narrow integers, deltas, `product_index` rebuilt
+  on load), the meta UTF-8 bytes with the `sizes` the shapes are written in, and the checksum
+  over the encoded members: at 1000 x 1000 a tenth of the bytes to hash and deflate.
+A product map that does not fit its tables (a pair mapped twice, a monitor update out of
+range) is a `DataError`, never a shield that tracks the wrong monitor state.
 
 What the checks protect (docs/compiling.md says the same to users):
-- `meta["tables_sha256"]`, a plain SHA-256 over every array and the rest of the meta, catches
+- `meta["tables_sha256"]`, a plain SHA-256 over every array (`shieldlang/3`: every stored
+  member) and the rest of the meta, catches
   damage and careless edits; anyone can recompute it, so it proves nothing about who wrote
   the file.
 - `meta["tables_hmac"]`, an HMAC-SHA256 with a secret key (`compile --key-file`,
@@ -22,7 +28,8 @@ What the checks protect (docs/compiling.md says the same to users):
 
 The reader never trusts a size it has not checked: every zip member's declared size is
 weighed against a budget, and every array header against its member, before a byte is read,
-so a zip bomb or a lying header is a `DataError`, not an out-of-memory kill.
+and (`shieldlang/3`) what the tables take decoded before decoding, so a zip bomb or a lying
+header is a `DataError`, not an out-of-memory kill.
 """
 
 from __future__ import annotations
@@ -64,6 +71,11 @@ __all__ = [
     "save_tables",
     "spec_blocks",
     "tables_checksum",
+    "SIZES_KEY",
+    "decode_members",
+    "encode_members",
+    "member_names",
+    "members_checksum",
 ]
 
 #: Array name -> (dtype, shape in terms of S and A).
