@@ -458,7 +458,12 @@ def test_plan_compiles_each_variant_once_so_the_runs_compile_nothing(paper, monk
     assert len(compare._PREPARED) == 2  # none and L3 train on the file's own text
     compiled: list[object] = []
     real = compiler.compile_tables
-    monkeypatch.setattr(compiler, "compile_tables", lambda spec: compiled.append(spec) or real(spec))
+
+    def counted(spec: object) -> object:
+        compiled.append(spec)
+        return real(spec)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(compiler, "compile_tables", counted)
     for task in tasks:
         compare.run_one(task)
     assert compiled == []

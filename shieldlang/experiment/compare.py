@@ -31,7 +31,8 @@ is the number of training episodes after which every later evaluation succeeded,
 last one failed.
 
 Speed: the whole paper comparison (5 conditions x 10 seeds x 300 episodes) is 15 000 episodes
-of `agents.train`; on two cores it takes about 2 s, so there is no separate, leaner loop here.
+of `agents.train`; on two cores the whole command takes about 1 s (benchmarks/bench_experiment.py),
+so there is no separate, leaner loop here.
 
 Randomness: a run's seed `s` gives four independent streams (`numpy.random.SeedSequence(s)`):
 the agent's exploration, the shield's random safe replacements, the world's own randomness
