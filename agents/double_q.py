@@ -10,9 +10,17 @@ default) the argmax and the greedy choice range over the safe actions.
 
 from __future__ import annotations
 
+from operator import add
+
 import numpy as np
 
 from agents.base import EpsilonGreedyAgent, flat_view, greedy_index, index_error
+
+
+#: Halving a float of magnitude above this is exact (2^-1021: the half is a normal float), so
+#: there QA + QB orders the actions as the mean (QA + QB) / 2 does, ties included; the greedy
+#: choice compares sums, one step fewer per action.
+EXACT_HALVES = 2.0**-1021
 
 
 class DoubleQLearning(EpsilonGreedyAgent):
@@ -62,11 +70,15 @@ class DoubleQLearning(EpsilonGreedyAgent):
     def act(self, state: int) -> int:
         if not 0 <= state < self.n_states:
             raise index_error("state", state, self.n_states)
-        draws = self.draws
-        random = draws.random
+        random = self.draws.random
         if random() < self.epsilon:
             return int(random() * self.n_actions)
-        return greedy_index(self.row(state), draws)
+        offset = state * self._row_bytes
+        sums = list(map(add, self._read_row(self._flat_a, offset), self._read_row(self._flat_b, offset)))
+        best = max(sums)
+        if sums.count(best) == 1 and abs(best) > EXACT_HALVES:
+            return sums.index(best)  # the argmax of the mean (QA + QB) / 2: halving keeps the order here
+        return greedy_index(self.row(state), self.draws)  # ties, or values too small: on the mean itself
 
     def row(self, state: int) -> list[float]:
         """The mean of the two tables' rows, as floats (the values `act` and `greedy` use)."""

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import agents
@@ -665,3 +665,35 @@ def test_a_shield_that_decides_its_own_way_has_no_quiet_proposals_and_is_asked_e
     result = agents.train(env, agents.make_agent("sarsa", 30, 4, seed=0), shield, 5, seed=0)
     truncated = sum(e.truncated for e in result.episodes)
     assert len(calls) == result.steps + truncated  # every step's choice, and SARSA's next action at truncation
+
+
+_tiny_or_not = st.one_of(
+    st.floats(-1e-306, 1e-306, allow_subnormal=True),
+    st.sampled_from([0.0, -0.0, 2.0**-1021, -(2.0**-1021), 2.0**-1022, 5e-324, -5e-324]),
+    st.floats(-1e6, 1e6),
+)
+
+
+@given(
+    rows=st.lists(
+        st.tuples(st.lists(_tiny_or_not, min_size=3, max_size=3), st.lists(_tiny_or_not, min_size=3, max_size=3)), min_size=1, max_size=20
+    ),
+    seed=st.integers(0, 1000),
+)
+@example(rows=[([5e-324, 0.0, 0.0], [0.0, 0.0, 0.0])], seed=0)  # the sums differ, the means tie
+@example(rows=[([2.0**-1021, 0.0, 0.0], [0.0, 2.0**-1021 - 5e-324, 0.0])], seed=0)  # both halves round to 2^-1022
+@settings(max_examples=200, deadline=None)
+def test_double_q_picks_the_greedy_action_of_the_mean_even_where_halving_rounds(
+    rows: list[tuple[list[float], list[float]]], seed: int
+) -> None:
+    from agents.base import greedy_index
+
+    agent = agents.DoubleQLearning(len(rows), 3, seed=seed)
+    reference = agents.DoubleQLearning(len(rows), 3, seed=seed)
+    agent.qa = reference.qa = np.array([a for a, _ in rows])
+    agent.qb = reference.qb = np.array([b for _, b in rows])
+    agent.epsilon = reference.epsilon = 0.0
+    for state in range(len(rows)):
+        reference.draws.random()  # act's exploration draw
+        mean = [(x + y) / 2.0 for x, y in zip(reference.qa[state].tolist(), reference.qb[state].tolist())]
+        assert agent.act(state) == greedy_index(mean, reference.draws)
