@@ -155,13 +155,14 @@ def bench_witnesses(folder: Path) -> list[dict[str, Any]]:
     from shieldlang.lang.loading import loads
     from shieldlang.synthesis import safety
     from shieldlang.synthesis.compiler import compile_tables
-    from shieldlang.worlds.graph import winning_region
+    from shieldlang.worlds import graph
 
     def without(spec: Any) -> None:
-        saved = safety.forcing_levels, safety._witness_moves, safety._worst_successors
+        saved = safety.safety_game, safety._witness_moves, safety._worst_successors
 
-        def levels(next_state: Any, possible: Any, terminal: Any, bad: Any, forbidden: Any) -> Any:
-            return winning_region(next_state, possible, terminal, bad, forbidden), np.zeros(next_state.shape[0], dtype=np.int32)
+        def levels(next_state: Any, possible: Any, terminal: Any, bad: Any, forbidden: Any, one_step_safe: Any = None) -> Any:
+            winning, good = graph._worklist(next_state, possible, terminal, bad, forbidden, None, one_step_safe)
+            return winning, np.zeros(next_state.shape[0], dtype=np.int32), good
 
         def moves(next_state: Any, *_: Any) -> Any:
             return np.zeros(next_state.shape[0], dtype=np.int16), np.zeros(next_state.shape[0], dtype=np.int32)
@@ -169,11 +170,11 @@ def bench_witnesses(folder: Path) -> list[dict[str, Any]]:
         def first(next_state: Any, possible: Any, winning: Any, forced_in: Any, pairs: Any) -> Any:
             return safety._first_slot(next_state, possible & ~winning[next_state])[pairs]
 
-        safety.forcing_levels, safety._witness_moves, safety._worst_successors = levels, moves, first  # type: ignore[assignment]
+        safety.safety_game, safety._witness_moves, safety._worst_successors = levels, moves, first  # type: ignore[assignment]
         try:
             compile_tables(spec)
         finally:
-            safety.forcing_levels, safety._witness_moves, safety._worst_successors = saved  # type: ignore[assignment]
+            safety.safety_game, safety._witness_moves, safety._worst_successors = saved  # type: ignore[assignment]
 
     rows = []
     cases = {

@@ -42,7 +42,7 @@ from shieldlang.synthesis.monitors import is_temporal, temporal_consequence, tem
 from shieldlang.synthesis.oriented import going_pairs
 from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
-from shieldlang.worlds.graph import BLOCK, FORCED_NEVER, forcing_levels, possible_slots, slots_all, slots_any
+from shieldlang.worlds.graph import BLOCK, FORCED_NEVER, possible_slots, safety_game, slots_all, slots_any
 from shieldlang.worlds.model import WorldModel
 
 #: Tolerance when comparing a risk with a probabilistic rule's bound.
@@ -163,12 +163,18 @@ def compile_safety(
         safe = one_step_safe.copy()
         forced_in = np.where(bad, 0, FORCED_NEVER).astype(np.int32)
     else:
-        winning, forced_in = forcing_levels(next_state, possible, world.terminal, bad, forbidden)
-        # In W a pair is safe when it is not forbidden and every successor stays in W; W holds
-        # no bad state, so that is one-step safe as well: safe = one-step safe & (stays or not in W).
-        safe = slots_all(winning, next_state, possible)
-        safe |= ~winning[:, None]
-        safe &= one_step_safe
+        winning, forced_in, good = safety_game(next_state, possible, world.terminal, bad, forbidden, one_step_safe)
+        # In W a pair is safe when it is not forbidden and every successor stays in W (the
+        # worklist's own pairs, when it kept them exact); W holds no bad state, so that is
+        # one-step safe as well. Outside W: one-step safe.
+        losing = np.flatnonzero(~winning)
+        if good is not None:
+            safe = good
+            safe[losing] = one_step_safe[losing]
+        else:
+            safe = slots_all(winning, next_state, possible)
+            safe[losing] = True
+            safe &= one_step_safe
     witness_action, witness_next = _witness_moves(next_state, possible, forbidden, forced_in, world.available)
 
     pmin: dict[int, np.ndarray] = {}

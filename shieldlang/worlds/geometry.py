@@ -31,21 +31,31 @@ def grid_moves(
     move (it stays put, and is no bump).
     """
     n = rows * cols
-    here = np.arange(n, dtype=dtype).reshape(rows, cols)
-    dest = np.empty((rows, cols, len(moves)), dtype=dtype)
-    bump = np.ones((rows, cols, len(moves)), dtype=bool)
-    for a, move in enumerate(moves):  # one slicing pass per action, not per cell
-        dest[:, :, a] = here
+    here = np.arange(n, dtype=dtype)
+    dest = np.empty((n, len(moves)), dtype=dtype)
+    bump = np.zeros((n, len(moves)), dtype=bool)
+    here2, dest3, bump3 = here.reshape(rows, cols), dest.reshape(rows, cols, -1), bump.reshape(rows, cols, -1)
+    for a, move in enumerate(moves):  # one pass per action, not per cell
         if move is None:
-            bump[:, :, a] = False
+            dest[:, a] = here
             continue
         dr, dc = move
-        # The cells whose move stays inside the grid, and the cells they move to.
-        inside = (slice(max(-dr, 0), rows - max(dr, 0)), slice(max(-dc, 0), cols - max(dc, 0)))
-        target = (slice(max(dr, 0), rows + min(dr, 0)), slice(max(dc, 0), cols + min(dc, 0)))
-        dest[inside[0], inside[1], a] = here[target]
-        bump[inside[0], inside[1], a] = False
-    return dest.reshape(n, len(moves)), bump.reshape(n, len(moves))
+        # Every cell moves by one index offset; the cells whose move would leave the grid (the
+        # rows and columns at the edges it heads for) stay put and bump instead.
+        np.add(here, dr * cols + dc, out=dest[:, a])
+        edge_rows, edge_cols = _edge(dr, rows), _edge(dc, cols)
+        dest3[edge_rows, :, a] = here2[edge_rows, :]
+        bump3[edge_rows, :, a] = True
+        dest3[:, edge_cols, a] = here2[:, edge_cols]
+        bump3[:, edge_cols, a] = True
+    return dest, bump
+
+
+def _edge(step: int, size: int) -> slice:
+    """The rows (or columns) from which a move of `step` along that axis leaves the grid."""
+    if step < 0:
+        return slice(0, min(-step, size))
+    return slice(max(size - step, 0), size)
 
 
 def slip_outcomes(directions: Sequence[Direction], slip: float) -> list[list[tuple[Cell, float]]]:

@@ -47,7 +47,7 @@ def possible_slots(probability: np.ndarray) -> np.ndarray:
     move certain), so the mask costs no memory (40 MB at 10 million states otherwise)."""
     probability = np.asarray(probability)
     if probability.size and not any(probability.strides) and probability.flat[0] > 0:
-        return np.broadcast_to(np.True_, probability.shape)
+        return np.broadcast_to(np.True_, probability.shape)  # _all_true reads this back
     return probability > 0
 
 
@@ -57,13 +57,15 @@ def slots_any(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -
     n_states, n_actions, n_slots = next_state.shape
     out = np.empty((n_states, n_actions), dtype=bool)
     flags = np.asarray(flags, dtype=bool)
+    certain = _all_true(possible)
     for low in range(0, n_states, BLOCK):
+        if certain and n_slots == 1:
+            np.take(flags, next_state[low : low + BLOCK, :, 0], out=out[low : low + BLOCK])
+            continue
         hit = np.take(flags, next_state[low : low + BLOCK])
-        hit &= possible[low : low + BLOCK]
-        if n_slots == 1:
-            out[low : low + BLOCK] = hit[:, :, 0]
-        else:
-            np.any(hit, axis=2, out=out[low : low + BLOCK])
+        if not certain:
+            hit &= possible[low : low + BLOCK]
+        np.any(hit, axis=2, out=out[low : low + BLOCK])
     return out
 
 
@@ -73,14 +75,21 @@ def slots_all(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -
     n_states, n_actions, n_slots = next_state.shape
     out = np.empty((n_states, n_actions), dtype=bool)
     flags = np.asarray(flags, dtype=bool)
+    certain = _all_true(possible)
     for low in range(0, n_states, BLOCK):
+        if certain and n_slots == 1:
+            np.take(flags, next_state[low : low + BLOCK, :, 0], out=out[low : low + BLOCK])
+            continue
         stays = np.take(flags, next_state[low : low + BLOCK])
-        stays |= ~possible[low : low + BLOCK]
-        if n_slots == 1:
-            out[low : low + BLOCK] = stays[:, :, 0]
-        else:
-            np.all(stays, axis=2, out=out[low : low + BLOCK])
+        if not certain:
+            stays |= ~possible[low : low + BLOCK]
+        np.all(stays, axis=2, out=out[low : low + BLOCK])
     return out
+
+
+def _all_true(mask: np.ndarray) -> bool:
+    """Whether `mask` is `possible_slots`' broadcast of True (checked in O(1), not by a pass)."""
+    return mask.size > 0 and not any(mask.strides) and bool(mask.flat[0])
 
 
 def row_any(mask: np.ndarray) -> np.ndarray:
@@ -262,10 +271,28 @@ def forcing_levels(
     successor that left in round k - 1; that is the max-min definition of docs/design.md, so
     the level is recorded as the state leaves (one store per removed state).
     """
+    winning, forced_in, _ = safety_game(next_state, possible, terminal, bad, forbidden)
+    return winning, forced_in
+
+
+def safety_game(
+    next_state: np.ndarray,
+    possible: np.ndarray,
+    terminal: np.ndarray,
+    bad: np.ndarray,
+    forbidden: np.ndarray,
+    one_step_safe: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """`forcing_levels`, and the pairs that keep the game won: bool [S, A], in the winning
+    region's rows, whether the pair is not forbidden and all its possible successors stay in
+    it (other rows are not kept up to date); None where the worklist could not keep them
+    exact (a long cascade, whose index leaves terminal states' pairs out). `one_step_safe`
+    (not forbidden, no possible successor in `bad`) is where the worklist starts: it saves a
+    pass over every slot."""
     forced_in = np.full(next_state.shape[0], FORCED_NEVER, dtype=np.int32)
     forced_in[np.asarray(bad, dtype=bool)] = 0
-    winning = _worklist(next_state, possible, terminal, bad, forbidden, forced_in)
-    return winning, forced_in
+    winning, good = _worklist(next_state, possible, terminal, bad, forbidden, forced_in, one_step_safe)
+    return winning, forced_in, good
 
 
 def _row_counts(mask: np.ndarray) -> np.ndarray:
@@ -289,7 +316,7 @@ def winning_region(
     forbidden: np.ndarray,
 ) -> np.ndarray:
     """bool [S]: the winning region (`forcing_levels` without the levels)."""
-    return _worklist(next_state, possible, terminal, bad, forbidden, None)
+    return _worklist(next_state, possible, terminal, bad, forbidden, None)[0]
 
 
 def _worklist(
@@ -299,7 +326,8 @@ def _worklist(
     bad: np.ndarray,
     forbidden: np.ndarray,
     forced_in: np.ndarray | None,
-) -> np.ndarray:
+    one_step_safe: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """The greatest set `W` outside `bad` where every non-terminal state has an action, not
     forbidden, all of whose possible successors are in `W` (terminal states outside `bad`
     always belong).
@@ -317,13 +345,16 @@ def _worklist(
     """
     n_states, n_actions, _ = next_state.shape
     winning = ~np.asarray(bad, dtype=bool)
-    pair_good = slots_all(winning, next_state, possible)
-    np.greater(pair_good, forbidden, out=pair_good)  # pair_good & ~forbidden, in place
+    if one_step_safe is not None:  # every successor outside `bad`, not forbidden: good in W = ~bad
+        pair_good = np.array(one_step_safe, dtype=bool)
+    else:
+        pair_good = slots_all(winning, next_state, possible)
+        np.greater(pair_good, forbidden, out=pair_good)  # pair_good & ~forbidden, in place
     good_count = _row_counts(pair_good)
     removable = winning & ~terminal
     frontier = np.flatnonzero(removable & (good_count == 0))
     if frontier.size == 0:
-        return winning
+        return winning, pair_good
     winning[frontier] = False
     if forced_in is not None:
         forced_in[frontier] = 1
@@ -337,7 +368,7 @@ def _worklist(
     good_count -= _row_counts(hit)
     frontier = np.flatnonzero(winning & removable & (good_count == 0))
     if frontier.size == 0:
-        return winning
+        return winning, pair_good
     winning[frontier] = False
     if forced_in is not None:
         forced_in[frontier] = 2
@@ -368,7 +399,7 @@ def _worklist(
         winning[frontier] = False
         if forced_in is not None:
             forced_in[frontier] = level
-    return winning
+    return winning, None
 
 
 #: Largest world `witness_path` builds a graph of: it is for explanations, docs and tests.

@@ -68,8 +68,9 @@ def grid_world_model(layout: GridLayout, regions: AbstractSet[str] = frozenset()
         next_state, probability, bump = slip_transitions(rows, cols, directions, slip, terminal, dtype)
     else:
         dest, off_grid = grid_moves(rows, cols, moves, dtype=dtype)
-        dest[terminal] = np.flatnonzero(terminal).astype(dest.dtype)[:, None]
-        off_grid[terminal] = False
+        ends = np.flatnonzero(terminal)  # their rows: self-loops, no bumps
+        dest[ends] = ends.astype(dest.dtype)[:, None]
+        off_grid[ends] = False
         bump = off_grid
         next_state = dest[:, :, None]
         # Every move is certain: a read-only broadcast of 1.0 instead of S * A floats.
