@@ -120,7 +120,7 @@ def run_tasks(
     try:
         while pending or busy:
             while pending and len(busy) < size:
-                worker = _start(context, work, items, [w.connection for w in busy] if forking else [], parent)
+                worker = _start(context, work, items, [w.connection for w in busy + done] if forking else [], parent)
                 busy.append(worker)
                 worker.assign(*pending.popleft())
             wait([w.connection for w in busy] + [w.process.sentinel for w in busy], timeout=_POLL_SECONDS)
