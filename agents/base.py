@@ -369,6 +369,11 @@ class EpsilonGreedyAgent:
             raise index_error("state", state, self.n_states)
         return list(self._read_row(self._flat, state * self._row_bytes))
 
+    def _row_values(self, state: int) -> tuple[float, ...]:
+        """`row` as a tuple, unchecked: for the shield, which reads it only for a state it has
+        checked (`float_rows`)."""
+        return self._read_row(self._flat, state * self._row_bytes)
+
     def act(self, state: int) -> int:
         if not 0 <= state < self.n_states:
             raise index_error("state", state, self.n_states)
@@ -426,15 +431,20 @@ class EpsilonGreedyAgent:
 
 
 def float_rows(agent: Any) -> Any:
-    """The agent's `row` (Q-values of a state as a list of floats), when it gives the same
+    """The agent's `row` (Q-values of a state as plain floats), when it gives the same
     values as its `q_values`: one of this package's agents, or a subclass that overrides
-    `q_values` only together with `row`. None otherwise (then `q_values` is what counts)."""
+    `q_values` only together with `row`. None otherwise (then `q_values` is what counts).
+    The unchecked tuple form `_row_values` where `row` is not overridden after it."""
     if not isinstance(agent, EpsilonGreedyAgent):
         return None
     mro = type(agent).__mro__
-    q_owner = next(c for c in mro if "q_values" in vars(c))
-    row_owner = next(c for c in mro if "row" in vars(c))
-    return agent.row if issubclass(row_owner, q_owner) else None
+
+    def owner(name: str) -> type:
+        return next(c for c in mro if name in vars(c))
+
+    if not issubclass(owner("row"), owner("q_values")):
+        return None
+    return agent._row_values if issubclass(owner("_row_values"), owner("row")) else agent.row
 
 
 def index_error(what: str, value: Any, size: int) -> Exception:

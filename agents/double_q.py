@@ -16,7 +16,6 @@ import numpy as np
 
 from agents.base import EpsilonGreedyAgent, flat_view, greedy_index, index_error
 
-
 #: Halving a float of magnitude above this is exact (2^-1021: the half is a normal float), so
 #: there QA + QB orders the actions as the mean (QA + QB) / 2 does, ties included; the greedy
 #: choice compares sums, one step fewer per action.
@@ -88,6 +87,8 @@ class DoubleQLearning(EpsilonGreedyAgent):
         a = self._read_row(self._flat_a, offset)
         b = self._read_row(self._flat_b, offset)
         return [(x + y) / 2.0 for x, y in zip(a, b)]
+
+    _row_values = row  # type: ignore[assignment]  # what the shield reads: the mean, a list
 
     def update(
         self,

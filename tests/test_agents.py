@@ -598,7 +598,7 @@ def test_the_training_loop_reads_plain_rows_only_where_they_are_the_q_values() -
             return self.q[state] * 2.0
 
     plain = agents.QLearning(3, 2, seed=0)
-    assert float_rows(plain) is not None and float_rows(plain)(1) == plain.q_values(1).tolist()
+    assert float_rows(plain) is not None and list(float_rows(plain)(1)) == plain.q_values(1).tolist()
     assert float_rows(agents.DoubleQLearning(3, 2, seed=0)) is not None
     assert float_rows(Tempered(3, 2, seed=0)) is None
     assert float_rows(object()) is None

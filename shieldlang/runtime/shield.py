@@ -623,8 +623,9 @@ class Shield:
 
         `q_values` must be a function of the state (checked here, once: a Q-table passed by
         mistake is refused now, not at the first step that compares). `float_lists=True` says
-        it returns a plain list of one float per action (the tabular agents' `row`): read as is,
-        without the check and the numpy scalars an array costs (any other value is still checked)."""
+        it returns a plain list (or tuple) of one float per action (the tabular agents' `row`):
+        read as is, without the check and the numpy scalars an array costs (any other value is
+        still checked)."""
         if not callable(q_values):
             raise DataError(
                 f"decider needs a function q_values(state) -> Q-values, got {_described(q_values)}",
@@ -644,7 +645,7 @@ class Shield:
         float64 = _FLOAT64
         ndarray = np.ndarray
         n_actions = self.n_actions
-        plain = list if float_lists else None
+        plain = (list, tuple) if float_lists else ()
 
         def decide(state: int, proposed: int) -> Decision:
             if state.__class__ is not int or proposed.__class__ is not int:
@@ -663,7 +664,7 @@ class Shield:
                     return plan
             preferred, current, swapped, kept = plan
             q = q_values(state)
-            if q.__class__ is plain and len(q) == n_actions:  # type: ignore[arg-type]
+            if q.__class__ in plain and len(q) == n_actions:  # type: ignore[arg-type]
                 pass
             elif q.__class__ is not ndarray or q.dtype is not float64 or q.shape != q_shape:  # type: ignore[union-attr]
                 q = checked_q(q)
