@@ -666,12 +666,14 @@ def _decode_map(context: _Context, layout: ast.MapLayout, legend: dict[str, str]
             "map cells are `.`, `#`, `S`, `G` or a letter declared with `legend`",
         )
         return None
-    letters = np.frombuffer(text.encode("ascii"), dtype=np.uint8).reshape(len(rows), width)
+    data = text.encode("ascii")
+    letters = np.frombuffer(data, dtype=np.uint8).reshape(len(rows), width)
     known = set(BUILTIN_LETTERS) | set(legend)
-    for code in np.unique(letters):
+    # The letters used that nobody declared, ascending: what is left once the known ones are
+    # deleted (bytes.translate, one C pass; a million-cell map has none).
+    strangers = data.translate(None, "".join(sorted(ch for ch in known if ch.isascii())).encode("ascii"))
+    for code in sorted(set(strangers)):
         letter = chr(int(code))
-        if letter in known:
-            continue
         row_index, col_index = (int(v) for v in np.argwhere(letters == code)[0])
         context.error(
             "undeclared-letter",
