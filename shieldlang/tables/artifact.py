@@ -772,11 +772,14 @@ def decode_members(members: Mapping[str, np.ndarray], sizes: Mapping[str, int], 
                 out[at] = _fit(values, dtype, name, where or "artifact")
                 arrays[name] = out.reshape(shape)
                 continue
-            values = _with_exceptions(members, name, np.dtype(np.int64) if name in DELTA else dtype, where)
+            values = _with_exceptions(members, name, dtype, where)
             if values.shape[0] != count:
                 raise DataError(f"`{name}` holds {values.shape[0]:,} entries, expected {count:,}", _RECOMPILE, where)
             if name in DELTA:
-                values = np.cumsum(values, dtype=np.int64)
+                # In the table's own dtype: every partial sum of an honest file is one of its
+                # entries, so nothing wraps; a crafted file that wraps is a file of other values,
+                # which the range checks after decoding see like any other.
+                values = np.cumsum(values, dtype=dtype, out=values if values.dtype == dtype and values.base is None else None)
             arrays[name] = _fit(values, dtype, name, where or "artifact").reshape(shape)
     if "product_update" in members:
         arrays["product_index"] = _product_index(arrays, sizes, where)
