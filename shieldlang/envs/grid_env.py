@@ -164,6 +164,10 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
             lazy = self.world.cell_of is not None or self.world.next_state.size > _EAGER_SLOTS
             self._outcomes = _LazyOutcomes(self.world, table.code) if lazy else _outcome_lists(self.world, table.code)  # type: ignore[assignment]
         self._start = int(self.world.start[0])
+        # A world whose every move is certain and that has no moving agents: `_moves_of`.
+        self._moves: list[list[tuple[int, float, bool, bool, int, bool, tuple[int, int]]] | None] | None = None
+        if self._outcomes is None and self.world.cell_of is None:
+            self._moves = [None] * n_states
         # A grid with moving agents (worlds.agents): a state is the robot's cell and where every
         # agent is; the cell and the agents' cells of each state, as plain lists.
         self.agents = getattr(self.world, "motion", None)
@@ -191,12 +195,52 @@ class GridWorldEnv(gymnasium.Env[Any, Any]):
         state = self._state
         if action.__class__ is not int:  # numpy integers are actions; bools, floats, NaN are not
             action = self._action_of(action)
+        moves = self._moves
+        if moves is None:
+            return self._step_drawn(state, action)
+        try:  # a grid whose moves are certain, without moving agents: one lookup per step
+            if action < 0:
+                raise IndexError
+            following, reward, terminated, violation, rule, bump, cell = (moves[state] or self._moves_of(state))[action]
+        except IndexError:
+            raise self._not_an_action(action) from None
+        self._state = following
+        steps = self._steps = self._steps + 1
+        info = {"violation": violation, "violation_rule": rule, "bump": bump, "cell": cell}
+        return following, reward, terminated, not terminated and steps >= self.max_steps, info
+
+    def _moves_of(self, state: int) -> list[tuple[int, float, bool, bool, int, bool, tuple[int, int]]]:
+        """Per action of `state`, all `step` returns about the move (successor, reward,
+        terminated, violation, rule, bump, cell), built on the state's first visit."""
+        row = []
+        for action, following in enumerate(self._next[state]):
+            code = self._violation_code[state][action]
+            row.append(
+                (
+                    following,
+                    self._reward[state][action],
+                    self._terminal[following],
+                    code != NO_RULE,
+                    code if code >= 0 else NO_RULE,
+                    self._bump[state][action],
+                    divmod(following, self.cols),
+                )
+            )
+        assert self._moves is not None
+        self._moves[state] = row
+        return row
+
+    def _not_an_action(self, action: Any) -> DataError:
+        return DataError(f"action {action!r} is not an action of this world (0..{self._n_actions - 1})")
+
+    def _step_drawn(self, state: int, action: int) -> tuple[int, SupportsFloat, bool, bool, dict[str, Any]]:
+        """`step` in a world with moves of several outcomes or with moving agents."""
         try:
             if action < 0:
                 raise IndexError
             following = self._next[state][action]
         except IndexError:
-            raise DataError(f"action {action!r} is not an action of this world (0..{self._n_actions - 1})") from None
+            raise self._not_an_action(action) from None
         if self._outcomes is None:
             reward = self._reward[state][action]
             code = self._violation_code[state][action]
