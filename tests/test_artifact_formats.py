@@ -5,7 +5,8 @@ every tampered member.
 The fixtures in tests/fixtures/ were written by earlier versions and are never rewritten:
 `paper_v1.npz` (`shieldlang/1`), `paper_v2.npz` and `household_over_time_v2.npz` (`shieldlang/2`,
 the second with a product map and signed with `V2_KEY`), written by the code of the commit that
-added them, before the format changed again.
+added them, before the format changed again; `paper_v3.npz` and `household_over_time_v3.npz`
+(`shieldlang/3`) pin its encoding: a change to it that old files would not survive fails here.
 """
 
 from __future__ import annotations
@@ -74,12 +75,15 @@ def assert_identical(loaded: CompiledTables, fresh: CompiledTables) -> None:
     [
         ("paper_v2.npz", "paper_clockwise", "shieldlang/2", None),
         ("household_over_time_v2.npz", "household_over_time", "shieldlang/2", V2_KEY),
+        ("paper_v3.npz", "paper_clockwise", "shieldlang/3", None),
+        ("household_over_time_v3.npz", "household_over_time", "shieldlang/3", V2_KEY),
     ],
 )
 def test_an_old_artifact_loads_to_identical_tables(fixture: str, spec: str, fmt: str, key: bytes | None) -> None:
     path = FIXTURES / fixture
     with np.load(path, allow_pickle=False) as data:
-        assert json.loads(str(data["meta"]))["format"] == fmt
+        meta = data["meta"]
+        assert json.loads(meta.tobytes() if meta.dtype == np.uint8 else str(meta))["format"] == fmt
     fresh = compile_tables(load(ROOT / "specs" / f"{spec}.shield")).tables
     loaded = load_tables(path, key=key)
     assert loaded.meta.format == fmt

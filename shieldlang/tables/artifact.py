@@ -122,9 +122,11 @@ SIZES_KEY = "sizes"
 #: - SPARSE: a table that is mostly -1 as `NAME.mask` (packed bits: the entry is not -1) and
 #:   `NAME.values` (the other entries, in order); for RELATIVE tables (they hold state numbers)
 #:   each value is stored as its offset from the entry's own state (a neighbour is a small number).
-#:   Where MASK_OF names another table, the mask is stored XORed with that table's packed bits
-#:   (its BITS, or its own mask): they nearly always agree (a pair is unsafe exactly where it
-#:   violates something), so what is stored is runs of one byte, which deflate about 20 times faster;
+#:   Where MASK_OF names another table, the mask (and `terminal`'s bits) is stored XORed with
+#:   that table's packed bits (its BITS, or its own mask): they nearly always agree (a pair is
+#:   unsafe exactly where it violates something, a terminal state is an obstacle or a goal
+#:   outside the winning region), so what is stored is runs of one byte, which deflate about 20
+#:   times faster;
 #: - DELTA: the differences of consecutive entries (the first against 0);
 #: - DERIVED: not stored, rebuilt on load (`product_index` is the inverse of
 #:   `product_world_state` and `product_monitor_state`);
@@ -137,6 +139,7 @@ RELATIVE = frozenset({"violation_state", "witness_next"})
 DELTA = frozenset({"product_world_state"})
 DERIVED = frozenset({"product_index"})
 MASK_OF: Mapping[str, str] = {
+    "terminal": "winning",
     "violation": "safe",
     "violation_state": "violation",
     "preference_rule": "preferred",
@@ -513,6 +516,15 @@ def _with_exceptions(members: Mapping[str, np.ndarray], name: str, dtype: np.dty
     return out
 
 
+def _xor(bits: np.ndarray, reference: np.ndarray | None) -> np.ndarray:
+    """Packed `bits` XORed with the packed bits of the table MASK_OF names (its own inverse);
+    as they are when there is none, or it has another length (a tampered file: the length
+    check that follows refuses it)."""
+    if reference is None or reference.shape != bits.shape:
+        return bits
+    return bits ^ reference
+
+
 def encode_members(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The `shieldlang/3` members (all 1-d) of the tables' arrays (in their `ARRAYS`,
     `WITNESS_ARRAYS`, `PRODUCT_ARRAYS` dtypes), encoded as `BITS`, `SPARSE`, `DELTA` and
@@ -524,17 +536,21 @@ def encode_members(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         if name in DERIVED:
             continue
         if name in BITS:
-            members[name] = packed[name] = np.packbits(flat.view(np.uint8) if flat.dtype == bool else flat.astype(bool))
+            packed[name] = np.packbits(flat.view(np.uint8) if flat.dtype == bool else flat.astype(bool))
+            members[name] = _xor(packed[name], packed.get(MASK_OF.get(name, "")))
         elif name in SPARSE:
             mask = flat != -1
-            at = np.flatnonzero(mask)
-            values = flat[at]
-            if name in RELATIVE:
-                values = values.astype(np.int64) - (at // array.shape[1] if array.ndim == 2 else at)
             packed[name] = np.packbits(mask)
-            reference = packed.get(MASK_OF.get(name, ""))
-            same = reference is not None and reference.shape == packed[name].shape
-            members[name + ".mask"] = packed[name] ^ reference if same else packed[name]  # type: ignore[operator]
+            at = np.flatnonzero(mask)
+            del mask
+            values = flat[at]
+            if name in RELATIVE:  # in place: at 10M cells each temporary here is 30 MB
+                values = values.astype(np.int64)
+                if array.ndim == 2:
+                    at //= array.shape[1]
+                values -= at
+            del at
+            members[name + ".mask"] = _xor(packed[name], packed.get(MASK_OF.get(name, "")))
             members.update(_narrow_member(name + ".values", values))
         elif name in DELTA:
             members.update(_narrow_member(name, np.diff(flat.astype(np.int64), prepend=np.int64(0))))
@@ -718,7 +734,7 @@ def _decoded_bytes(sizes: Mapping[str, int], witnesses: bool, product: bool) -> 
     return total
 
 
-def _bits(members: Mapping[str, np.ndarray], name: str, count: int, where: str) -> np.ndarray:
+def _bits(members: Mapping[str, np.ndarray], name: str, count: int, where: str | None) -> np.ndarray:
     packed = members[name]
     if packed.shape[0] != (count + 7) // 8:
         raise DataError(f"`{name}` holds {packed.shape[0]:,} bytes; {count:,} bits take {(count + 7) // 8:,}", _RECOMPILE, where)
@@ -753,23 +769,19 @@ def decode_members(members: Mapping[str, np.ndarray], sizes: Mapping[str, int], 
             for side in shape:
                 count *= side
             if name in BITS:
-                packed[name] = members[name]
-                arrays[name] = _bits(members, name, count, where or "artifact").reshape(shape)
+                packed[name] = _xor(members[name], packed.get(MASK_OF.get(name, "")))
+                arrays[name] = _bits(packed, name, count, where).reshape(shape)
                 continue
             if name in SPARSE:
-                stored = members[name + ".mask"]
-                reference = packed.get(MASK_OF.get(name, ""))
-                if reference is not None and reference.shape == stored.shape:
-                    stored = stored ^ reference
-                packed[name] = stored
-                at = np.flatnonzero(_bits({name + ".mask": stored}, name + ".mask", count, where or "artifact"))
+                stored = packed[name] = _xor(members[name + ".mask"], packed.get(MASK_OF.get(name, "")))
+                at = np.flatnonzero(_bits({name + ".mask": stored}, name + ".mask", count, where))
                 values = _with_exceptions(members, name + ".values", np.dtype(np.int64) if name in RELATIVE else dtype, where)
                 if values.shape[0] != at.shape[0]:
                     raise DataError(f"`{name}.values` holds {values.shape[0]:,} entries, its mask marks {at.shape[0]:,}", _RECOMPILE, where)
                 if name in RELATIVE:
                     values = values.astype(np.int64) + (at // shape[1] if len(shape) == 2 else at)
                 out = np.full(count, -1, dtype=dtype)
-                out[at] = _fit(values, dtype, name, where or "artifact")
+                out[at] = _fit(values, dtype, name, where)
                 arrays[name] = out.reshape(shape)
                 continue
             values = _with_exceptions(members, name, dtype, where)
@@ -780,7 +792,7 @@ def decode_members(members: Mapping[str, np.ndarray], sizes: Mapping[str, int], 
                 # entries, so nothing wraps; a crafted file that wraps is a file of other values,
                 # which the range checks after decoding see like any other.
                 values = np.cumsum(values, dtype=dtype, out=values if values.dtype == dtype and values.base is None else None)
-            arrays[name] = _fit(values, dtype, name, where or "artifact").reshape(shape)
+            arrays[name] = _fit(values, dtype, name, where).reshape(shape)
     if "product_update" in members:
         arrays["product_index"] = _product_index(arrays, sizes, where)
     return arrays
