@@ -361,3 +361,25 @@ def test_narrow_members_round_trip(values: list[int], dtype: Any) -> None:
     assert sum(m.nbytes for m in members.values()) <= max(array.astype(dtype).nbytes, 1)
     decoded = _with_exceptions(members, "x", np.dtype(dtype), None)
     assert decoded.dtype == dtype and np.array_equal(decoded, array)
+
+
+# ---------------------------------------------------------------- as a user runs it
+
+
+@pytest.mark.parametrize(
+    ("spec", "fixtures"),
+    [("paper_clockwise", ("paper_v2", "paper_v3")), ("household_over_time", ("household_over_time_v2", "household_over_time_v3"))],
+)
+def test_show_draws_every_format_as_it_draws_the_spec(spec: str, fixtures: tuple[str, ...], tmp_path: Path) -> None:
+    """`shieldlang show` of an artifact of any format draws what it draws for the spec, and so
+    does a fresh `shieldlang compile`'s artifact."""
+    from tests.conftest import run_shieldlang
+
+    want = run_shieldlang("show", f"specs/{spec}.shield", "--limit", "0")
+    assert want.returncode == 0, want.stderr
+    fresh = tmp_path / "fresh.npz"
+    assert run_shieldlang("compile", f"specs/{spec}.shield", "-o", str(fresh), "-q").returncode == 0
+    for artifact in (*(str(FIXTURES / f"{name}.npz") for name in fixtures), str(fresh)):
+        got = run_shieldlang("show", artifact, "--limit", "0")
+        assert got.returncode == 0, got.stderr
+        assert got.stdout == want.stdout, artifact
