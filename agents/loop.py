@@ -302,7 +302,6 @@ def _player(
     update = agent.update
     end_episode = getattr(agent, "end_episode", None) if learn else None
     learn_first, learn_after = learn and not on_policy, learn and on_policy
-    quiet_in, nothing = quiet.get, frozenset[int]()
     limit = sys.maxsize if max_steps is None else max_steps
 
     def play(episode: int, seed: int | None) -> EpisodeStats:
@@ -321,7 +320,11 @@ def _player(
         while True:
             # 1. Choose in the state reached: `ShieldedAgent.act`, written out.
             proposed = propose(next_state)
-            if decide is None or (proposed.__class__ is int and proposed in quiet_in(next_state, nothing)):
+            try:
+                passed = decide is None or (proposed.__class__ is int and proposed in quiet[next_state])
+            except KeyError:  # a state the shield has not decided in yet
+                passed = False
+            if passed:
                 next_action = proposed
             else:
                 decision = decide(next_state, proposed)
