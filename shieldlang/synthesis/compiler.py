@@ -25,7 +25,7 @@ from shieldlang.synthesis.preferences import PreferenceResult, compile_preferenc
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
 from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
-from shieldlang.worlds.graph import Deduper, forward_reachable, possible_slots, row_any
+from shieldlang.worlds.graph import BLOCK, Deduper, forward_reachable, possible_slots, row_any
 from shieldlang.worlds.model import WorldModel
 
 if TYPE_CHECKING:
@@ -371,22 +371,28 @@ def _on_cycles(successor: np.ndarray) -> np.ndarray:
     dead: np.ndarray | None = indegree == 0
     frontier = np.empty(0, dtype=np.int64)
     dedupe: Deduper | None = None
-    while dead is not None or frontier.size:
-        if dead is not None:
+    while True:
+        if dead is not None:  # a mask: removed block by block, no index array of the whole frontier
             alive &= ~dead
-            reached = successor[dead]
-        else:
-            alive[frontier] = False
-            reached = successor[frontier]
-        np.subtract.at(indegree, reached, one)
-        if reached.size > n // 64:  # dense: every live node left without an incoming edge
-            dead = alive & (indegree == 0)
-            if not dead.any():
+            for low in range(0, n, BLOCK):
+                np.subtract.at(indegree, successor[low : low + BLOCK][dead[low : low + BLOCK]], one)
+            dead = alive & (indegree == 0)  # every live node left without an incoming edge
+            count = int(np.count_nonzero(dead))
+            if count == 0:
                 break
-        else:
-            dead = None
-            dedupe = dedupe or Deduper(n)
-            frontier = dedupe(reached[(indegree[reached] == 0) & alive[reached]])
+            if count <= n // 64:
+                frontier, dead = np.flatnonzero(dead), None
+            continue
+        if frontier.size == 0:
+            break
+        alive[frontier] = False
+        reached = successor[frontier]
+        np.subtract.at(indegree, reached, one)
+        if reached.size > n // 64:
+            dead = alive & (indegree == 0)
+            continue
+        dedupe = dedupe or Deduper(n)
+        frontier = dedupe(reached[(indegree[reached] == 0) & alive[reached]])
     return alive
 
 

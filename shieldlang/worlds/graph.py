@@ -232,8 +232,8 @@ def forward_reachable(next_state: np.ndarray, step: np.ndarray, start: np.ndarra
     wide = n_states * successors.shape[1] >= np.iinfo(np.int32).max
     stamp_type = np.int64 if wide else np.int32
     owner: np.ndarray = np.full(n_states, -1, dtype=stamp_type)
-    frontier = np.unique(np.asarray(start, dtype=np.int64))
-    owner[frontier] = 0
+    owner[np.asarray(start, dtype=np.int64)] = 0
+    frontier = np.flatnonzero(owner == 0)  # the starts, each once (np.unique would import numpy.ma: 8 ms)
     stamps = np.arange(1, 1 + max(1024, 4 * successors.shape[1] * frontier.size), dtype=stamp_type)
     base = 0
     while frontier.size:
