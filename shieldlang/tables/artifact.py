@@ -147,9 +147,6 @@ MASK_OF: Mapping[str, str] = {
     "witness_next": "witness_action",
 }
 
-#: Members smaller than this are stored, not deflated: zlib gains nothing on them.
-_STORE_BELOW = 1 << 12
-
 #: Bytes of each of the three samples `_worth_deflating` compresses to decide.
 _SAMPLE = 1 << 14
 
@@ -432,8 +429,8 @@ def _umask() -> int:
 
 def _write_npz(file: Any, arrays: Mapping[str, np.ndarray]) -> None:
     """What `np.savez_compressed` writes, at zlib level 1 (the members are long runs of the same
-    few values: level 1 is about as small and several times faster), with members under
-    `_STORE_BELOW` bytes stored as they are."""
+    few values: level 1 is about as small and several times faster), with members that deflate
+    poorly stored as they are."""
     with zipfile.ZipFile(file, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
         for name, array in arrays.items():
             array = np.asanyarray(array)
@@ -443,11 +440,9 @@ def _write_npz(file: Any, arrays: Mapping[str, np.ndarray]) -> None:
 
 
 def _worth_deflating(array: np.ndarray) -> bool:
-    """Whether deflating `array` pays: not under `_STORE_BELOW` bytes, nor when three samples of
-    it (start, middle, end) shrink by less than a fifth (packed bits of an irregular map: zlib
-    would spend 20 ms a megabyte to save a tenth of it)."""
-    if array.nbytes < _STORE_BELOW:
-        return False
+    """Whether deflating `array` pays: not when three samples of it (start, middle, end) shrink
+    by less than a fifth (packed bits of an irregular map: zlib would spend 20 ms a megabyte to
+    save a tenth of it). Small members are deflated: their 128-byte `.npy` headers halve."""
     data = np.ascontiguousarray(array).reshape(-1).view(np.uint8)
     if data.size <= 3 * _SAMPLE:
         return True
