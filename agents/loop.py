@@ -327,7 +327,7 @@ def _player(
             if passed:
                 next_action = proposed
             else:
-                decision = decide(next_state, proposed)
+                decision = decide(next_state, proposed)  # type: ignore[misc]  # not None: `passed` otherwise
                 next_action = decision.action
                 if decision.kind != "kept":
                     overridden.append(decision)

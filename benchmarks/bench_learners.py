@@ -17,7 +17,7 @@ import agents
 import shieldlang
 
 ROOT = Path(__file__).resolve().parent.parent
-REPEATS = 3
+REPEATS = 5
 EPISODES = 1000
 NAMES = ("q-learning", "sarsa", "expected-sarsa", "double-q")
 
