@@ -66,8 +66,18 @@ def output_path(spec_path: str, output: str | None) -> str:
     return output
 
 
+#: numpy asks the kernel for huge pages on every large array (madvise); where transparent huge
+#: pages are `madvise` with `defrag` on madvise (a common default), each such page fault may
+#: compact memory first. A compile allocates gigabytes of short-lived arrays at 10 million
+#: cells: measured there 2.3-2.6 s of system time with it, 0.8 s without (user time +0.4 s);
+#: no difference at a million cells. Set before numpy is imported; a user's own setting wins.
+HUGEPAGE_ENV = "NUMPY_MADVISE_HUGEPAGE"
+
+
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
+    if "numpy" not in sys.modules:
+        os.environ.setdefault(HUGEPAGE_ENV, "0")
     from shieldlang.errors import format_all
     from shieldlang.lang.loading import load
     from shieldlang.synthesis.compiler import compile_tables, strict_error

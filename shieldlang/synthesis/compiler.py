@@ -25,7 +25,7 @@ from shieldlang.synthesis.preferences import PreferenceResult, compile_preferenc
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
 from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
-from shieldlang.worlds.graph import BLOCK, Deduper, forward_reachable, possible_slots, row_any
+from shieldlang.worlds.graph import BLOCK, Deduper, all_possible, forward_reachable, possible_slots, row_any
 from shieldlang.worlds.model import WorldModel
 
 if TYPE_CHECKING:
@@ -305,19 +305,10 @@ def preference_loops(
     sink = n_states
     index_type = np.int32 if n_states < np.iinfo(np.int32).max else np.int64
     successor = np.full(n_states + 1, sink, dtype=index_type)
-    edges = 0
-    for action in range(world.n_actions):
-        chosen = preferred == action
-        chosen &= safe[:, action]
-        if world.n_successors == 1:
-            chosen &= probability[:, action, 0] >= 1.0
-            target = next_state[:, action, 0]
-        else:
-            outcomes = probability[:, action, :]
-            chosen &= outcomes.max(axis=1) >= 1.0
-            target = np.take_along_axis(next_state[:, action, :], outcomes.argmax(axis=1)[:, None], axis=1)[:, 0]
-        edges += int(np.count_nonzero(chosen))
-        np.copyto(successor[:n_states], target, where=chosen, casting="unsafe")
+    if world.n_successors == 1:
+        edges = _single_successors(next_state, probability, preferred, safe, successor)
+    else:
+        edges = _likeliest_successors(next_state, probability, preferred, safe, successor)
     if edges < 2:
         return [], 0
     on_loop = _on_cycles(successor)
@@ -353,6 +344,48 @@ def preference_loops(
             walk.append(int(successor[walk[-1]]))
         loops.append((walk, inside))
     return loops, int(firsts.size)
+
+
+def _single_successors(
+    next_state: np.ndarray, probability: np.ndarray, preferred: np.ndarray, safe: np.ndarray, successor: np.ndarray
+) -> int:
+    """Worlds with one slot per pair: each state's edge (its preferred move, when safe and
+    certain) written into `successor`, block by block through the flat pair index `s * A + a`;
+    how many edges. (A pass per action would read every column of `safe` strided, 3x slower.)"""
+    n_states, n_actions, _ = next_state.shape
+    targets, safe_flat = next_state.reshape(-1), np.asarray(safe, dtype=bool).reshape(-1)
+    certain = all_possible(possible_slots(probability))
+    chances = None if certain else np.ascontiguousarray(probability[:, :, 0]).reshape(-1)
+    edges = 0
+    for low in range(0, n_states, BLOCK):
+        wanted = preferred[low : low + BLOCK]
+        pair = np.arange(low * n_actions, (low + wanted.size) * n_actions, n_actions, dtype=np.intp)
+        pair += wanted
+        np.maximum(pair, 0, out=pair)  # a state without a preference reads some pair; `chosen` drops it
+        chosen = wanted >= 0
+        chosen &= safe_flat.take(pair)
+        if chances is not None:
+            chosen &= chances.take(pair) >= 1.0
+        edges += int(np.count_nonzero(chosen))
+        np.copyto(successor[low : low + wanted.size], targets.take(pair), where=chosen, casting="unsafe")
+    return edges
+
+
+def _likeliest_successors(
+    next_state: np.ndarray, probability: np.ndarray, preferred: np.ndarray, safe: np.ndarray, successor: np.ndarray
+) -> int:
+    """`_single_successors` for worlds with several slots: a pass per action, the edge where
+    one slot is certain."""
+    edges = 0
+    for action in range(next_state.shape[1]):
+        chosen = preferred == action
+        chosen &= safe[:, action]
+        outcomes = probability[:, action, :]
+        chosen &= outcomes.max(axis=1) >= 1.0
+        target = np.take_along_axis(next_state[:, action, :], outcomes.argmax(axis=1)[:, None], axis=1)[:, 0]
+        edges += int(np.count_nonzero(chosen))
+        np.copyto(successor[: next_state.shape[0]], target, where=chosen, casting="unsafe")
+    return edges
 
 
 def _on_cycles(successor: np.ndarray) -> np.ndarray:

@@ -47,7 +47,7 @@ def possible_slots(probability: np.ndarray) -> np.ndarray:
     move certain), so the mask costs no memory (40 MB at 10 million states otherwise)."""
     probability = np.asarray(probability)
     if probability.size and not any(probability.strides) and probability.flat[0] > 0:
-        return np.broadcast_to(np.True_, probability.shape)  # _all_true reads this back
+        return np.broadcast_to(np.True_, probability.shape)  # all_possible reads this back
     return probability > 0
 
 
@@ -57,7 +57,7 @@ def slots_any(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -
     n_states, n_actions, n_slots = next_state.shape
     out = np.empty((n_states, n_actions), dtype=bool)
     flags = np.asarray(flags, dtype=bool)
-    certain = _all_true(possible)
+    certain = all_possible(possible)
     for low in range(0, n_states, BLOCK):
         if certain and n_slots == 1:
             np.take(flags, next_state[low : low + BLOCK, :, 0], out=out[low : low + BLOCK])
@@ -75,7 +75,7 @@ def slots_all(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -
     n_states, n_actions, n_slots = next_state.shape
     out = np.empty((n_states, n_actions), dtype=bool)
     flags = np.asarray(flags, dtype=bool)
-    certain = _all_true(possible)
+    certain = all_possible(possible)
     for low in range(0, n_states, BLOCK):
         if certain and n_slots == 1:
             np.take(flags, next_state[low : low + BLOCK, :, 0], out=out[low : low + BLOCK])
@@ -87,8 +87,9 @@ def slots_all(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -
     return out
 
 
-def _all_true(mask: np.ndarray) -> bool:
-    """Whether `mask` is `possible_slots`' broadcast of True (checked in O(1), not by a pass)."""
+def all_possible(mask: np.ndarray) -> bool:
+    """Whether `mask` is `possible_slots`' broadcast of True: every slot possible, known in O(1)
+    (a grid without slip), so the passes can leave the mask out."""
     return mask.size > 0 and not any(mask.strides) and bool(mask.flat[0])
 
 
