@@ -429,6 +429,21 @@ class EpsilonGreedyAgent:
         self.episode += 1
         self.epsilon = self.schedule(self.episode)
 
+    #: What `__getstate__` leaves out: views and readers of the tables, rebuilt on unpickling.
+    _DERIVED = ("_flat", "_flat_a", "_flat_b", "_read_row")
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and deep-copied) without the flat views, which cannot be: the tables
+        travel, and `__setstate__` views them again."""
+        return {name: value for name, value in self.__dict__.items() if name not in self._DERIVED}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._read_row = row_reader(self.n_actions)
+        for table, view in (("_q", "_flat"), ("_qa", "_flat_a"), ("_qb", "_flat_b")):
+            if table in state:
+                setattr(self, view, flat_view(state[table]))
+
 
 def float_rows(agent: Any) -> Any:
     """The agent's `row` (Q-values of a state as plain floats), when it gives the same

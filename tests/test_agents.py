@@ -697,3 +697,21 @@ def test_double_q_picks_the_greedy_action_of_the_mean_even_where_halving_rounds(
         reference.draws.random()  # act's exploration draw
         mean = [(x + y) / 2.0 for x, y in zip(reference.qa[state].tolist(), reference.qb[state].tolist())]
         assert agent.act(state) == greedy_index(mean, reference.draws)
+
+
+@pytest.mark.parametrize("name", ["q-learning", "sarsa", "expected-sarsa", "double-q"])
+def test_an_agent_pickles_and_copies_and_goes_on_as_the_original(name: str) -> None:
+    import copy
+    import pickle
+
+    _, env = paper()
+    agent = agents.make_agent(name, 30, 4, seed=3)
+    agents.train(env, agent, None, 20, seed=0)
+    twins = (pickle.loads(pickle.dumps(agent)), copy.deepcopy(agent))
+    tables = [t.tolist() for t in agent.tables()]
+    acts = [agent.act(s) for s in range(30)]  # the same random numbers, in the same order
+    for twin in twins:
+        assert [t.tolist() for t in twin.tables()] == tables
+        assert [twin.act(s) for s in range(30)] == acts
+        twin.update(1, 1, -1.0, 2, False, 0)  # learns in its own table, through its own view
+        assert twin.tables()[0][1, 1] != agent.tables()[0][1, 1] or name == "double-q"
