@@ -12,8 +12,9 @@ step)` for every decision with an explanation due, as it happens (printing them)
 
 Order of work in one step: the agent proposes, the shield decides (what
 `agents.ShieldedAgent` does, through `Shield.decider`, which reads the agent's Q-values only
-when the decision compares them), the executed action goes to the environment, the agent
-learns from the executed action. For on-policy agents
+when the decision compares them; a proposal the shield keeps silently whatever the Q-values,
+`Shield.quiet_proposals`, is executed without asking it), the executed action goes to the
+environment, the agent learns from the executed action. For on-policy agents
 (`agent.on_policy`, SARSA) the next action is chosen, through the shield, before the update
 and passed as `next_action`. At truncation off-policy targets still bootstrap: only
 `terminated` ends the return.
