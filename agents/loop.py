@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import EpsilonGreedyAgent, TabularAgent, float_rows, greedy_action
-from agents.shielded import ShieldedAgent
+from agents.base import EpsilonGreedyAgent, TabularAgent, greedy_action
+from agents.shielded import ShieldedAgent, bound_decider
 from shieldlang.runtime.shield import Decision, Shield
 
 OnEpisode = Callable[["EpisodeStats"], None]
@@ -213,19 +213,8 @@ def _not_finite_reward(episode: int, total: float) -> Exception:
 
 
 def _decider(agent: TabularAgent, shield: Shield | None) -> Decide | None:
-    """The shield's per-step call, bound to the agent's Q-values (`Shield.decider`: they are
-    read only in the steps whose decision depends on them). Built once per run, not per episode.
-    A shield-like object with only `decide` is called through that."""
-    if shield is None:
-        return None
-    bind = getattr(shield, "decider", None)
-    if bind is not None:
-        rows = float_rows(agent)
-        if rows is not None and isinstance(shield, Shield):
-            return shield.decider(rows, float_lists=True)  # lists of floats: no numpy per step
-        return bind(agent.q_values)  # type: ignore[no-any-return]
-    q_values = agent.q_values
-    return lambda state, proposed: shield.decide(state, proposed, q_values(state))
+    """The shield's per-step call (`agents.shielded.bound_decider`), built once per run."""
+    return None if shield is None else bound_decider(agent, shield)
 
 
 def _quiet(shield: Shield | None) -> dict[int, frozenset[int]]:

@@ -4,8 +4,9 @@
     decision = shield.decide(state, proposed, agent.q_values(state))
     execute decision.action; later agent.update(state, decision.action, ...)
 
-The shield is used only through its public `decide` call, so any `TabularAgent` can be
-shielded and any shield-like object with that call can shield it.
+The shield is used only through its public calls (`decide`, or `decider`, which makes the
+same decisions and reads the Q-values only in the steps that compare them), so any
+`TabularAgent` can be shielded and any shield-like object with `decide` can shield it.
 
 An agent that learns only from executed actions never learns anything about the unsafe
 actions it proposes: their Q-values stay at `initial_q`. The agents of this package therefore
@@ -18,12 +19,29 @@ each replaced proposal is also learned as a transition that ends with reward R.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from agents.base import TabularAgent, greedy_action
+from agents.base import TabularAgent, float_rows, greedy_action
 from shieldlang.runtime.shield import Decision, Shield
+
+Decide = Callable[[int, int], Decision]
+
+
+def bound_decider(agent: TabularAgent, shield: Any) -> Decide:
+    """`shield`'s per-step call for `agent`: `Shield.decider` bound to the agent's Q-values
+    (read only in the steps whose decision depends on them; this package's agents hand them
+    over as plain floats). A shield-like object with only `decide` is called through that."""
+    bind = getattr(shield, "decider", None)
+    if bind is not None:
+        rows = float_rows(agent)
+        if rows is not None and isinstance(shield, Shield):
+            return shield.decider(rows, float_lists=True)  # plain floats: no numpy per step
+        return bind(agent.q_values)  # type: ignore[no-any-return]
+    q_values = agent.q_values
+    return lambda state, proposed: shield.decide(state, proposed, q_values(state))  # type: ignore[no-any-return]
 
 
 class ShieldedAgent:
@@ -48,6 +66,7 @@ class ShieldedAgent:
         self.unsafe_penalty = unsafe_penalty
         self.last_decision: Decision | None = None
         self._rng: np.random.Generator | None = None  # only for agents without greedy()
+        self._decide: tuple[Any, Any, Decide] | None = None  # (agent, shield, their bound_decider)
         use = getattr(agent, "use_shield", None)
         if use is not None:
             use(shield)
@@ -78,7 +97,10 @@ class ShieldedAgent:
 
     def act(self, state: int) -> int:
         proposed = self.propose(state)
-        decision = self.shield.decide(state, proposed, self.agent.q_values(state))
+        bound = self._decide
+        if bound is None or bound[0] is not self.agent or bound[1] is not self.shield:  # built once, again if either is replaced
+            bound = self._decide = (self.agent, self.shield, bound_decider(self.agent, self.shield))
+        decision = bound[2](state, proposed)  # shield.decide(state, proposed, agent.q_values(state))
         self.last_decision = decision
         if self.unsafe_penalty is not None and decision.kind == "unsafe" and not self.greedy_only:
             self.agent.update(state, proposed, self.unsafe_penalty, state, True)

@@ -715,3 +715,21 @@ def test_an_agent_pickles_and_copies_and_goes_on_as_the_original(name: str) -> N
         assert [twin.act(s) for s in range(30)] == acts
         twin.update(1, 1, -1.0, 2, False, 0)  # learns in its own table, through its own view
         assert twin.tables()[0][1, 1] != agent.tables()[0][1, 1] or name == "double-q"
+
+
+@pytest.mark.parametrize("name", ["q-learning", "sarsa", "double-q"])
+def test_the_shielded_agent_decides_as_shield_decide_with_the_q_values_of_every_step(name: str) -> None:
+    spec, env = paper()
+    wrapped = agents.ShieldedAgent(agents.make_agent(name, 30, 4, seed=2), build.compile(spec, seed=4))
+    plain, shield = agents.make_agent(name, 30, 4, seed=2), build.compile(spec, seed=4)
+    plain.use_shield(shield)
+    state, _ = env.reset(seed=0)
+    for _ in range(400):
+        action = wrapped.act(state)
+        expected = shield.decide(state, plain.act(state), plain.q_values(state))
+        assert wrapped.last_decision is not None and (action, wrapped.last_decision.kind) == (expected.action, expected.kind)
+        next_state, reward, terminated, truncated, _ = env.step(action)
+        wrapped.update(state, action, float(reward), next_state, terminated, action)
+        plain.update(state, action, float(reward), next_state, terminated, action)
+        state = env.reset()[0] if terminated or truncated else next_state
+    assert [t.tolist() for t in wrapped.tables()] == [t.tolist() for t in plain.tables()]
