@@ -1,6 +1,7 @@
-"""Compiler benchmarks: the whole `shieldlang compile` command on a 1000 x 1000 map, time per
-cell as the grid grows, and a deep one-way corridor that makes the winning-region worklist run
-10 000 frontiers.
+"""Compiler benchmarks: the whole `shieldlang compile` command on a 1000 x 1000 map and on a
+3162 x 3162 one (10 million cells), where the time goes stage by stage, time per cell as the
+grid grows, and a deep one-way corridor that makes the winning-region worklist run 10 000
+frontiers.
 
 `run()` returns rows `{benchmark, figure, value, unit, target}`; `benchmarks/run.py` prints
 them and records them in benchmarks/README.md. Times are the best of a few runs (the machine
@@ -9,6 +10,7 @@ may be shared); nothing here is asserted by the test suite.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -66,8 +68,8 @@ import json, resource, subprocess, sys, time
 started = time.perf_counter()
 done = subprocess.run(sys.argv[1:], capture_output=True, text=True)
 elapsed = time.perf_counter() - started
-peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-print(json.dumps({"seconds": elapsed, "peak_kb": peak, "code": done.returncode, "stderr": done.stderr[-2000:]}))
+usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(json.dumps({"seconds": elapsed, "cpu": usage.ru_utime + usage.ru_stime, "peak_kb": usage.ru_maxrss, "code": done.returncode, "stderr": done.stderr[-2000:]}))
 """
 
 
@@ -83,30 +85,70 @@ def measure_command(args: list[str]) -> dict[str, Any]:
     return result
 
 
-def bench_command(folder: Path) -> list[dict[str, Any]]:
-    spec = folder / "map1000.shield"
-    spec.write_text(grid_spec(random_map(1000), PAPER_RULES, PAPER_PREFS, "map1000"))
-    command = [sys.executable, "-m", "shieldlang", "compile", str(spec), "-o", str(folder / "map1000.npz"), "-q"]
-    runs = [measure_command(command) for _ in range(REPEATS)]
+def _command_rows(folder: Path, side: int, max_states: int | None, repeats: int) -> tuple[list[dict[str, Any]], float]:
+    """Best wall time, CPU time and peak RSS of the whole `shieldlang compile` of a side x side
+    map, and that best wall time."""
+    spec = folder / f"map{side}.shield"
+    spec.write_text(grid_spec(random_map(side), PAPER_RULES, PAPER_PREFS, f"map{side}"))
+    command = [sys.executable, "-m", "shieldlang", "compile", str(spec), "-o", str(folder / f"map{side}.npz"), "-q"]
+    if max_states is not None:
+        command += ["--max-states", str(max_states)]
+    runs = [measure_command(command) for _ in range(repeats)]
     seconds = min(r["seconds"] for r in runs)
+    cpu = min(r["cpu"] for r in runs)
     peak_mb = max(r["peak_kb"] for r in runs) / 1024.0
+    targets = {1000: ("<= 0.5 s", "<= 150 MB"), 3162: ("<= 4 s", "<= 1024 MB")}.get(side, ("", ""))
+    name = f"shieldlang compile, {side}x{side} map, 5% obstacles"
     rows = [
-        _row("shieldlang compile, 1000x1000 map, 5% obstacles", "wall time (best of 3)", seconds, "s", "<= 2 s"),
-        _row("shieldlang compile, 1000x1000 map, 5% obstacles", "peak RSS", peak_mb, "MB", "<= 1024 MB"),
+        _row(name, f"wall time (best of {repeats})", seconds, "s", targets[0]),
+        _row(name, f"CPU time, user + system (best of {repeats})", cpu, "s", ""),
+        _row(name, "peak RSS", peak_mb, "MB", targets[1]),
     ]
-    # Where the time goes, in process: reading and checking the map, compiling, writing.
+    return rows, seconds
+
+
+def bench_command(folder: Path) -> list[dict[str, Any]]:
+    """The whole command at 1000 x 1000 and at 3162 x 3162 (10 million cells), and where the
+    1000 x 1000 time goes, stage by stage in process (CPU time, best of 3)."""
+    rows, small = _command_rows(folder, 1000, None, 5)
+    big_rows, big = _command_rows(folder, 3162, 10_000_000, 3)
+    rows += big_rows
+    ratio = (big / 3162**2) / (small / 1000**2)
+    rows.append(_row("shieldlang compile, 3162^2 vs 1000^2", "ratio of wall time per cell", ratio, "x", "<= 1.2 (linear)"))
     from shieldlang.lang.loading import load
-    from shieldlang.synthesis.compiler import compile_tables
+    from shieldlang.synthesis import compiler
+    from shieldlang.synthesis.preferences import compile_preferences
+    from shieldlang.synthesis.safety import compile_safety
     from shieldlang.tables.artifact import save_tables
 
-    load_s = best(lambda: load(spec))
-    loaded = load(spec)
-    compile_s = best(lambda: compile_tables(loaded))
-    tables = compile_tables(loaded).tables
-    save_s = best(lambda: save_tables(tables, folder / "again.npz"))
-    for part, value in (("parse + check (front end)", load_s), ("compile_tables", compile_s), ("write .npz", save_s)):
-        rows.append(_row("1000x1000 map, in process", part, value, "s", ""))
+    spec = load(folder / "map1000.shield")
+    world = compiler.world_model(spec)
+    safety = compile_safety(world, spec.safety_rules, spec.lookahead, source=spec.source, filename=spec.filename)
+    prefs = compile_preferences(world, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)
+    tables = compiler.compile_tables(spec).tables
+    stages: list[tuple[str, Callable[[], Any]]] = [
+        ("parse + check (front end)", lambda: load(folder / "map1000.shield")),
+        ("world model", lambda: compiler.world_model(spec)),
+        ("safety pass", lambda: compile_safety(world, spec.safety_rules, spec.lookahead, source=spec.source, filename=spec.filename)),
+        ("preferences", lambda: compile_preferences(world, spec.preference_rules, safety.safe, source=spec.source, filename=spec.filename)),
+        ("warnings (searches under the shield, loops)", lambda: compiler._Warnings(spec, world, safety, prefs).all()),
+        ("meta", lambda: compiler.build_meta(spec, world, safety)),
+        ("write .npz", lambda: save_tables(tables, folder / "again.npz")),
+    ]
+    for part, call in stages:
+        rows.append(_row("1000x1000 map, in process (CPU)", part, best_cpu(call), "s", ""))
     return rows
+
+
+def best_cpu(function: Callable[[], Any], repeats: int = REPEATS) -> float:
+    """Least CPU time (`time.process_time`) of a few calls: on a shared machine wall time mostly
+    measures the other loads."""
+    times = []
+    for _ in range(repeats):
+        started = time.process_time()
+        function()
+        times.append(time.process_time() - started)
+    return min(times)
 
 
 def bench_per_cell(folder: Path) -> list[dict[str, Any]]:
@@ -117,7 +159,7 @@ def bench_per_cell(folder: Path) -> list[dict[str, Any]]:
     per_cell = {}
     for side in (100, 300, 1000):
         spec = loads(grid_spec(random_map(side, seed=side), PAPER_RULES, PAPER_PREFS), f"map{side}.shield")
-        seconds = best(lambda spec=spec: compile_tables(spec))
+        seconds = best(functools.partial(compile_tables, spec))
         per_cell[side] = seconds / (side * side) * 1e6
         rows.append(_row(f"compile_tables, {side}x{side} map", "time per cell", per_cell[side], "us", "flat"))
     rows.append(_row("compile_tables, 1000^2 vs 100^2", "ratio of time per cell", per_cell[1000] / per_cell[100], "x", "~1 (linear)"))
@@ -136,7 +178,7 @@ def bench_corridor(folder: Path) -> list[dict[str, Any]]:
     timings = {}
     for depth in (1000, 10000):
         trap = loads(grid_spec(["S" + "." * depth, "G" + "#" * depth], rules, []), "corridor.shield")
-        timings[depth] = best(lambda trap=trap: compile_tables(trap))
+        timings[depth] = best(functools.partial(compile_tables, trap))
         tables = compile_tables(trap).tables
         lost = int((~tables.winning & ~tables.terminal).sum())
         rows.append(_row(f"one-way corridor, dead end {depth} deep", "compile_tables", timings[depth], "s", ""))

@@ -25,7 +25,7 @@ from shieldlang.synthesis.preferences import PreferenceResult, compile_preferenc
 from shieldlang.synthesis.safety import SafetyResult, compile_safety
 from shieldlang.tables.artifact import spec_blocks
 from shieldlang.tables.compiled import FORMAT, CompiledTables, Meta
-from shieldlang.worlds.graph import BLOCK, Deduper, all_possible, forward_reachable, possible_slots, row_any
+from shieldlang.worlds.graph import BLOCK, all_possible, forward_reachable, possible_slots, row_any
 from shieldlang.worlds.model import WorldModel
 
 if TYPE_CHECKING:
@@ -403,7 +403,6 @@ def _on_cycles(successor: np.ndarray) -> np.ndarray:
     # nodes' indices (no 8-byte index per node of a large one).
     dead: np.ndarray | None = indegree == 0
     frontier = np.empty(0, dtype=np.int64)
-    dedupe: Deduper | None = None
     while True:
         if dead is not None:  # a mask: removed block by block, no index array of the whole frontier
             alive &= ~dead
@@ -424,8 +423,13 @@ def _on_cycles(successor: np.ndarray) -> np.ndarray:
         if reached.size > n // 64:
             dead = alive & (indegree == 0)
             continue
-        dedupe = dedupe or Deduper(n)
-        frontier = dedupe(reached[(indegree[reached] == 0) & alive[reached]])
+        frontier = reached[(indegree[reached] == 0) & alive[reached]]
+        if frontier.size > 1:
+            # A node reached twice is listed twice: keep one. The counts of nodes leaving now
+            # are read no more (only live nodes are), so they hold the stamps of the dedupe.
+            stamp = -1 - np.arange(frontier.size, dtype=count_type)
+            indegree[frontier] = stamp
+            frontier = frontier[indegree[frontier] == stamp]
     return alive
 
 
@@ -438,8 +442,12 @@ class _Warnings:
         self.safety = safety
         self.prefs = prefs
         self.diagnostics: list[Diagnostic] = []
+        self.loops: tuple[list[tuple[list[int], np.ndarray]], int] | None = None
 
     def all(self) -> list[Diagnostic]:
+        # The loops first, while no other search's arrays are alive (its peak is the warnings'
+        # highest, 130 MB at 10 million states); their warnings still come where they did.
+        self.loops = preference_loops(self.world, self.prefs.preferred, self.safety.safe) if self.spec.preference_rules else None
         safe = self.safety.safe
         has_safe = row_any(safe)
         # Under the shield: safe moves where there are any, any move where there is none
@@ -614,7 +622,7 @@ class _Warnings:
     def _preference_loops(self, texts: list[str]) -> None:
         """Loops of two or more states whose safe preferred moves lead round and round, never
         to a goal (a clockwise rule and `towards goal` sending the robot back and forth)."""
-        loops, total = preference_loops(self.world, self.prefs.preferred, self.safety.safe)
+        loops, total = self.loops or preference_loops(self.world, self.prefs.preferred, self.safety.safe)
         rules = self.spec.preference_rules
         for walk, inside in loops:
             involved = sorted({int(r) for r in self.prefs.preference_rule[inside] if r >= 0})

@@ -157,9 +157,17 @@ def around_obstacles(world: WorldModel, rotation: Rotation) -> np.ndarray:
     obstacle = world.state_labels.get("obstacle")
     if not world.has_geometry or obstacle is None:
         return result
+    moves = [world.action_of(direction) for direction in AROUND[rotation]]
+    if None not in moves and not all(world.action_of(d) is not None for d in Direction if d.is_diagonal):
+        # Only the writes below: one neighbour mask at a time (eight at once are 80 MB at 10
+        # million cells). Last neighbour first, so the first in docs/design.md's order wins.
+        for offset, action in reversed(list(zip(NEIGHBOURS, moves))):
+            there = world.neighbour(obstacle, offset)
+            assert there is not None and action is not None  # a world with geometry; no move missing
+            result[there] = action
+        return result
     # Whether the neighbour at each offset of NEIGHBOURS is an obstacle, per state.
     near: list[np.ndarray] = [world.neighbour(obstacle, offset) for offset in NEIGHBOURS]  # type: ignore[misc]
-    moves = [world.action_of(direction) for direction in AROUND[rotation]]
     # Last neighbour first, so the first neighbour in docs/design.md's order writes last and wins.
     for there, action in reversed(list(zip(near, moves))):
         if action is not None:
