@@ -21,7 +21,7 @@ from shieldlang.cli.app import main
 from shieldlang.interop import storm as storm_module
 from shieldlang.interop.export import export_model, prism_bytes, properties_text, spec_model
 from shieldlang.interop.storm import cross_check, cross_check_spec, stormpy_available
-from shieldlang.lang.loading import load
+from shieldlang.lang.loading import load, loads
 from shieldlang.lang.syntax import NeverEnter
 from shieldlang.synthesis.safety import compile_safety
 from shieldlang.testing import specs
@@ -343,3 +343,43 @@ def test_storm_agrees_on_random_specs_with_history_and_v2_moves(text: str) -> No
         return  # a rule the map cannot support (a label it lacks): nothing to compare
     report = cross_check_spec(spec)
     assert report.ok, report.format() + "\n" + text
+
+
+@needs_storm
+def test_a_label_of_more_than_ten_thousand_runs_parses_in_storm(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Storm's expression parser nests one level per `|` and stops at depth 10 000: a map whose
+    obstacles make 11 025 runs (every other cell of every other row) must still be read. The
+    start is walled in, so that Storm builds two states rather than evaluating the label in
+    44 100 of them."""
+    import stormpy
+
+    side = 210
+    rows = ["".join("#" if (r % 2 == 0 and c % 2 == 0) else "." for c in range(side)) for r in range(side)]
+    rows[-1] = "S#" + rows[-1][2:-1] + "G"  # row side - 2 holds an obstacle above the start already
+    text = (
+        'shield "runs"\n\nworld grid {\n  map """\n'
+        + "\n".join("    " + row for row in rows)
+        + '\n  """\n}\n\nsafety {\n  never enter obstacle\n}\n'
+    )
+    model = spec_model(loads(text))
+    path = Path(tempfile.mkdtemp()) / "runs.prism"
+    path.write_bytes(prism_bytes(model))
+    line = next(line for line in path.read_text().splitlines() if line.startswith('label "obstacle"'))
+    runs = line.count(" | ") + 1
+    assert runs == sum(row.count("#") for row in rows)  # no two obstacles side by side: a run each
+    depth = deepest = 0
+    for character in line:
+        depth += {"(": 1, ")": -1}.get(character, 0)
+        deepest = max(deepest, depth)
+        assert depth >= 0
+    assert depth == 0 and deepest <= 4  # the groups, the group of groups, a run's own parentheses
+    program = stormpy.parse_prism_program(str(path))
+    built = stormpy.build_model(program, options=stormpy.BuilderOptions(build_full=True))
+    assert built.nr_states < 5 and "obstacle" in built.labeling.get_labels()
+    # Written flat, as it was, Storm refuses the same label.
+    from shieldlang.interop import export
+
+    monkeypatch.setattr(export, "DISJUNCTION_GROUP", 10**9)
+    path.write_bytes(prism_bytes(model))
+    with pytest.raises(Exception, match="stack depth"):
+        stormpy.build_model(stormpy.parse_prism_program(str(path)), options=stormpy.BuilderOptions(build_full=True))

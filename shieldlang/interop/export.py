@@ -544,6 +544,10 @@ def prism_bytes(model: ExportedModel) -> bytes:
 #: How many runs of states one command's guard (or one reward line) lists.
 RUNS_PER_COMMAND = 64
 
+#: Runs per parenthesised group of a long label or `init` disjunction (Storm's expression parser
+#: stops at a nesting depth of 10 000, and a flat `a | b | ...` nests one level per term).
+DISJUNCTION_GROUP = 1000
+
 
 def _prism_variables(model: ExportedModel) -> tuple[list[tuple[str, np.ndarray, int, int]], str | None]:
     """(name, value in every exported state, lower, upper) of the PRISM file's variables, and
@@ -681,7 +685,17 @@ class _RunWriter:
             order = self._order(world)
             states = world[order]
             first, last, _ = self._runs(states, np.zeros(states.size, dtype=np.int64))
-            text = T.text(T.line(T.blank(T.const(" | ", first.size), np.arange(first.size) > 0), self._run_text(first, last)))
+            n, i = first.size, np.arange(first.size)
+            fields = [T.blank(T.const(" | ", n), i > 0)]
+            # Storm's parser nests `a | b | c ...` one level per term and stops at depth 10 000:
+            # long disjunctions go in parenthesised groups of DISJUNCTION_GROUP, twice over.
+            groups = [g for g in (DISJUNCTION_GROUP**2, DISJUNCTION_GROUP) if n > DISJUNCTION_GROUP]
+            for size in groups:
+                fields.append(T.blank(T.const("(", n), i % size == 0))
+            fields.append(self._run_text(first, last))
+            for size in reversed(groups):
+                fields.append(T.blank(T.const(")", n), (i % size == size - 1) | (i == n - 1)))
+            text = T.text(T.line(*fields))
             pieces.append((f"({self.prefix}(".encode() + text + b"))") if self.prefix else text)
         pieces += [f"({self._sink_guard(s)})".encode() for s in sinks]
         return b" | ".join(pieces) if pieces else b"false"
