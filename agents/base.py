@@ -36,11 +36,11 @@ is the plain learner's). Finite rather than -inf, so that `unsafe_penalty` updat
 
 from __future__ import annotations
 
-import functools
+import copy
 import itertools
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
 
@@ -181,10 +181,23 @@ class UniformStream:
 
     BLOCK = 1024
 
-    def __init__(self, rng: np.random.Generator) -> None:
+    def __init__(self, rng: np.random.Generator, pending: Sequence[float] = ()) -> None:
         self.rng = rng
-        blocks = iter(functools.partial(_block, rng, self.BLOCK), None)  # endless: a block is never None
-        self.random: Callable[[], float] = itertools.chain.from_iterable(blocks).__next__
+        self._current: Iterator[float] = iter(list(pending))  # the block being drawn from
+        self.random: Callable[[], float] = itertools.chain.from_iterable(self._blocks()).__next__
+
+    def _blocks(self) -> Iterator[Iterator[float]]:
+        """The pending draws, then block after block: each kept in `_current`, so that a copy
+        knows where the stream stands (pickling itertools objects is gone in Python 3.14)."""
+        yield self._current
+        while True:
+            self._current = iter(_block(self.rng, self.BLOCK))
+            yield self._current
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickled and copied as the generator plus the draws left in the current block (a
+        copy of a list iterator does not move the original)."""
+        return (UniformStream, (self.rng, list(copy.copy(self._current))))
 
 
 def _block(rng: np.random.Generator, size: int) -> list[float]:

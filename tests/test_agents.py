@@ -499,6 +499,25 @@ def test_the_uniform_stream_gives_the_generators_numbers_in_order(seed: int, cou
     assert [stream.random() for _ in range(count)] == [reference.random() for _ in range(count)]
 
 
+@given(seed=st.integers(0, 2**32 - 1), before=st.integers(0, 2100), after=st.integers(0, 2100))
+@settings(max_examples=25, deadline=None)
+def test_a_copied_uniform_stream_goes_on_where_the_original_stood(seed: int, before: int, after: int) -> None:
+    """Pickled or copied mid-block, a stream continues with the original's next numbers, and
+    drawing from the copy does not move the original (no itertools pickling: gone in 3.14)."""
+    import copy
+    import pickle
+
+    from agents.base import UniformStream
+
+    stream = UniformStream(np.random.default_rng(seed))
+    for _ in range(before):
+        stream.random()
+    copies = [pickle.loads(pickle.dumps(stream)), copy.deepcopy(stream)]
+    expected = [stream.random() for _ in range(after)]
+    for twin in copies:
+        assert [twin.random() for _ in range(after)] == expected
+
+
 @pytest.mark.parametrize("name", ["q-learning", "sarsa", "expected-sarsa", "double-q"])
 def test_an_index_outside_the_table_is_refused_not_read_from_a_neighbouring_row(name: str) -> None:
     agent = agents.make_agent(name, 3, 2, seed=0)
