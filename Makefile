@@ -45,4 +45,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .import_linter_cache .hypothesis build *.egg-info
+	rm -rf $(VENV) .venv-storm .pytest_cache .mypy_cache .ruff_cache .import_linter_cache .hypothesis build *.egg-info
