@@ -13,7 +13,7 @@ Grids of 400 x 400 and 1000 x 1000 cells (5 % random obstacles, seeded, as bench
   its time splits between parsing and building the model and checking the property.
 
   The PRISM export is not used: Storm's PRISM builder evaluates every label expression in
-  every state it explores, and a 400 x 400 map's `obstacle` label is a disjunction of 7 600
+  every state it explores, and a 400 x 400 map's `obstacle` label is a disjunction of 7 533
   runs of cells; it had not finished after 20 minutes.
 
 Wall time, best of REPEATS, alternating the two. The issue asks shieldlang to take at most 0.2x
