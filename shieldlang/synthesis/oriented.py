@@ -143,15 +143,9 @@ def _away(world: WorldModel, label: np.ndarray) -> np.ndarray:
 
 def _towards_goal(world: WorldModel, safe: np.ndarray) -> np.ndarray:
     """The generic shortest-safe-path rule, ties broken forward, right, left, then the rest."""
-    from shieldlang.synthesis.preferences import goal_distance
-    from shieldlang.worlds.graph import UNREACHED
+    from shieldlang.synthesis.preferences import goal_scores
 
-    distance = goal_distance(world, safe)
-    possible = world.probability > 0
-    succ = distance[world.next_state]
-    reachable = (~possible | (succ < UNREACHED)).all(axis=2)
-    expected = (np.where(possible, world.probability, 0.0) * np.where(possible, succ, 0)).sum(axis=2)
-    score = np.where(np.asarray(safe, dtype=bool) & reachable, expected, np.inf)
+    score = goal_scores(world, safe)
     names = list(world.action_names)
     order = [names.index(n) for n in ("forward", "right", "left")]
     order += [a for a in range(world.n_actions) if a not in order]

@@ -215,15 +215,21 @@ def goal_distance(world: WorldModel, safe: np.ndarray) -> np.ndarray:
     return backward_levels(preds, world.goal, world.n_states)
 
 
-def towards_goal(world: WorldModel, safe: np.ndarray) -> np.ndarray:
-    """The safe action whose successor is nearest a goal (expected distance when a move has
-    several outcomes, all of which must reach a goal); ties by action index."""
+def goal_scores(world: WorldModel, safe: np.ndarray) -> np.ndarray:
+    """float [S, A]: each safe action's expected distance to a goal after it (every outcome
+    must reach one), inf for the others: what the `towards goal` rules rank."""
     distance = goal_distance(world, safe)
     possible = world.probability > 0
     succ = distance[world.next_state]
     reachable = (~possible | (succ < UNREACHED)).all(axis=2)
     expected = (np.where(possible, world.probability, 0.0) * np.where(possible, succ, 0)).sum(axis=2)
-    score = np.where(np.asarray(safe, dtype=bool) & reachable, expected, np.inf)
+    return np.where(np.asarray(safe, dtype=bool) & reachable, expected, np.inf)
+
+
+def towards_goal(world: WorldModel, safe: np.ndarray) -> np.ndarray:
+    """The safe action whose successor is nearest a goal (expected distance when a move has
+    several outcomes, all of which must reach a goal); ties by action index."""
+    score = goal_scores(world, safe)
     best = score.argmin(axis=1)
     found = np.isfinite(score[np.arange(world.n_states), best])
     return np.where(found, best, -1).astype(np.int64)
