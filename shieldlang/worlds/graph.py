@@ -54,36 +54,34 @@ def possible_slots(probability: np.ndarray) -> np.ndarray:
 def slots_any(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -> np.ndarray:
     """bool [S, A]: whether some possible slot of the pair leads into a `flags` state;
     `(possible & flags[next_state]).any(axis=2)` without its three [S, A, K] temporaries."""
+    return _slots(flags, next_state, possible, every=False)
+
+
+def slots_all(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -> np.ndarray:
+    """bool [S, A]: whether every possible slot of the pair leads into a `flags` state;
+    `(~possible | flags[next_state]).all(axis=2)` without its [S, A, K] temporaries."""
+    return _slots(flags, next_state, possible, every=True)
+
+
+def _slots(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray, every: bool) -> np.ndarray:
+    """`slots_all` (every) or `slots_any`, block by block; an impossible slot counts for
+    `every` and against `any`."""
     n_states, n_actions, n_slots = next_state.shape
     out = np.empty((n_states, n_actions), dtype=bool)
     flags = np.asarray(flags, dtype=bool)
     certain = all_possible(possible)
+    reduce = np.all if every else np.any
     for low in range(0, n_states, BLOCK):
         if certain and n_slots == 1:
             np.take(flags, next_state[low : low + BLOCK, :, 0], out=out[low : low + BLOCK])
             continue
         hit = np.take(flags, next_state[low : low + BLOCK])
         if not certain:
-            hit &= possible[low : low + BLOCK]
-        np.any(hit, axis=2, out=out[low : low + BLOCK])
-    return out
-
-
-def slots_all(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray) -> np.ndarray:
-    """bool [S, A]: whether every possible slot of the pair leads into a `flags` state;
-    `(~possible | flags[next_state]).all(axis=2)` without its [S, A, K] temporaries."""
-    n_states, n_actions, n_slots = next_state.shape
-    out = np.empty((n_states, n_actions), dtype=bool)
-    flags = np.asarray(flags, dtype=bool)
-    certain = all_possible(possible)
-    for low in range(0, n_states, BLOCK):
-        if certain and n_slots == 1:
-            np.take(flags, next_state[low : low + BLOCK, :, 0], out=out[low : low + BLOCK])
-            continue
-        stays = np.take(flags, next_state[low : low + BLOCK])
-        if not certain:
-            stays |= ~possible[low : low + BLOCK]
-        np.all(stays, axis=2, out=out[low : low + BLOCK])
+            if every:
+                hit |= ~possible[low : low + BLOCK]
+            else:
+                hit &= possible[low : low + BLOCK]
+        reduce(hit, axis=2, out=out[low : low + BLOCK])
     return out
 
 
