@@ -45,7 +45,7 @@ import tempfile
 import threading
 import zipfile
 import zlib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -181,17 +181,11 @@ def _digest_input(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> 
 
 def tables_checksum(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
     """SHA-256 of the arrays and the meta (without the checksum and HMAC themselves)."""
-    digest = hashlib.sha256()
-    for chunk in _digest_input(arrays, meta):
-        digest.update(chunk)
-    return digest.hexdigest()
+    return _hexdigest(hashlib.sha256(), _digest_input(arrays, meta))
 
 
 def _tables_hmac(key: bytes, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
-    mac = hmac.new(key, digestmod=hashlib.sha256)
-    for chunk in _digest_input(arrays, meta):
-        mac.update(chunk)
-    return mac.hexdigest()
+    return _hexdigest(hmac.new(key, digestmod=hashlib.sha256), _digest_input(arrays, meta))
 
 
 def _member_digest_input(members: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> Iterator[bytes | memoryview]:
@@ -210,17 +204,18 @@ def _member_digest_input(members: Mapping[str, np.ndarray], meta: Mapping[str, A
 def members_checksum(members: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
     """SHA-256 of a `shieldlang/3` artifact's encoded members and meta (without the checksum and
     HMAC themselves): what its meta `tables_sha256` holds."""
-    digest = hashlib.sha256()
-    for chunk in _member_digest_input(members, meta):
-        digest.update(chunk)
-    return digest.hexdigest()
+    return _hexdigest(hashlib.sha256(), _member_digest_input(members, meta))
 
 
 def _members_hmac(key: bytes, members: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
-    mac = hmac.new(key, digestmod=hashlib.sha256)
-    for chunk in _member_digest_input(members, meta):
-        mac.update(chunk)
-    return mac.hexdigest()
+    return _hexdigest(hmac.new(key, digestmod=hashlib.sha256), _member_digest_input(members, meta))
+
+
+def _hexdigest(hasher: Any, chunks: Iterable[bytes | memoryview]) -> str:
+    """`hasher` (a hashlib or hmac object) fed every chunk, as hex."""
+    for chunk in chunks:
+        hasher.update(chunk)
+    return str(hasher.hexdigest())
 
 
 def _key_bytes(key: bytes | str | None, *, from_env: bool = True) -> bytes | None:
