@@ -154,14 +154,14 @@ def product_world(
         )
     small = n_world * n_monitor < 2**31 and update_entries(monitor) < 2**31
     dtype = np.int32 if small else np.int64
-    letter = np.asarray(monitor.letters.letter, dtype=dtype)
+    letter: np.ndarray = np.asarray(monitor.letters.letter, dtype=dtype)
     terminal = np.asarray(world.terminal, dtype=bool)
     possible = np.asarray(world.probability > 0)
     search = _Search(np.asarray(world.next_state), possible, terminal, letter, np.asarray(monitor.update), dtype)
 
     index = np.full(n_world * n_monitor, -1, dtype=dtype)
-    first_monitor = np.asarray(monitor.initial, dtype=dtype)[letter]
-    world_parts = [np.arange(n_world, dtype=dtype)]
+    first_monitor: np.ndarray = np.asarray(monitor.initial, dtype=dtype)[letter]
+    world_parts: list[np.ndarray] = [np.arange(n_world, dtype=dtype)]
     monitor_parts = [first_monitor]
     index[world_parts[0] * n_monitor + first_monitor] = np.arange(n_world, dtype=dtype)
     count = n_world

@@ -535,7 +535,8 @@ def pad_transitions(
     probability = np.zeros((n_states, n_actions, k_max), dtype=np.float64)
     reward = np.zeros((n_states, n_actions, k_max), dtype=np.float64)
     terminated = np.zeros((n_states, n_actions, k_max), dtype=bool)
-    gs, ga = g_pair // n_actions, g_pair % n_actions
+    gs: np.ndarray = g_pair // n_actions  # annotated: the unpacking above types every array as the union of theirs
+    ga: np.ndarray = g_pair % n_actions
     next_state[gs, ga, slot] = g_next
     probability[gs, ga, slot] = g_prob
     reward[gs, ga, slot] = g_rew
