@@ -74,10 +74,10 @@ def grid_maps(
     Each cell's draw shrinks towards a free cell (obstacles, extra goals and labels are the
     exception, drawn from the top of the range), so a shrunk counterexample is the emptiest
     map that still fails, not a wall of obstacles."""
-    rows = draw(st.integers(min_side, max_side), label="rows")
-    cols = draw(st.integers(min_side, max_side), label="cols")
+    rows = draw(st.integers(min_side, max_side))
+    cols = draw(st.integers(min_side, max_side))
     n = rows * cols
-    cells = draw(st.permutations(range(n)), label="cell order")
+    cells = draw(st.permutations(range(n)))
     start, goal = cells[0], cells[1]
     letters = ["." for _ in range(n)]
     letters[start], letters[goal] = "S", "G"
@@ -88,7 +88,7 @@ def grid_maps(
     goal_from = obstacle_from - 0.05
     label_from = goal_from - (0.1 if labels else 0.0)
     for index in cells[2:]:
-        roll = draw(st.floats(0, 1, exclude_max=True), label="cell kind")
+        roll = draw(st.floats(0, 1, exclude_max=True))
         if roll >= obstacle_from:
             letters[index] = "#"
         elif roll >= goal_from:
