@@ -12,7 +12,7 @@ proposing them and the shield keeps overriding): part of its cost is the agent's
 row isolates the shield: a shield that decides every step but never overrides one, so that the
 two runs learn exactly the same. `run.step` + `run.decide` (a shield with history) is timed on
 its longest path. Targets (docs/design.md, "Performance"): a kept decision <= 2 us, a run's step and decision <= 2 us, decide_batch
->= 20 M decisions/s, shielded Q-learning >= 0.85x the steps/s of the same loop unshielded.
+>= 100 M decisions/s, shielded Q-learning >= 0.85x the steps/s of the same loop unshielded.
 """
 
 from __future__ import annotations
@@ -68,24 +68,28 @@ def bench_decide(shield: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def bench_batch(shield: Any, n: int = 1_000_000) -> dict[str, Any]:
+def bench_batch(shield: Any, n: int = 1_000_000) -> list[dict[str, Any]]:
+    """A million random rows with Q-values: on one thread in CPU time (what a core does), and
+    with the default threads (every core) in wall time (what a caller waits), best of 9."""
     rng = np.random.default_rng(0)
     states = rng.integers(0, shield.n_states, n)
     proposed = rng.integers(0, shield.n_actions, n)
     q = rng.standard_normal((n, shield.n_actions))
     shield.decide_batch(states, proposed, q)
-    best = float("inf")
-    for _ in range(REPEATS):
-        start = time.process_time()
-        shield.decide_batch(states, proposed, q)
-        best = min(best, time.process_time() - start)
-    return {
-        "benchmark": "runtime",
-        "figure": "decide_batch throughput (1M random rows, Q-values given)",
-        "value": round(n / best / 1e6, 1),
-        "unit": "M decisions/s",
-        "target": ">= 20",
-    }
+    rows = []
+    for figure, threads, clock in (
+        ("decide_batch throughput, one thread, CPU time (1M random rows, Q-values given)", 1, time.process_time),
+        ("decide_batch throughput, every core, wall time (1M random rows, Q-values given)", None, time.perf_counter),
+    ):
+        best = float("inf")
+        for _ in range(9):
+            start = clock()
+            shield.decide_batch(states, proposed, q, threads=threads)
+            best = min(best, clock() - start)
+        rows.append(
+            {"benchmark": "runtime", "figure": figure, "value": round(n / best / 1e6, 1), "unit": "M decisions/s", "target": ">= 100"}
+        )
+    return rows
 
 
 def _training_rate(env: Any, shield: Any, episodes: int, seed: int) -> float:
@@ -240,7 +244,7 @@ def bench_run_step(number: int = 200_000) -> list[dict[str, Any]]:
 def run() -> list[dict[str, Any]]:
     spec = _spec()
     shield = shieldlang.compile(spec, seed=0)
-    return [*bench_decide(shield), *bench_run_step(), bench_batch(shield), *bench_training(spec), *bench_why()]
+    return [*bench_decide(shield), *bench_run_step(), *bench_batch(shield), *bench_training(spec), *bench_why()]
 
 
 if __name__ == "__main__":

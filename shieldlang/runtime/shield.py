@@ -34,6 +34,20 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shieldlang.errors import DataError
+
+# The codes of `Decision.kind` and `Decision.explanation_kind` in a `BatchDecision`, kept
+# importable from here, where users look for them.
+from shieldlang.runtime.batch import EXPLAIN_BLOCKED as EXPLAIN_BLOCKED
+from shieldlang.runtime.batch import EXPLAIN_PREFERRED as EXPLAIN_PREFERRED
+from shieldlang.runtime.batch import EXPLAIN_UNSAFE as EXPLAIN_UNSAFE
+from shieldlang.runtime.batch import EXPLANATION_KINDS as EXPLANATION_KINDS
+from shieldlang.runtime.batch import KEPT as KEPT
+from shieldlang.runtime.batch import KINDS as KINDS
+from shieldlang.runtime.batch import NO_EXPLANATION as NO_EXPLANATION
+from shieldlang.runtime.batch import NO_SAFE_ACTION as NO_SAFE_ACTION
+from shieldlang.runtime.batch import PREFERRED as PREFERRED
+from shieldlang.runtime.batch import UNSAFE as UNSAFE
+from shieldlang.runtime.batch import BatchTables, build_batch_tables, decide_rows, default_threads
 from shieldlang.runtime.explain import Explainer
 from shieldlang.tables.compiled import CompiledTables, Meta
 
@@ -42,13 +56,6 @@ if TYPE_CHECKING:
     from shieldlang.runtime.why import Why, WhyExplainer
     from shieldlang.tables.product_map import ProductMap
 
-#: `Decision.kind` values, in the order of their codes in `BatchDecision.kind`.
-KINDS: tuple[str, ...] = ("kept", "unsafe", "preferred", "no_safe_action")
-KEPT, UNSAFE, PREFERRED, NO_SAFE_ACTION = range(4)
-
-#: `Decision.explanation_kind` values, in the order of their codes (0 is "no explanation").
-EXPLANATION_KINDS: tuple[str | None, ...] = (None, "unsafe", "preferred", "blocked")
-NO_EXPLANATION, EXPLAIN_UNSAFE, EXPLAIN_PREFERRED, EXPLAIN_BLOCKED = range(4)
 
 _RANDOM_BUFFER = 1024
 
@@ -205,37 +212,6 @@ class BatchDecision:
         return [self[i].explanation if self.explanation[i] else None for i in range(len(self))]
 
 
-@dataclass(frozen=True, eq=False)
-class _BatchTables:
-    """`decide_batch`'s per-pair tables (see `Shield._build_batch_tables`)."""
-
-    record: np.dtype[Any]  # the fields of one row's result, 8 bytes while A < 128
-    with_q: np.ndarray  # [S * A * 2] raw records, by (pair, Q[p] >= Q[a])
-    without_q: np.ndarray  # [S * A] raw records, when no Q-values are given
-    compare: np.ndarray  # [S * A, 2] intp: the two actions whose Q-values a pair compares
-    n_safe: np.ndarray  # [S] int32
-    kth_safe: np.ndarray  # [S * A] int32: the safe actions of each state first, in order
-    replaced: np.ndarray  # [S * A] bool: the proposal is unsafe and some action is safe
-    rule: np.ndarray  # [S * A] int16: the rule an unsafe proposal breaks (-1 if safe)
-
-
-def _batch_record(action_type: type[np.signedinteger[Any]]) -> tuple[np.dtype[Any], np.dtype[Any]]:
-    """One row of a `decide_batch` result, and a plain dtype of its size for `take` (a
-    gather of int64 words is faster than one of structured records)."""
-    size = np.dtype(action_type).itemsize
-    itemsize = 8 if 2 * size + 4 <= 8 else 16
-    record = np.dtype(
-        {
-            "names": ["action", "preferred", "kind", "explanation", "rule"],
-            "formats": [action_type, action_type, np.int8, np.int8, np.int16],
-            "offsets": [0, size, 2 * size, 2 * size + 1, 2 * size + 2],
-            "itemsize": itemsize,
-        }
-    )
-    raw = np.dtype(np.int64) if itemsize == 8 else np.dtype((np.void, itemsize))
-    return record, raw
-
-
 class Shield:
     """Compiled tables plus the decision algorithm; built by `shieldlang.compile` or `Shield.load`.
 
@@ -285,79 +261,23 @@ class Shield:
         # For decide_batch: per-pair records (see `_build_batch_tables`).
         act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
         self._batch_action_type = act
-        self._batch: _BatchTables | None = None  # built by the first decide_batch
-        self._offsets = np.zeros(0, dtype=np.intp)
+        self._batch: BatchTables | None = None  # built by the first decide_batch
         self.reseed(seed)
 
-    def _batch_tables(self) -> _BatchTables:
+    def _batch_tables(self) -> BatchTables:
         """What `decide_batch` gathers from, built on its first call (seconds for a
         million-state product, which a shield used step by step never needs)."""
         batch = self._batch
         if batch is None:
-            batch = self._batch = self._build_batch_tables()
+            batch = self._batch = build_batch_tables(
+                self._safe_np,
+                self._preferred_np,
+                self._violation_np,
+                self._preference_rule_np,
+                self._explanations,
+                self._batch_action_type,
+            )
         return batch
-
-    def _build_batch_tables(self) -> _BatchTables:
-        """Whole-array numpy over the S * A (state, proposal) pairs, once per shield.
-
-        A row's result depends on its pair and on one comparison, Q[p] >= Q[a] (p the
-        preferred action), so every field of the result is precomputed per (pair, comparison)
-        as one 8-byte record, and `compare[pair]` names the two actions to compare: (a, a)
-        where the comparison cannot change anything (p missing or unsafe, p == a, a unsafe).
-        Rows whose unsafe proposal is replaced at random are fixed up afterwards.
-        """
-        safe = self._safe_np
-        n_states, n_actions = safe.shape
-        preferred = self._preferred_np
-        a = np.broadcast_to(np.arange(n_actions)[None, :], safe.shape)
-        p = np.broadcast_to(preferred[:, None], safe.shape)
-        p_safe_state = (preferred >= 0) & safe[np.arange(n_states), np.maximum(preferred, 0)]
-        p_safe = np.broadcast_to(p_safe_state[:, None], safe.shape)
-        ok, some = safe, np.broadcast_to(np.asarray(safe.any(axis=1))[:, None], safe.shape)
-        swappable = ok & p_safe & (p != a)
-        explain = int(self._explanations)
-        blocked = (p >= 0) & ~p_safe & (p != a)
-        kind = np.where(ok, KEPT, np.where(some, UNSAFE, NO_SAFE_ACTION))
-        explanation = np.where(~ok & some, EXPLAIN_UNSAFE, np.where(blocked, EXPLAIN_BLOCKED, NO_EXPLANATION)) * explain
-        rule = np.where(ok, -1, self._violation_np)
-        record, raw = _batch_record(self._batch_action_type)
-        with_q = np.zeros((n_states, n_actions, 2), dtype=record)
-        fields = {
-            "action": (a, np.where(swappable, p, a)),
-            "preferred": (p, p),
-            "kind": (kind, np.where(swappable, PREFERRED, kind)),
-            "explanation": (explanation, np.where(swappable, EXPLAIN_PREFERRED * explain, explanation)),
-            "rule": (rule, np.where(swappable, self._preference_rule_np[:, None], rule)),
-        }
-        for name, (lost, won) in fields.items():
-            with_q[name][..., 0] = lost
-            with_q[name][..., 1] = won
-        without_q = with_q[..., 0].copy()  # no Q-values: nothing is compared, preferred or blocked
-        without_q["preferred"] = -1
-        without_q["explanation"] *= without_q["explanation"] != EXPLAIN_BLOCKED
-        compare = np.empty((n_states * n_actions, 2), dtype=np.intp)
-        compare[:, 0] = np.where(swappable, p, a).ravel()
-        compare[:, 1] = a.ravel()
-        order = np.argsort(~safe, axis=1, kind="stable")  # safe actions first, in index order
-        return _BatchTables(
-            record,
-            with_q.ravel().view(raw),
-            without_q.ravel().view(raw),
-            compare,
-            safe.sum(axis=1).astype(np.int32),
-            order.astype(np.int32).ravel(),
-            (~ok & some).ravel(),
-            rule.astype(np.int16).ravel(),
-        )
-
-    def _row_offsets(self, n: int) -> np.ndarray:
-        """[2n] intp: row * A twice per row, where each row's two compared Q-values start in a
-        flat [N, A] array. Kept for the largest batch so far (16 bytes a row): rebuilding it
-        costs as much as the gather it serves."""
-        offsets = self._offsets
-        if offsets.shape[0] < 2 * n:
-            offsets = self._offsets = np.repeat(np.arange(0, n * self._n_actions, self._n_actions, dtype=np.intp), 2)
-        return offsets[: 2 * n]
 
     # ------------------------------------------------------------------ tables
 
@@ -765,12 +685,21 @@ class Shield:
         states: Sequence[int] | np.ndarray,
         proposed: Sequence[int] | np.ndarray,
         q_values: np.ndarray | None = None,
+        *,
+        threads: int | None = None,
     ) -> BatchDecision:
         """`decide` for N rows at once: states [N], proposed [N], q_values [N, A] (or None).
 
         The random replacements come from the same generator as `decide`'s, drawn per batch,
-        so a batch does not reproduce the exact draws of N single calls.
+        so a batch does not reproduce the exact draws of N single calls. A batch of more
+        than `shieldlang.runtime.batch.BLOCK_ROWS` rows is split across `threads` threads
+        (default: every core this process may use; 1 keeps to the calling thread); the
+        result is the same for any number.
         """
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise DataError(
+                f"threads must be a positive integer, got {_described(threads)}", hint="e.g. threads=1 (the calling thread only)"
+            )
         s = _as_array(states, "states")
         a = _as_array(proposed, "proposals")
         if s.ndim != 1 or a.shape != s.shape:
@@ -791,43 +720,16 @@ class Shield:
                     f"decide_batch needs real q_values, got {_dtype_words(q.dtype)}",
                     hint="pass one float per action and row, e.g. np.asarray(q, dtype=float)",
                 )
-        # A row costs one gather of its pair's compared actions, one of its two Q-values and
-        # one of its result record; the random replacements are fixed up in a second, short
-        # pass. No boolean masks over all rows: those are slow on random data.
         tables = self._batch_tables()
-        # Every index below is in range by construction (states and proposals are checked):
-        # `mode="clip"` skips numpy's bounds check, a third of a large gather's time.
-        pair = np.multiply(s, n_actions, dtype=np.intp, casting="unsafe")
-        np.add(pair, a, out=pair, casting="unsafe")
-        rows = np.flatnonzero(tables.replaced.take(pair, mode="clip"))  # unsafe proposal, some safe action exists
-        start = pair  # from here: the pair of the action before the preference part
-        if rows.size:
-            row_pairs = np.multiply(s.take(rows, mode="clip"), n_actions, dtype=np.intp, casting="unsafe")  # (state, 0)
-            pick = self._rng.random(rows.size)
-            pick *= tables.n_safe.take(row_pairs // n_actions, mode="clip")
-            kth = pick.astype(np.intp)
-            kth += row_pairs
-            replaced_rules = tables.rule.take(pair.take(rows, mode="clip"), mode="clip")
-            start[rows] = tables.kth_safe.take(kth, mode="clip") + row_pairs
-        if q is None:
-            record = tables.without_q.take(start, mode="clip").view(tables.record)
-        else:
-            # Q[p] >= Q[a] for the starting pair, then that pair's record for the outcome.
-            index = tables.compare.take(start, axis=0, mode="clip").reshape(-1)
-            index += self._row_offsets(n)
-            both = q.reshape(-1).take(index, mode="clip").reshape(n, 2)
-            if q.dtype.kind == "f" and np.isnan(both.sum()):
-                self._refuse_compared_nan(q, s, start, tables)
-            key = np.multiply(start, 2)
-            np.add(key, np.greater_equal(both[:, 0], both[:, 1]), out=key, casting="unsafe")
-            record = tables.with_q.take(key, mode="clip").view(tables.record)
-        action = record["action"]
-        if rows.size:  # a replaced row reports its own proposal: unsafe, and the rule it breaks
-            record["kind"][rows] = UNSAFE
-            record["explanation"][rows] = EXPLAIN_UNSAFE * self._explanations
-            record["rule"][rows] = replaced_rules
+        workers = default_threads() if threads is None else threads
+        raw, nan = decide_rows(tables, self._rng, s, a, q, self._explanations, workers)
+        if nan is not None:
+            error = self._nan_error(nan.state, *nan.actions)
+            more = f" ({nan.count} rows like it)" if nan.count > 1 else ""
+            raise DataError(f"row {nan.row}: {error.message}{more}", hint=error.hint)
+        record = raw.view(tables.record)
         return BatchDecision(
-            action,
+            record["action"],
             a,
             s,
             record["kind"],
@@ -837,18 +739,6 @@ class Shield:
             self,
             q is not None,
         )
-
-    def _refuse_compared_nan(self, q: np.ndarray, states: np.ndarray, start: np.ndarray, tables: _BatchTables) -> None:
-        """Raise for the first row that compared a NaN Q-value, if any did: worked out again,
-        as a NaN was seen among the values read (rows that compare nothing may hold NaN)."""
-        actions = tables.compare.take(start, axis=0)
-        values = np.take_along_axis(q, actions, axis=1)
-        rows = np.flatnonzero((actions[:, 0] != actions[:, 1]) & np.isnan(values).any(axis=1))
-        if rows.size == 0:
-            return
-        i = int(rows[0])
-        error = self._nan_error(int(states[i]), int(actions[i, 0]), int(actions[i, 1]))
-        raise DataError(f"row {i}: {error.message}" + (f" ({rows.size} rows like it)" if rows.size > 1 else ""), hint=error.hint)
 
     # ------------------------------------------------------------------ errors
 
