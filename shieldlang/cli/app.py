@@ -8,7 +8,9 @@ Command modules import only the standard library at top level, so `shieldlang --
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
+import importlib.util
 import sys
 from collections.abc import Sequence
 
@@ -50,7 +52,11 @@ Run `shieldlang COMMAND --help` for each command's options and examples.
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with `only` (the command `main` found in the arguments), only
+    that command's module is imported and given its options, and the others are listed by name
+    and help alone, since parsing never reaches them (importing all thirteen cost every
+    command's start 3 ms, 10-15 ms where their bytecode is not cached)."""
     parser = argparse.ArgumentParser(
         prog="shieldlang",
         description=DESCRIPTION,
@@ -60,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action=_VersionAction, help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in COMMANDS:
+        if only is not None and name != only:
+            if importlib.util.find_spec(f"shieldlang.cli.{name}") is not None:
+                sub.add_parser(name, help=help_text)
+            continue
         module = _command_module(name)
         if module is None:
             continue
@@ -104,8 +114,21 @@ def _version() -> str:
         return "unknown"
 
 
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The command `argv` names: its first word that is not an option (the top-level options,
+    `-h` and `--version`, take no value), when it is one of COMMANDS."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in _COMMAND_NAMES else None
+    return None
+
+
+_COMMAND_NAMES = frozenset(name for name, _ in COMMANDS)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_in(argv))
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
@@ -144,8 +167,19 @@ def _out_of_memory(command: str) -> str:
     )
 
 
+#: Commands after which the process holds nothing the cyclic collector must finalize (every
+#: file closed, no pool or child left). At exit Python's collections walk every object the
+#: imports and the compile made, 20-40 ms of the whole `shieldlang compile`; frozen, they are
+#: skipped (what reference counting does not free goes with the process).
+_FREEZE_AT_EXIT = frozenset({"compile"})
+
+
 def entry_point() -> None:
-    sys.exit(main())
+    argv = sys.argv[1:]
+    code = main(argv)
+    if _command_in(argv) in _FREEZE_AT_EXIT:
+        gc.freeze()
+    sys.exit(code)
 
 
 if __name__ == "__main__":

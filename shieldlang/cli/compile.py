@@ -73,11 +73,17 @@ def output_path(spec_path: str, output: str | None) -> str:
 #: no difference at a million cells. Set before numpy is imported; a user's own setting wins.
 HUGEPAGE_ENV = "NUMPY_MADVISE_HUGEPAGE"
 
+#: OpenBLAS starts a thread per core when numpy is imported, and they spin for a while: 0.06 to
+#: 0.09 s of CPU on two cores, taken from the compile itself on a busy machine. A compile makes
+#: no BLAS call, so one thread is enough; a user's own setting wins.
+BLAS_THREADS_ENV = "OPENBLAS_NUM_THREADS"
+
 
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     if "numpy" not in sys.modules:
         os.environ.setdefault(HUGEPAGE_ENV, "0")
+        os.environ.setdefault(BLAS_THREADS_ENV, "1")
     from shieldlang.errors import format_all
     from shieldlang.lang.loading import load
     from shieldlang.synthesis.compiler import compile_tables, strict_error

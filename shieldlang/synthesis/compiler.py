@@ -451,9 +451,16 @@ class _Warnings:
         safe = self.safety.safe
         has_safe = row_any(safe)
         # Under the shield: safe moves where there are any, any move where there is none
-        # (built in place: one [S, A] array, 40 MB at 10 million states).
-        moves = safe | ~has_safe[:, None]
-        moves &= ~np.asarray(self.world.terminal, dtype=bool)[:, None]
+        # (built in place: one [S, A] array, 40 MB at 10 million states), terminal states left
+        # out; a column at a time, since numpy's ops against an [S, 1] broadcast run an inner
+        # loop of A elements per state (twice as slow).
+        moving = ~np.asarray(self.world.terminal, dtype=bool)
+        stuck_moving = moving & ~has_safe
+        moves = np.empty_like(safe)
+        for action in range(safe.shape[1]):
+            np.logical_and(safe[:, action], moving, out=moves[:, action])
+            moves[:, action] |= stuck_moving
+        del moving, stuck_moving
         under_shield = _reachable_by(self.world, moves)
         del moves
         self._no_safe_action(under_shield, has_safe)

@@ -40,7 +40,6 @@ from shieldlang.lang.syntax import (
 )
 from shieldlang.synthesis.monitors import is_temporal, temporal_consequence, temporal_hazard
 from shieldlang.synthesis.oriented import going_pairs
-from shieldlang.synthesis.probabilistic import probabilistic_shield
 from shieldlang.tables.compiled import LEAVES_WINNING, NO_VIOLATION, RISK_ONLY
 from shieldlang.worlds.graph import BLOCK, FORCED_NEVER, possible_slots, safety_game, slots_all, slots_any
 from shieldlang.worlds.model import WorldModel
@@ -205,16 +204,26 @@ def compile_safety(
     # fresh pages; a block's stay in the cache.
     unexplained = ~safe
     ordered = sorted(entries, key=lambda entry: entry[0])
+    # A block's own states, one per pair (a copy against an [B, 1] column of them would run an
+    # inner loop of A pairs per state: a third slower), made only when a rule needs them.
+    rows: np.ndarray | None = None
+    if any(where is None for _, _, where in ordered):
+        rows = np.repeat(np.arange(BLOCK, dtype=np.int32), n_actions).reshape(BLOCK, n_actions)
     for low in range(0, n_states, BLOCK):
         high = min(low + BLOCK, n_states)
         still = unexplained[low:high]
         if not still.any():
             continue
-        here = np.arange(low, high, dtype=np.int32)[:, None]
+        here = None if rows is None else rows[: high - low] + np.int32(low)
         for index, mask, where in ordered:
             fresh = mask[low:high] & still
             np.copyto(violation[low:high], index, where=fresh)
-            np.copyto(violation_state[low:high], here if where is None else where[low:high], where=fresh, casting="unsafe")
+            if where is None:
+                assert here is not None  # made above whenever a rule has no `where`
+                happens = here
+            else:
+                happens = where[low:high]
+            np.copyto(violation_state[low:high], happens, where=fresh, casting="unsafe")
             still ^= fresh  # still & ~mask: fresh is the part of mask in it
     leaves = unexplained
     if leaves.any():
@@ -425,6 +434,10 @@ def _apply_probabilistic(
     non-terminal state with nothing that it had before, its least risky qualitative actions
     are kept and the state leaves the winning region (docs/design.md).
     """
+    # Imported here: only a spec with a probabilistic rule needs it (the module is compiled
+    # from source on every run where bytecode is not cached, 10 ms).
+    from shieldlang.synthesis.probabilistic import probabilistic_shield
+
     qualitative = safe
     safe = safe.copy()
     winning = winning.copy()
