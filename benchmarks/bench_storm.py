@@ -3,8 +3,8 @@
 The MDPs are those of bench_probabilistic (100 000 states, 4 actions, 3 successors, 5 % and
 30 % bad, global and local successors). Each is written once as Storm's explicit DRN format
 (terminal and bad states absorbing: the same semantics), parsed by stormpy, and then the two
-solvers are timed on the same model, best of REPEATS each, in the same process one after the
-other:
+solvers are timed on the same model, best of REPEATS each (wall and CPU time), in the same
+process one after the other:
 
 - shieldlang: `probabilistic_shield` (zero and one sets, bounded value iteration, risk and safe
   tables: more than Storm computes) with its proven bound 1e-10;
@@ -80,13 +80,16 @@ def storm_check(stormpy: Any, model: Any) -> np.ndarray:
     return np.asarray(result.get_value_vector(), dtype=np.float64)
 
 
-def _best(call: Any) -> tuple[float, Any]:
-    best, out = float("inf"), None
+def _best(call: Any) -> tuple[float, float, Any]:
+    """`(wall seconds, CPU seconds, result)`, each the best of REPEATS (the CPU time is the
+    process's, every thread counted: the fair figure on a shared machine)."""
+    best, best_cpu, out = float("inf"), float("inf"), None
     for _ in range(REPEATS):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         out = call()
+        best_cpu = min(best_cpu, time.process_time() - start_cpu)
         best = min(best, time.perf_counter() - start)
-    return best, out
+    return best, best_cpu, out
 
 
 def main() -> None:
@@ -104,12 +107,13 @@ def main() -> None:
             path.write_text(drn_text(world, bad))
             model = stormpy.build_model_from_drn(str(path))
             allowed = np.ones((world.n_states, world.n_actions), dtype=bool)
-            ours_s, ours = _best(partial(probabilistic_shield, world, bad, allowed, 0.1))
-            storm_s, storm = _best(partial(storm_check, stormpy, model))
+            ours_s, ours_cpu, ours = _best(partial(probabilistic_shield, world, bad, allowed, 0.1))
+            storm_s, storm_cpu, storm = _best(partial(storm_check, stormpy, model))
             gap = float(np.max(np.abs(ours.pmin - storm)))
             print(
-                f"random MDP 100k x 4 x 3, {name}: shieldlang {ours_s:.3f} s (bound {ours.error:.1e}), "
-                f"Storm interval iteration {storm_s:.3f} s, ratio {ours_s / storm_s:.2f}x, largest |difference| {gap:.1e}"
+                f"random MDP 100k x 4 x 3, {name}: shieldlang {ours_s:.3f} s (CPU {ours_cpu:.3f} s, bound {ours.error:.1e}), "
+                f"Storm interval iteration {storm_s:.3f} s (CPU {storm_cpu:.3f} s), ratio {ours_s / storm_s:.2f}x "
+                f"(CPU {ours_cpu / storm_cpu:.2f}x), largest |difference| {gap:.1e}"
             )
 
 

@@ -22,6 +22,7 @@ from shieldlang.synthesis.probabilistic import (
     reach_probability,
     zero_set,
 )
+from shieldlang.worlds.graph import SCAN_BUDGET, PredecessorIndex
 from shieldlang.worlds.model import WorldModel
 from tests.mdp_reference import (
     SmallMDP,
@@ -263,3 +264,29 @@ def test_slow_draining_mass_is_not_stopped_early(stay: float) -> None:
     assert result.error <= CONVERGENCE
     chain = reach_probability(world, bad, np.zeros(3, dtype=int))
     assert abs(chain[0] - 0.5) <= CONVERGENCE
+
+
+@settings(max_examples=200, deadline=None)
+@given(mdps(max_states=8), st.data())
+def test_predecessor_index_answers_the_same_before_and_after_its_sort(
+    case: tuple[WorldModel, np.ndarray, np.ndarray], data: st.DataObject
+) -> None:
+    """The zero and one sets' searches look predecessors up in an index that scans its slots
+    for the first lookups and sorts them only after (`graph.SCAN_BUDGET`): both give the same
+    pairs, once per slot into a state asked for and once more per repeat of that state."""
+    world, _, _ = case
+    n, n_actions, _ = world.next_state.shape
+    mask = np.asarray(data.draw(st.lists(st.booleans(), min_size=world.next_state.size, max_size=world.next_state.size))).reshape(
+        world.next_state.shape
+    )
+    states = np.array(data.draw(st.lists(st.integers(0, n - 1), max_size=2 * n)), dtype=np.int64)
+    want = sorted(
+        s * n_actions + a
+        for t in states.tolist()
+        for s, a, k in itertools.product(range(n), range(n_actions), range(world.next_state.shape[2]))
+        if mask[s, a, k] and world.next_state[s, a, k] == t and s != t
+    )
+    index = PredecessorIndex.build(world.next_state, mask)
+    for _ in range(SCAN_BUDGET + 2):  # the scans (where the index is put off), then the sorted index
+        assert sorted(index.pairs_into(states).tolist()) == want
+        assert sorted(index.sources_of(states).tolist()) == sorted(pair // n_actions for pair in want)

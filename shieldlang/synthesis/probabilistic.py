@@ -10,11 +10,11 @@ ever reaching a bad state from `s`. It is found in three steps, each linear or c
 2. the states with `Pmin = 1`, exactly: those that cannot reach the first set at all along
    allowed actions without passing through `bad` (`graph.backward_reachable` from it);
 3. value iteration for the rest, on those states only (modified policy iteration: between
-   full sweeps, a few cheap sweeps along the current greedy policy), until a *proven* bound
-   on the error is at most 1e-10: every reported `Pmin` is within 1e-10 of the true value
-   (up to floating-point rounding). A small change per sweep is no such bound (mass that
-   drains slowly leaves values low by far more than the change); the bound comes from a
-   weight vector, see `_bounded_iteration`.
+   full sweeps, a few cheap sweeps along the current greedy policy, then a jump to where they
+   are heading), until a *proven* bound on the error is at most 1e-10: every reported `Pmin`
+   is within 1e-10 of the true value (up to floating-point rounding). A small change per
+   sweep is no such bound (mass that drains slowly leaves values low by far more than the
+   change); the bound comes from a weight vector, see `_bounded_iteration`.
 
 `risk[s, a] = sum_s' P(s' | s, a) Pmin(s')` is the probability of reaching `bad` after taking
 `a` and then playing as safely as the allowed actions permit. An allowed action is safe when its
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shieldlang.worlds.graph import backward_reachable, winning_region
+from shieldlang.worlds.graph import backward_reachable, gather, row_any, slots_any, winning_region
 from shieldlang.worlds.model import WorldModel
 
 #: Slack on the threshold, and on "as risky as the least risky action".
@@ -65,8 +65,12 @@ MAX_ITERATIONS = 1_000_000
 
 #: Sweeps along the current greedy policy between two full sweeps (modified policy iteration):
 #: a quarter of the work of a full sweep each with four actions. 32 is near the best on the
-#: benchmark MDPs (0.60 s uniform, 2.3 s on the ring, against 0.65 s and 3.2 s with 12).
+#: benchmark MDPs, with `_extrapolated`'s jump after them (0.16 s uniform, 0.42 s on the ring,
+#: against 0.17 s and 0.70 s with 24, 0.18 s and 0.46 s with 48).
 EVALUATION_SWEEPS = 32
+
+#: Largest rate of decay `_extrapolated` trusts (it then jumps at most 1e4 steps ahead).
+EXTRAPOLATION_RATE = 1.0 - 1e-4
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,11 +129,27 @@ def _zero_set(world: WorldModel, bad: np.ndarray, allowed: np.ndarray) -> np.nda
 
 def _can_reach(world: WorldModel, targets: np.ndarray, blocked: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """States that reach `targets` with positive probability along allowed actions, never
-    moving on from a `blocked` state (bad or terminal). The slots out of `targets` are left
-    out of the index: no search needs them, and where the targets are most states (the zero
-    set of a world with few bad states) the index shrinks to the few others."""
-    step = world.possible & (allowed & ~(blocked | targets)[:, None])[:, :, None]
-    return backward_reachable(world.next_state, step, targets)
+    moving on from a `blocked` state (bad or terminal).
+
+    Only the slots out of the other states (`free`) can be on such a path, so the search runs
+    on a compact graph of those states alone, every target merged into one sink and the slots
+    into blocked states dropped: where the targets are most states (the zero set of a world
+    with few bad states) it is a graph of the few others, not a pass over every slot."""
+    free = np.flatnonzero(~(blocked | targets))
+    n_free = free.size
+    compact = np.full(world.n_states, -1, dtype=np.int32 if n_free < np.iinfo(np.int32).max else np.int64)
+    compact[free] = np.arange(n_free)
+    compact[targets] = n_free  # the sink
+    next_state = compact[world.next_state[free]]
+    step = (world.probability[free] > 0) & allowed[free][:, :, None] & (next_state >= 0)
+    np.maximum(next_state, 0, out=next_state)  # a dropped slot: any state will do
+    sink_row = np.full((1,) + next_state.shape[1:], n_free, dtype=next_state.dtype)
+    sink = np.zeros(n_free + 1, dtype=bool)
+    sink[n_free] = True
+    reach = backward_reachable(np.concatenate([next_state, sink_row]), np.concatenate([step, np.zeros_like(step[:1])]), sink)
+    found = np.array(targets, dtype=bool)
+    found[free[reach[:n_free]]] = True
+    return found
 
 
 def min_reach_probability(
@@ -170,7 +190,8 @@ def _bounded_iteration(
     the Bellman operator `T` (minimum over allowed actions) has the single fixed point `Pmin`.
 
     Values: modified policy iteration from 1 (a full sweep picks the greedy policy, then
-    EVALUATION_SWEEPS cheap sweeps follow it). The bound: a weight vector `w >= 1` with
+    EVALUATION_SWEEPS cheap sweeps follow it and `_extrapolated` guesses where they lead). The
+    bound holds for any vector `x`, however it was found: a weight vector `w >= 1` with
     `c = w - max_a P_a w > 0` (P_a restricted to the undetermined states; `w` is found by
     sweeps of `w <- 1 + max_a P_a w`, the longest expected time to leave, which exists because
     no policy stays for ever). With the residual `r = |T x - x|` and `d = max(r / c)`, a line
@@ -183,13 +204,17 @@ def _bounded_iteration(
     """
     n = undetermined.size
     rows = np.arange(n)
-    # Compact indices: undetermined state i is slot i, any other state s is slot n + s, so a
-    # sweep reads one contiguous vector (its head the iterate) and never scatters.
-    slot = np.arange(n, n + fixed.size)
+    # Compact indices: undetermined state i is slot i, any other state s is slot n + 2 + s,
+    # or n and n + 1 where its value is 0 or 1 (every state of the zero and one sets), so a
+    # sweep reads one contiguous vector (its head the iterate), the part it reads small enough
+    # to stay in the cache, and never scatters.
+    slot = np.arange(n + 2, n + 2 + fixed.size)
+    slot[fixed == 0.0] = n
+    slot[fixed == 1.0] = n + 1
     slot[undetermined] = rows
     successors = slot[successors]
-    values = np.concatenate([np.ones(n), fixed])
-    inside = np.zeros(n + fixed.size)  # the weight vector, 0 outside the undetermined states
+    values = np.concatenate([np.ones(n), [0.0, 1.0], fixed])
+    inside = np.zeros(values.size)  # the weight vector, 0 outside the undetermined states
 
     def bellman(into: np.ndarray, vector: np.ndarray) -> np.ndarray:
         into[:n] = vector
@@ -228,14 +253,38 @@ def _bounded_iteration(
                 stalled += 1
                 if stalled > STALLED_SWEEPS:  # the rounding floor: the bound cannot shrink further
                     break
-        x = swept
+        x = older = old = swept
         chosen_successors, chosen_weights = successors[rows, policy].T.copy(), weights[rows, policy].T.copy()
         for _ in range(EVALUATION_SWEEPS):
             values[:n] = x
+            older, old = old, x
             x = chosen_weights[0] * values.take(chosen_successors[0])
             for k in range(1, chosen_weights.shape[0]):
                 x += chosen_weights[k] * values.take(chosen_successors[k])
+        x = _extrapolated(older, old, x)
     return best, iterations, error
+
+
+def _extrapolated(older: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """The limit of the policy sweeps, guessed from their last three iterates.
+
+    Sweeps along one policy shrink the error by its chain's largest eigenvalue `rate` each,
+    along that eigenvalue's vector once the others have died out, so the steps shrink by `rate`
+    too and the rest of the way is `step * rate / (1 - rate)` (`rate` the least-squares ratio
+    of the last two steps). On the benchmark MDPs this removes most of the error at once: 18
+    full sweeps become 11, and 102 become 32 where mass drains slowly. The guess needs no
+    proof: the bound is worked out for whatever vector the sweeps reach (`_bounded_iteration`),
+    and clipping to [0, 1] only moves a value towards its true one."""
+    before, after = older - old, old - new
+    # Sums of products, not `@`: a BLAS dot product starts threads that keep a core busy.
+    square = float((before * before).sum())
+    if not square > 0.0:
+        return new
+    rate = float((after * before).sum()) / square
+    if not 0.0 < rate < EXTRAPOLATION_RATE:
+        return new
+    guess: np.ndarray = np.clip(new - after * (rate / (1.0 - rate)), 0.0, 1.0)
+    return guess
 
 
 def _max_sweep(q: np.ndarray, blocked: np.ndarray) -> np.ndarray:
@@ -282,16 +331,20 @@ def probabilistic_shield(world: WorldModel, bad: np.ndarray, allowed: np.ndarray
     bad, allowed = _check_inputs(world, bad, allowed)
     pmin, zero, one, iterations, error = _min_reach_bounded(world, bad, allowed)
 
-    risk = np.einsum("sak,sak->sa", world.probability, pmin[world.next_state])
+    # The gather block by block (graph.gather), the same einsum: the same risk to the bit.
+    risk = np.einsum("sak,sak->sa", world.probability, gather(pmin, world.next_state))
     if threshold == 0.0:
-        leaves_zero = ((world.probability > 0) & ~zero[world.next_state]).any(axis=2)
-        meets = allowed & ~leaves_zero
+        meets = allowed & ~slots_any(~zero, world.next_state, world.possible)
     else:
         meets = allowed & (risk <= threshold + TOLERANCE)
-    has_safe = meets.any(axis=1)
-    least = np.where(allowed, risk, np.inf).min(axis=1, keepdims=True)
-    fallback = allowed & (risk <= least + TOLERANCE)
-    safe = np.where(has_safe[:, None], meets, fallback)
+    has_safe = row_any(meets)
+    safe = meets
+    # The least risky allowed actions, only in the (few) rows where none meets the bound.
+    short = np.flatnonzero(~has_safe)
+    if short.size:
+        short_risk, short_allowed = risk[short], allowed[short]
+        least = np.where(short_allowed, short_risk, np.inf).min(axis=1, keepdims=True)
+        safe[short] = short_allowed & (short_risk <= least + TOLERANCE)
 
     terminal = np.asarray(world.terminal, dtype=bool)
     done = terminal & ~bad

@@ -14,7 +14,6 @@ does not matter.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -70,7 +69,7 @@ def _slots(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray, ever
     out = np.empty((n_states, n_actions), dtype=bool)
     flags = np.asarray(flags, dtype=bool)
     certain = all_possible(possible)
-    reduce = np.all if every else np.any
+    combine = np.logical_and if every else np.logical_or
     for low in range(0, n_states, BLOCK):
         if certain and n_slots == 1:
             np.take(flags, next_state[low : low + BLOCK, :, 0], out=out[low : low + BLOCK])
@@ -81,7 +80,15 @@ def _slots(flags: np.ndarray, next_state: np.ndarray, possible: np.ndarray, ever
                 hit |= ~possible[low : low + BLOCK]
             else:
                 hit &= possible[low : low + BLOCK]
-        reduce(hit, axis=2, out=out[low : low + BLOCK])
+        if n_slots == 0 or n_slots > 64:
+            (np.all if every else np.any)(hit, axis=2, out=out[low : low + BLOCK])
+            continue
+        # An AND / OR of the K slot columns: `all` / `any` over a last axis this short runs
+        # about four times slower (their inner loop is K elements long).
+        block = out[low : low + BLOCK]
+        np.copyto(block, hit[:, :, 0])
+        for slot in range(1, n_slots):
+            combine(block, hit[:, :, slot], out=block)
     return out
 
 
@@ -103,75 +110,180 @@ def row_any(mask: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True, eq=False)
+#: Lookups a predecessor index whose slots need a sort answers by a scan of every slot before
+#: it sorts them: a scan costs about a ninth of the sort (1.1 against 10 ms on 1.2 M random
+#: slots), so a cascade of two or three frontiers (most worlds) never sorts and a long one (a
+#: search across the world) pays about a third more than the sort alone.
+SCAN_BUDGET = 3
+
+#: States at the head of each (action, slot) block whose targets tell, before any other work,
+#: that the block needs a sort (they do not increase), so the index is put off.
+HEAD = 1024
+
+
 class PredecessorIndex:
     """Incoming transition slots of every state, compressed-sparse-row.
 
     `pair[indptr[t]:indptr[t + 1]]` are the flat pair indices `s * A + a` with a slot leading
-    to `t`. Built once by a counting sort (linear); each lookup touches only the slots asked
-    for.
+    to `t`. Built at once by a counting sort (linear) where each (action, slot) block's
+    targets increase (a grid's moves). Otherwise the sort of the slots by target is put off
+    until `SCAN_BUDGET` lookups have each scanned every slot instead (the index then reads
+    `next_state`, which must not change meanwhile). Each lookup of the built index touches
+    only the slots asked for.
     """
 
-    indptr: np.ndarray  # int64 [S + 1]
-    pair: np.ndarray  # int64 [m]
-    n_actions: int
+    def __init__(
+        self,
+        n_states: int,
+        n_actions: int,
+        indptr: np.ndarray | None = None,
+        pair: np.ndarray | None = None,
+        pending: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        self.n_states = n_states
+        self.n_actions = n_actions
+        self._indptr = indptr  # int64 [S + 1], None until sorted
+        self._pair = pair  # int64 [m]
+        self._pending = pending  # (next_state, slots to index without self-loops) until sorted
+        self._scans = SCAN_BUDGET if pending is not None else 0
+
+    @property
+    def indptr(self) -> np.ndarray:
+        return self._sorted()[0]
+
+    @property
+    def pair(self) -> np.ndarray:
+        return self._sorted()[1]
 
     @classmethod
     def build(cls, next_state: np.ndarray, mask: np.ndarray) -> PredecessorIndex:
         """The index of the slots `(s, a, k)` where `mask` holds, self-loops left out (no
         fixed point or shortest path needs them)."""
-        n_states, n_actions, n_succ = next_state.shape
-        counts = np.zeros(n_states, dtype=np.int64)
-        state = np.arange(n_states, dtype=next_state.dtype)
-        blocks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray | None]] = []
-        # One block per (action, slot): a loop over actions, each block whole-array. In a
-        # block the sources are increasing; when the targets are too (a grid's moves), each
-        # target occurs once and its position is just the next free one.
-        for a in range(n_actions):
-            for k in range(n_succ):
-                sources = np.flatnonzero(mask[:, a, k] & (next_state[:, a, k] != state))
-                targets = next_state[sources, a, k].astype(np.int64)
-                if targets.size < 2 or bool((targets[1:] > targets[:-1]).all()):
-                    counts[targets] += 1
-                    blocks.append((a, sources, targets, None))
-                else:
-                    block = np.bincount(targets, minlength=n_states)
-                    counts += block
-                    blocks.append((a, sources, targets, block))
-        indptr = np.zeros(n_states + 1, dtype=np.int64)
-        np.cumsum(counts, out=indptr[1:])
-        pair = np.empty(int(indptr[-1]), dtype=np.int64)
-        fill = indptr[:-1].copy()
-        for a, sources, targets, block_counts in blocks:
-            if sources.size == 0:
-                continue
-            if block_counts is None:
-                pair[fill[targets]] = sources * n_actions + a
-                fill[targets] += 1
-                continue
-            # Several sources into one target: rank them by a sort of the block (unstable:
-            # every user reads the slots into a target as a set, and it is 5x faster).
-            order = np.argsort(targets)
-            sources, targets = sources[order], targets[order]
-            first = np.flatnonzero(np.r_[True, targets[1:] != targets[:-1]])
-            run = np.repeat(first, np.diff(np.r_[first, targets.size]))
-            pair[fill[targets] + (np.arange(targets.size) - run)] = sources * n_actions + a
-            fill += block_counts
-        return cls(indptr=indptr, pair=pair, n_actions=n_actions)
+        n_states, n_actions, _ = next_state.shape
+        valid = mask & (next_state != np.arange(n_states, dtype=next_state.dtype)[:, None, None])
+        if not _heads_increase(next_state, valid):
+            return cls(n_states, n_actions, pending=(next_state, valid))
+        indptr, pair = _csr(_blocks(next_state, valid), n_states, n_actions)
+        return cls(n_states, n_actions, indptr=indptr, pair=pair)
+
+    def _sorted(self) -> tuple[np.ndarray, np.ndarray]:
+        """`(indptr, pair)`, sorted from the pending slots the first time."""
+        if self._indptr is None or self._pair is None:
+            if self._pending is None:
+                raise ValueError("a PredecessorIndex needs its arrays or its pending slots")
+            next_state, valid = self._pending
+            self._indptr, self._pair = _csr(_blocks(next_state, valid), self.n_states, self.n_actions)
+            self._pending = None
+        return self._indptr, self._pair
 
     def pairs_into(self, states: np.ndarray) -> np.ndarray:
-        """Flat pair indices of every slot into any of `states` (with repeats)."""
-        starts = self.indptr[states]
-        lengths = self.indptr[states + 1] - starts
+        """Flat pair indices of every slot into any of `states` (with repeats: a pair once per
+        slot, and once more per repeat of its target in `states`; in no particular order)."""
+        if self._pending is not None and self._scans > 0:
+            self._scans -= 1
+            return self._scan(states, *self._pending)
+        indptr, pair = self._sorted()
+        starts = indptr[states]
+        lengths = indptr[states + 1] - starts
         total = int(lengths.sum())
         if total == 0:
             return np.empty(0, dtype=np.int64)
         offsets = np.cumsum(lengths) - lengths
         index = np.repeat(starts - offsets, lengths) + np.arange(total, dtype=np.int64)
-        return self.pair[index]
+        return pair[index]
+
+    def _scan(self, states: np.ndarray, next_state: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """`pairs_into` by one pass over every slot (no index yet)."""
+        states = np.asarray(states).reshape(-1)
+        flags = np.zeros(self.n_states, dtype=bool)
+        flags[states] = True
+        hit = gather(flags, next_state)
+        hit &= valid
+        slots = np.flatnonzero(hit)
+        pairs = slots // next_state.shape[2]
+        if np.count_nonzero(flags) != states.size:  # a state asked for more than once
+            times = np.bincount(states, minlength=self.n_states)
+            pairs = np.repeat(pairs, times[next_state.reshape(-1)[slots]])
+        return pairs
 
     def sources_of(self, states: np.ndarray) -> np.ndarray:
         return self.pairs_into(states) // self.n_actions
+
+
+def _heads_increase(next_state: np.ndarray, valid: np.ndarray) -> bool:
+    """Whether the targets of the first `HEAD` states' slots increase in every (action, slot)
+    block: false says at once that some block needs a sort (a random world's first block)."""
+    head_next, head_valid = next_state[:HEAD], valid[:HEAD]
+    for a in range(next_state.shape[1]):
+        for k in range(next_state.shape[2]):
+            targets = head_next[:, a, k][head_valid[:, a, k]]
+            if targets.size > 1 and not bool((targets[1:] > targets[:-1]).all()):
+                return False
+    return True
+
+
+def _blocks(next_state: np.ndarray, valid: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+    """`(targets, pairs, targets increasing)` of the valid slots of each (action, slot) block:
+    a loop over actions, each block whole-array. In a block the sources are increasing; when
+    the targets are too (a grid's moves), each target occurs once."""
+    n_actions, n_succ = next_state.shape[1:]
+    blocks: list[tuple[np.ndarray, np.ndarray, bool]] = []
+    for a in range(n_actions):
+        for k in range(n_succ):
+            sources = np.flatnonzero(valid[:, a, k])
+            targets = next_state[:, a, k].take(sources).astype(np.int64)  # int64: faster indices
+            sources *= n_actions
+            sources += a
+            blocks.append((targets, sources, targets.size < 2 or bool((targets[1:] > targets[:-1]).all())))
+    return blocks
+
+
+def _csr(blocks: list[tuple[np.ndarray, np.ndarray, bool]], n_states: int, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
+    """`(indptr, pair)` of the blocks' slots: a block whose targets increase by a counting
+    sort (each target once: its position is the next free one), the others by one sort of
+    `target << shift | pair` keys (a value sort, about twice as fast as an argsort, ties in
+    any order: every user reads the slots into a target as a set)."""
+    counts = np.zeros(n_states, dtype=np.int64)
+    for targets, _, increasing in blocks:
+        if increasing:
+            counts[targets] += 1
+    targets, pairs = _by_target([(t, p) for t, p, increasing in blocks if not increasing], n_states * n_actions)
+    if targets.size:
+        counts += np.bincount(targets, minlength=n_states)
+    indptr = np.zeros(n_states + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    if all(not increasing for _, _, increasing in blocks):  # the sorted slots are the index itself
+        return indptr, pairs
+    pair = np.empty(int(indptr[-1]), dtype=np.int64)
+    fill = indptr[:-1].copy()
+    for block_targets, block_pairs, increasing in blocks:
+        if increasing:
+            pair[fill[block_targets]] = block_pairs
+            fill[block_targets] += 1
+    if targets.size:  # after the increasing blocks' slots: its rank in its target's run
+        first = np.flatnonzero(np.r_[True, targets[1:] != targets[:-1]])
+        run = np.repeat(first, np.diff(np.r_[first, targets.size]))
+        pair[fill[targets] + (np.arange(targets.size) - run)] = pairs
+    return indptr, pair
+
+
+def _by_target(blocks: list[tuple[np.ndarray, np.ndarray]], n_pairs: int) -> tuple[np.ndarray, np.ndarray]:
+    """`(targets, pairs)` of all the blocks' slots, int64, sorted by target: one in-place sort
+    of `target << shift | pair` keys; an argsort only where a key would not fit in 62 bits."""
+    if not blocks:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    targets = np.concatenate([block[0] for block in blocks], dtype=np.int64)
+    pairs = np.concatenate([block[1] for block in blocks], dtype=np.int64)
+    shift = max(1, (n_pairs - 1).bit_length())
+    if shift + int(targets.max()).bit_length() > 62:
+        order = np.argsort(targets)
+        return targets[order], pairs[order]
+    targets <<= shift
+    targets |= pairs
+    targets.sort()
+    np.bitwise_and(targets, (1 << shift) - 1, out=pairs)
+    targets >>= shift
+    return targets, pairs
 
 
 class Deduper:
@@ -220,33 +332,35 @@ def forward_reachable(next_state: np.ndarray, step: np.ndarray, start: np.ndarra
     """bool [S]: states reachable from `start` through the slots where `step` holds.
 
     Level by level (a grid has a level per step of its diameter, thousands of them), each state
-    expanded once. One array `owner` is both the seen set and the dedupe: -1 for a state not
-    seen yet; a state found at a level is stamped with a number no other candidate of any
-    level gets, so the candidates of a level that read their own stamp back are the new states,
-    each once. The frontier's successors are read from `next_state` and `step` rows directly
-    (no successor table: it would be 16 bytes per pair, 160 MB at 10 million states)."""
+    expanded once. The candidates of a level are filtered on a bool `unseen` array (1 byte per
+    state, so the random reads of the thousands of levels mostly hit the cache), and the
+    survivors deduplicated by stamping each with its position in `owner`: the last copy of a
+    state to write reads its own position back, so every new state is kept once (`owner` is
+    only read where this level just wrote, so it needs no initial values). The frontier's
+    successors are read from `next_state` and `step` rows directly (no successor table: it
+    would be 16 bytes per pair, 160 MB at 10 million states)."""
     n_states = next_state.shape[0]
     successors = next_state.reshape(n_states, -1)
     allowed = np.asarray(step, dtype=bool).reshape(n_states, -1)
     wide = n_states * successors.shape[1] >= np.iinfo(np.int32).max
     stamp_type = np.int64 if wide else np.int32
-    owner: np.ndarray = np.full(n_states, -1, dtype=stamp_type)
-    owner[np.asarray(start, dtype=np.int64)] = 0
-    frontier = np.flatnonzero(owner == 0)  # the starts, each once (np.unique would import numpy.ma: 8 ms)
-    stamps = np.arange(1, 1 + max(1024, 4 * successors.shape[1] * frontier.size), dtype=stamp_type)
-    base = 0
+    unseen = np.ones(n_states, dtype=bool)
+    unseen[np.asarray(start, dtype=np.int64)] = False
+    frontier = np.flatnonzero(~unseen)  # the starts, each once (np.unique would import numpy.ma: 8 ms)
+    owner = np.empty(n_states, dtype=stamp_type)
+    stamps = np.arange(max(1024, 4 * successors.shape[1] * frontier.size), dtype=stamp_type)
     while frontier.size:
         found = successors.take(frontier, axis=0).reshape(-1)
         fresh = allowed.take(frontier, axis=0).reshape(-1)
-        fresh &= owner.take(found) < 0
-        found = found[fresh]
+        fresh &= unseen.take(found)
+        found = found[fresh].astype(np.intp)  # indexed twice below: widened once, not per call
         if found.size > stamps.size:
-            stamps = np.arange(1, 1 + 2 * found.size, dtype=stamp_type)
-        mine = stamps[: found.size] + base
-        base += found.size
+            stamps = np.arange(2 * found.size, dtype=stamp_type)
+        mine = stamps[: found.size]
         owner[found] = mine
         frontier = found[owner.take(found) == mine]
-    reached: np.ndarray = owner >= 0
+        unseen[frontier] = False
+    reached: np.ndarray = ~unseen
     return reached
 
 
