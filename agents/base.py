@@ -387,6 +387,13 @@ class EpsilonGreedyAgent:
         checked (`float_rows`)."""
         return self._read_row(self._flat, state * self._row_bytes)
 
+    def _q_pair(self, state: int, first: int, second: int) -> tuple[float, float]:
+        """Q(state, first) and Q(state, second), unchecked: two values of `_row_values(state)`
+        without reading the row (`float_pairs`)."""
+        flat = self._flat
+        base = state * self.n_actions
+        return flat[base + first], flat[base + second]
+
     def act(self, state: int) -> int:
         if not 0 <= state < self.n_states:
             raise index_error("state", state, self.n_states)
@@ -465,14 +472,27 @@ def float_rows(agent: Any) -> Any:
     The unchecked tuple form `_row_values` where `row` is not overridden after it."""
     if not isinstance(agent, EpsilonGreedyAgent):
         return None
-    mro = type(agent).__mro__
-
-    def owner(name: str) -> type:
-        return next(c for c in mro if name in vars(c))
-
-    if not issubclass(owner("row"), owner("q_values")):
+    if not issubclass(_owner(agent, "row"), _owner(agent, "q_values")):
         return None
-    return agent._row_values if issubclass(owner("_row_values"), owner("row")) else agent.row
+    return agent._row_values if issubclass(_owner(agent, "_row_values"), _owner(agent, "row")) else agent.row
+
+
+def float_pairs(agent: Any) -> Callable[[int, int, int], tuple[float, float]] | None:
+    """`agent._q_pair`, two of the values `float_rows` gives (`_q_pair(state, a, b)` is
+    Q(state, a), Q(state, b), unchecked) without the whole row: what the training loop compares
+    a preferred action with the proposal by (for Double Q-learning, whose row is a mean per
+    action, a third of the cost). None unless `float_rows` is the unchecked `_row_values` and a
+    subclass overrides `_row_values` only together with `_q_pair`."""
+    if float_rows(agent) is None or not issubclass(_owner(agent, "_row_values"), _owner(agent, "row")):
+        return None
+    if not issubclass(_owner(agent, "_q_pair"), _owner(agent, "_row_values")):
+        return None
+    return agent._q_pair  # type: ignore[no-any-return]
+
+
+def _owner(agent: Any, name: str) -> type:
+    """The class of `agent`'s that defines `name` last (first in the method resolution order)."""
+    return next(c for c in type(agent).__mro__ if name in vars(c))
 
 
 def index_error(what: str, value: Any, size: int) -> Exception:

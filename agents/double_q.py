@@ -90,6 +90,14 @@ class DoubleQLearning(EpsilonGreedyAgent):
 
     _row_values = row  # type: ignore[assignment]  # what the shield reads: the mean, a list
 
+    def _q_pair(self, state: int, first: int, second: int) -> tuple[float, float]:
+        """The mean of the two tables at (state, first) and (state, second), unchecked: two
+        values of `row`, computed as it computes them (`float_pairs`)."""
+        a, b = self._flat_a, self._flat_b
+        base = state * self.n_actions
+        i, j = base + first, base + second
+        return (a[i] + b[i]) / 2.0, (a[j] + b[j]) / 2.0
+
     def update(
         self,
         state: int,

@@ -12,8 +12,8 @@ step)` for every decision with an explanation due, as it happens (printing them)
 
 Order of work in one step: the agent proposes, the shield decides (what
 `agents.ShieldedAgent` does, through `Shield.decider`, which reads the agent's Q-values only
-when the decision compares them; a proposal the shield keeps silently whatever the Q-values,
-`Shield.quiet_proposals`, is executed without asking it), the executed action goes to the
+when the decision compares them; the loop settles the same decisions from the shield's plans,
+`Shield.step_plans`, without a call in most steps), the executed action goes to the
 environment, the agent learns from the executed action. For on-policy agents
 (`agent.on_policy`, SARSA) the next action is chosen, through the shield, before the update
 and passed as `next_action`. At truncation off-policy targets still bootstrap: only
@@ -32,13 +32,18 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import EpsilonGreedyAgent, TabularAgent, greedy_action
+from agents.base import EpsilonGreedyAgent, TabularAgent, float_pairs, greedy_action
 from agents.shielded import ShieldedAgent, bound_decider
 from shieldlang.runtime.shield import Decision, Shield
 
 OnEpisode = Callable[["EpisodeStats"], None]
 OnExplanation = Callable[[Decision, int, int], None]
 Decide = Callable[[int, int], Decision]
+Plans = dict[int, tuple[Any, ...]]
+Values = Callable[[int, int, int], tuple[float, float]]
+
+#: A plan only `decide` can settle (see `_player`).
+_ASK: Any = object()
 
 #: The step limit of `evaluate` episodes (a greedy policy may circle for ever).
 EVALUATION_STEPS = 10_000
@@ -217,13 +222,16 @@ def _decider(agent: TabularAgent, shield: Shield | None) -> Decide | None:
     return None if shield is None else bound_decider(agent, shield)
 
 
-def _quiet(shield: Shield | None) -> dict[int, frozenset[int]]:
-    """The proposals `shield` keeps silently whatever the Q-values (`Shield.quiet_proposals`),
-    per state; empty for a shield-like object of another kind, or a subclass with a `decider`
-    of its own (which the loop must then call every step)."""
-    if isinstance(shield, Shield) and type(shield).decider is Shield.decider:
-        return shield.quiet_proposals()
-    return {}
+def _plans(agent: TabularAgent, shield: Shield | None) -> tuple[Plans, Values | None, Callable[[], float] | None]:
+    """What the loop settles itself instead of calling `decide`: the shield's plans
+    (`Shield.step_plans`), the agent's Q-values it compares (`agents.base.float_pairs`, the
+    values `Shield.decider` reads) and the shield's draw for random replacements. No plans for
+    a shield-like object of another kind or a subclass with a `decider` of its own (the loop
+    calls it every step); no values for an agent of another kind (the loop asks `decide`
+    whenever a step compares Q-values or draws: `decide` checks what `q_values` gives)."""
+    if not isinstance(shield, Shield) or type(shield).decider is not Shield.decider:
+        return {}, None, None
+    return shield.step_plans(), float_pairs(agent), shield.draw
 
 
 def run_episode(
@@ -253,7 +261,7 @@ def run_episode(
         agent,
         _proposer(agent, greedy, rng),
         _decider(agent, shield),
-        _quiet(shield),
+        shield,
         learn,
         greedy,
         on_explanation,
@@ -269,7 +277,7 @@ def _player(
     agent: TabularAgent,
     propose: Callable[[int], int],
     decide: Decide | None,
-    quiet: dict[int, frozenset[int]],
+    shield: Shield | None,
     learn: bool,
     greedy: bool,
     on_explanation: OnExplanation | None,
@@ -284,15 +292,20 @@ def _player(
     in every episode (bound methods, the agent's kind, the step limit) is looked up here, once
     per run: with episodes of ten steps, per-episode work counts as much as per-step work.
     Without a shield the proposal is the agent's own `act`, called directly; with one, the
-    choice is `ShieldedAgent.act` written out, a kept decision without an explanation records
-    nothing, and a proposal the shield keeps so whatever the Q-values (`quiet`, from
-    `Shield.quiet_proposals`; most steps) is executed without asking it."""
+    choice is `ShieldedAgent.act` written out, and a kept decision without an explanation
+    records nothing. The choice is `decide`'s, settled in the loop from the shield's plans
+    (`Shield.step_plans`, see `_plans`), because a call costs more than all the rest of the
+    shield's share of a step: a proposal kept whatever the Q-values (most steps) is executed
+    as it is, an unsafe one replaced at random with the shield's own draw, and where the safe
+    preferred action competes the loop compares the two Q-values itself. `decide` is called
+    only in a state the shield has not decided in yet (and for the errors it raises)."""
     on_policy = bool(getattr(agent, "on_policy", False))
     reset, step = env.reset, env.step
     update = agent.update
     end_episode = getattr(agent, "end_episode", None) if learn else None
     learn_first, learn_after = learn and not on_policy, learn and on_policy
     limit = sys.maxsize if max_steps is None else max_steps
+    plans, values, draw = _plans(agent, shield)
 
     def play(episode: int, seed: int | None) -> EpisodeStats:
         epsilon = None if greedy else getattr(agent, "epsilon", None)
@@ -309,25 +322,37 @@ def _player(
         next_state = int(observation)
         while True:
             # 1. Choose in the state reached: `ShieldedAgent.act`, written out.
-            proposed = propose(next_state)
-            try:
-                passed = decide is None or (proposed.__class__ is int and proposed in quiet[next_state])
-            except KeyError:  # a state the shield has not decided in yet
-                passed = False
-            if passed:
-                next_action = proposed
-            else:
-                decision = decide(next_state, proposed)  # type: ignore[misc]  # not None: `passed` otherwise
-                next_action = decision.action
-                if decision.kind != "kept":
-                    overridden.append(decision)
-                    if unsafe_penalty is not None and decision.kind == "unsafe":
-                        update(next_state, proposed, unsafe_penalty, next_state, True)
-                if decision.explanation_kind is not None:
-                    if keep_explanations:
-                        explanations.append(decision)
-                    if on_explanation is not None:
-                        on_explanation(decision, episode, steps)
+            proposed = next_action = propose(next_state)
+            if decide is not None:
+                try:  # what `decide` would do (`Shield.step_plans`): None, keep it silently (most steps)
+                    plan = plans[next_state][proposed] if proposed.__class__ is int else _ASK
+                except (KeyError, IndexError):  # a state the shield has not decided in yet
+                    plan = _ASK
+                if plan is not None:
+                    if values is not None:  # settled here, as `decide` would
+                        if plan.__class__ is list:  # an unsafe proposal: a safe action at random, the shield's draw
+                            plan = plan[int(draw() * len(plan))]  # type: ignore[misc]  # not None with `values`
+                        if plan.__class__ is tuple:  # the safe preferred action against the action so far
+                            preferred, current, swapped, kept = plan
+                            better, worse = values(next_state, preferred, current)
+                            if better < worse:
+                                plan = kept
+                            elif better >= worse:
+                                plan = swapped
+                            else:  # a NaN, which `decide` refuses (the same comparison)
+                                plan = decide(next_state, current)
+                    if plan is not None:  # a decision to record: an override or an explanation
+                        decision = plan if plan.__class__ is Decision else decide(next_state, proposed)
+                        next_action = decision.action
+                        if decision.kind != "kept":
+                            overridden.append(decision)
+                            if unsafe_penalty is not None and decision.kind == "unsafe":
+                                update(next_state, proposed, unsafe_penalty, next_state, True)
+                        if decision.explanation_kind is not None:
+                            if keep_explanations:
+                                explanations.append(decision)
+                            if on_explanation is not None:
+                                on_explanation(decision, episode, steps)
             # 2. On-policy: learn from the last step, towards the action just chosen.
             if learn_after and steps:
                 update(state, action, reward, next_state, terminated, next_action)
@@ -404,7 +429,7 @@ def train(
         agent,
         propose,
         decide,
-        _quiet(shield),
+        shield,
         learn,
         False,
         on_explanation,

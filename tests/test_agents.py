@@ -752,3 +752,77 @@ def test_the_shielded_agent_decides_as_shield_decide_with_the_q_values_of_every_
         plain.update(state, action, float(reward), next_state, terminated, action)
         state = env.reset()[0] if terminated or truncated else next_state
     assert [t.tolist() for t in wrapped.tables()] == [t.tolist() for t in plain.tables()]
+
+
+# ---------------------------------------------------------------- the loop settles decide's plans
+
+
+class _AlwaysAsked(Shield):
+    """The same decisions, but the loop cannot read its plans (`step_plans` is empty for a
+    subclass with a `decide` of its own), so it calls `decide` every step."""
+
+    def decide(self, state: int, proposed: int, q_values: Any = None) -> Any:
+        return super().decide(state, proposed, q_values)
+
+
+@given(
+    name=st.sampled_from(sorted(agents.AGENTS)),
+    seed=st.integers(0, 2**16),
+    preferences=st.booleans(),
+    explanations=st.booleans(),
+    penalty=st.sampled_from([None, -5.0]),
+)
+@settings(max_examples=24, deadline=None)
+def test_the_loop_settling_plans_itself_is_calling_decide_every_step(
+    name: str, seed: int, preferences: bool, explanations: bool, penalty: float | None
+) -> None:
+    """`agents.train` settles most steps from `Shield.step_plans` (quiet proposals, the
+    Q-value comparison, random replacements with the shield's draw); a run that asks `decide`
+    every step must record the same decisions, learn the same values and leave the shield's
+    generator where the fast run left it."""
+    spec, env = paper()
+    fast = build.compile(spec, preferences=preferences, explanations=explanations, seed=seed)
+    asked = _AlwaysAsked(fast.tables, preferences=preferences, explanations=explanations, seed=seed)
+    assert asked.step_plans() == {}
+    runs = []
+    for shield in (fast, asked):
+        agent = agents.make_agent(name, 30, 4, seed=seed, epsilon_decay_episodes=20)
+        result = agents.train(env, agent, shield, 40, seed=seed, unsafe_penalty=penalty)
+        records = [
+            [(d.state, d.proposed, d.action, d.kind, d.explanation_kind) for d in e.overridden + e.explanations] for e in result.episodes
+        ]
+        learned = np.array([agent.q_values(state) for state in range(30)]).tobytes()
+        runs.append((records, learned, shield.draw()))
+    assert runs[0] == runs[1]
+    assert fast.step_plans(), "the fast run settled plans"
+
+
+def test_the_loop_compares_q_values_only_through_the_agents_own_reading() -> None:
+    """`float_pairs` hands the loop two Q-values only where they are the values `decide` would
+    read (`float_rows`): None for an agent whose q_values, row or row values are its own."""
+    from agents.base import float_pairs
+
+    class Tempered(agents.QLearning):  # its own q_values
+        def q_values(self, state: int) -> np.ndarray:
+            return self.q[state] * 2.0
+
+    class OwnRow(agents.QLearning):  # its own row (and so its own values for the shield)
+        def row(self, state: int) -> list[float]:
+            return [2.0 * v for v in super().row(state)]
+
+    class OwnValues(agents.QLearning):  # its own _row_values, but the pair read of its parent
+        def _row_values(self, state: int) -> tuple[float, ...]:
+            return tuple(2.0 * v for v in super()._row_values(state))
+
+    plain = agents.QLearning(3, 4, seed=0)
+    plain.q[1] = [0.5, -1.0, 2.0, 0.25]
+    pair = float_pairs(plain)
+    assert pair is not None and pair(1, 2, 1) == (2.0, -1.0)
+    double = agents.DoubleQLearning(3, 4, seed=0)
+    double.qa[1], double.qb[1] = [1.0, 2.0, 3.0, 4.0], [0.5, 0.25, 0.0, -1.0]
+    pair = float_pairs(double)
+    row = double.row(1)
+    assert pair is not None and pair(1, 0, 3) == (row[0], row[3])
+    for cls in (Tempered, OwnRow, OwnValues):
+        assert float_pairs(cls(3, 4, seed=0)) is None, cls.__name__
+    assert float_pairs(object()) is None

@@ -16,8 +16,9 @@
 into plain Python lists (a *plan* per proposal, `_plan_row`), and the Decision of each
 distinct outcome is built once and reused, so a step costs a few lookups and no allocation.
 `Shield.decider` is the same call bound to an agent's Q-values, read only when a step compares
-them (what training loops use). Explanations are rendered only when `Decision.explanation` is
-read. `Shield.decide_batch` is the same algorithm over numpy vectors.
+them (what training loops use), and `Shield.step_plans` hands those plans to a loop that
+settles them itself without the call (`agents.train`). Explanations are rendered only when
+`Decision.explanation` is read. `Shield.decide_batch` is the same algorithm over numpy vectors.
 
 For a spec with history the tables are over product states (world state x monitor state):
 `decide` and `decide_batch` take product states, and `Shield.start(world_state)` gives a `Run`
@@ -255,6 +256,7 @@ class Shield:
         self._plans_without_q: list[list[Any] | None] = [None] * self._n_states
         self._quiet: dict[int, frozenset[int]] = {}  # `quiet_proposals`, per state planned with Q-values
         self._quiet_sets: dict[frozenset[int], frozenset[int]] = {}
+        self._steps: dict[int, tuple[Any, ...]] = {}  # `step_plans`, per state planned with Q-values
         self._decisions: dict[int, Decision] = {}
         self._why: WhyExplainer | None = None
         self._lists: ProductLists | None = None
@@ -520,7 +522,7 @@ class Shield:
         ):  # the fast check covers the usual float64 rows; `_checked_q` every other input
             q_values = self._checked_q(q_values)
         if plan.__class__ is list:  # an unsafe proposal: first a random safe action
-            plan = plan[int(self._draw() * len(plan))]
+            plan = plan[int(self.draw() * len(plan))]
         if plan.__class__ is Decision:
             return plan
         preferred, current, swapped, kept = plan  # only rows built with Q-values compare
@@ -556,7 +558,7 @@ class Shield:
             return lambda state, proposed: overridden(state, proposed, q_values(state))
         plans = self._plans
         plan_row = self._plan_row
-        draw = self._draw
+        draw = self.draw
         indices = self._indices
         input_error = self._input_error
         checked_q = self._checked_q
@@ -602,16 +604,43 @@ class Shield:
         explanation due whatever the Q-values and the generator: for such a pair `decide`
         returns its one cached "kept" Decision and draws nothing, so a loop that records only
         overrides and explanations may execute the proposal without the call (`agents.train`
-        does, in most of its steps). Live: filled in as states are first decided; a state not
+        does, in most of its steps: the None entries of `step_plans`). Live: filled in as states are first decided; a state not
         in it is one to ask `decide` about. Read it, do not change it. A subclass that
         overrides `decide` gets an empty dict, never filled."""
         if type(self).decide is not Shield.decide:
             return {}
         return self._quiet
 
-    def _draw(self) -> float:
-        """One uniform draw in [0, 1) for a random safe replacement (buffered: numpy per draw
-        is slow)."""
+    def step_plans(self) -> dict[int, tuple[Any, ...]]:
+        """`decide`'s plans (`_plan_row`) for a loop that settles them itself, so that most of
+        its steps need no call: per state decided so far with Q-values, a tuple indexed by the
+        proposal (a Python int), each entry one of
+
+            None                            keep the proposal, nothing to record
+            Decision                        this decision (an override, or an explanation due)
+            (p, current, swapped, kept)     `swapped` if q[p] >= q[current], else `kept` (each
+                                            None or a Decision, as above); neither (a NaN):
+                                            `decide(state, current)` refuses it
+            [entry, ...]                    an unsafe proposal: `entry[int(draw() * len)]`,
+                                            one per safe action, with `draw` this shield's
+                                            (the draw `decide` would make, in its place)
+            anything else                   ask `decide` (entries A to 2A - 1, which
+                                            proposals -A to -1 read too: out of range)
+
+        The None entries are `quiet_proposals`. Settling these is `decide` (the same decisions,
+        the same cached Decision objects, the same draws) without its call, which costs more
+        than the rest of the shield's share of a training step (`agents.train` settles them).
+        Live, like `quiet_proposals`; read it, do not change it. A subclass that overrides
+        `decide` gets an empty dict, never filled."""
+        if type(self).decide is not Shield.decide:
+            return {}
+        return self._steps
+
+    def draw(self) -> float:
+        """The next uniform draw in [0, 1) of the generator behind random safe replacements:
+        `decide` replaces an unsafe proposal by `safe[int(draw() * len(safe))]`; a loop that
+        settles `step_plans` itself draws here in its place (`reseed` restarts the sequence).
+        Buffered: numpy per draw is slow."""
         draws = self._random
         if not draws:
             draws = self._random = self._rng.random(_RANDOM_BUFFER).tolist()
@@ -645,10 +674,10 @@ class Shield:
                 row.append([settled(proposed, action) for action in choices])
         (self._plans if with_q else self._plans_without_q)[state] = row
         if with_q:
-            quiet = frozenset(
-                a for a, plan in enumerate(row) if plan.__class__ is Decision and plan.kind == "kept" and plan.explanation_kind is None
-            )
+            steps = tuple(_step_plan(plan) for plan in row)
+            quiet = frozenset(proposed for proposed, plan in enumerate(steps) if plan is None)
             self._quiet[state] = self._quiet_sets.setdefault(quiet, quiet)  # one object per distinct set
+            self._steps[state] = steps + (_ASK_DECIDE,) * len(steps)  # read by proposals from -A to 2A - 1
         return row
 
     def _decision(self, state: int, proposed: int, action: int, with_q: bool) -> Decision:
@@ -870,6 +899,22 @@ def _safe_action_tuples(safe: np.ndarray) -> list[tuple[int, ...]]:
     shared = np.empty(len(rows), dtype=object)
     shared[:] = rows
     return shared[np.asarray(inverse).reshape(-1)].tolist()  # type: ignore[no-any-return]
+
+
+#: A `Shield.step_plans` entry for a proposal out of range (`decide` refuses it).
+_ASK_DECIDE: Any = object()
+
+
+def _step_plan(plan: Any) -> Any:
+    """`decide`'s plan for one proposal (`Shield._plan_row`) as `Shield.step_plans` gives it:
+    the same, with every Decision kept with no explanation due, which a loop executes without
+    recording it, replaced by None."""
+    if plan.__class__ is Decision:
+        return None if plan.kind == "kept" and plan.explanation_kind is None else plan
+    if plan.__class__ is tuple:
+        preferred, current, swapped, kept = plan
+        return (preferred, current, _step_plan(swapped), _step_plan(kept))
+    return [_step_plan(entry) for entry in plan]
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
