@@ -5,6 +5,7 @@ cut into blocks and run on threads."""
 from __future__ import annotations
 
 import multiprocessing
+import weakref
 from typing import Any
 
 import numpy as np
@@ -164,3 +165,35 @@ def test_a_forked_child_decides_on_threads_of_its_own(monkeypatch: pytest.Monkey
         if child.is_alive():
             child.kill()
     assert len(out.get(timeout=5)) == 100
+
+
+def test_a_result_still_held_is_never_written_over_and_a_released_one_is_reused() -> None:
+    """decide_batch writes into the last result's buffer only when nothing outside holds it
+    (a field, a view of one, a memoryview): the pages are then warm, and no kept result changes.
+    The buffers are watched through weak references, which do not hold them."""
+    shield = Shield(corridor(), seed=0)
+    rng = np.random.default_rng(0)
+    n = 10_000
+
+    def batch() -> Any:
+        return shield.decide_batch(rng.integers(0, 4, n), rng.integers(0, 3, n), rng.standard_normal((n, 3)))
+
+    def buffer(result: Any) -> weakref.ref[np.ndarray]:
+        return weakref.ref(result.action.base)
+
+    first = batch()
+    kept = first.action.copy(), first.kind.copy(), first.rule.copy()
+    second = batch()  # `first` is held: a buffer of its own
+    assert second.action.base is not buffer(first)()
+    assert all(np.array_equal(got, want) for got, want in zip((first.action, first.kind, first.rule), kept))
+    released = buffer(second)
+    del first, second
+    third = batch()  # `second` released: its buffer again, written over
+    assert third.action.base is released()
+    for piece in (lambda r: r.kind[::2], lambda r: memoryview(r.rule), lambda r: r.action):
+        held, before, watched = piece(third), np.array(piece(third)), buffer(third)
+        del third
+        third = batch()  # one piece of the last result is enough to keep its buffer out of reuse
+        assert third.action.base is not watched()
+        assert np.array_equal(np.asarray(held), before)
+        del held

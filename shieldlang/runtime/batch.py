@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -50,7 +51,7 @@ class BatchTables:
     without_q: np.ndarray  # [S * A] raw records, when no Q-values are given
     compare: np.ndarray  # [S * A, 2] intp: the two actions whose Q-values a pair compares
     replaced: np.ndarray  # [S * A] bool: the proposal is unsafe and some action is safe
-    rule: np.ndarray  # [S * A] int16: the rule an unsafe proposal breaks (-1 if safe)
+    unsafe_word: np.ndarray  # [S * A] int32: a replaced row's kind, explanation and rule (the one its proposal breaks)
     n_safe: np.ndarray  # [S * A] float32: the number of safe actions of the pair's state
     first_pair: np.ndarray  # [S * A] int32 or intp: the pair (state, 0) of the pair's state
     kth_safe_pair: np.ndarray  # [S * A]: (state, k) -> the pair of the state's k-th safe action
@@ -60,17 +61,24 @@ def batch_record(action_type: type[np.signedinteger[Any]]) -> tuple[np.dtype[Any
     """One row of a `decide_batch` result, and a plain dtype of its size for `take` (a
     gather of int64 words is faster than one of structured records)."""
     size = np.dtype(action_type).itemsize
-    itemsize = 8 if 2 * size + 4 <= 8 else 16
+    tail = _tail(size)
+    itemsize = 8 if tail == 4 else 16
     record = np.dtype(
         {
             "names": ["action", "preferred", "kind", "explanation", "rule"],
             "formats": [action_type, action_type, np.int8, np.int8, np.int16],
-            "offsets": [0, size, 2 * size, 2 * size + 1, 2 * size + 2],
+            "offsets": [0, size, tail, tail + 1, tail + 2],
             "itemsize": itemsize,
         }
     )
     raw = np.dtype(np.int64) if itemsize == 8 else np.dtype((np.void, itemsize))
     return record, raw
+
+
+def _tail(action_size: int) -> int:
+    """Where kind, explanation and rule start in a record: one aligned 32-bit word after the
+    two actions, so a replaced row's three fields are one store."""
+    return 4 if 2 * action_size <= 4 else 8
 
 
 def build_batch_tables(
@@ -127,11 +135,77 @@ def build_batch_tables(
         without_q=without_q.ravel().view(raw),
         compare=compare,
         replaced=(~ok & some).ravel(),
-        rule=rule.astype(np.int16).ravel(),
+        unsafe_word=_unsafe_words(rule, explain_code),
         n_safe=np.repeat(safe.sum(axis=1).astype(np.float32), n_actions),
         first_pair=first_pair,
         kth_safe_pair=order.ravel() + first_pair,
     )
+
+
+class Outputs:
+    """Hands `decide_rows` the buffer its records go to, the last one again when nothing
+    else holds it any more.
+
+    A fresh [N] result costs a page fault per 4 KiB page on its first write (the allocator
+    gives a large block back to the system when it is freed and maps a new one for the next):
+    at a million rows that is as long as the whole decision. A loop that decides a batch,
+    reads it and decides the next gets the same pages back instead. A buffer is reused only
+    when no array, view or memoryview of it is left outside (its reference count says so),
+    so a result that is kept is never written over; the last buffer stays allocated (8 bytes
+    a row) until the next batch or the shield goes."""
+
+    def __init__(self) -> None:
+        self._spare: np.ndarray | None = None
+        self._lock = threading.Lock()
+
+    def take(self, n: int, dtype: np.dtype[Any]) -> np.ndarray:
+        with self._lock:
+            if self._spare is not None and self._references() == _ALONE:  # counted before any local holds it
+                spare = self._spare
+                if spare.dtype == dtype and spare.shape[0] >= n:
+                    return spare[:n]
+                del spare
+            self._spare = None
+            if n < _REUSED_ROWS:
+                return np.empty(n, dtype=dtype)
+            fresh = self._spare = np.empty(n, dtype=dtype)
+            return fresh
+
+    def _references(self) -> int:
+        """The spare buffer's reference count, as this call sees it: `_ALONE` (measured the
+        same way on a buffer nobody else has) unless a result or a view of one holds it."""
+        return sys.getrefcount(self._spare)
+
+
+#: Results from this many rows on are worth a buffer kept for the next batch.
+_REUSED_ROWS = 4096
+
+
+def _alone() -> int:
+    outputs = Outputs()
+    outputs._spare = np.empty(1)
+    return outputs._references()
+
+
+#: `Outputs._references()` of a buffer held by its `Outputs` alone (measured, not assumed:
+#: how many references the call itself adds is the interpreter's business).
+_ALONE = _alone()
+
+
+def _unsafe_words(rule: np.ndarray, explain_code: int) -> np.ndarray:
+    """Per pair, the last 32-bit word of the record of a row whose unsafe proposal was
+    replaced: kind unsafe, the unsafe explanation (if explanations are on), the proposal's
+    rule; laid out by a record of those three fields, so the bytes match on any machine."""
+    word = np.empty(
+        rule.size,
+        dtype=np.dtype(
+            {"names": ["kind", "explanation", "rule"], "formats": [np.int8, np.int8, np.int16], "offsets": [0, 1, 2], "itemsize": 4}
+        ),
+    )
+    word["kind"] = UNSAFE
+    word["explanation"] = EXPLAIN_UNSAFE * explain_code
+    word["rule"] = rule.ravel()
+    return word.view(np.int32)
 
 
 @dataclass
@@ -150,21 +224,21 @@ def decide_rows(
     states: np.ndarray,
     proposed: np.ndarray,
     q: np.ndarray | None,
-    explain: bool,
     threads: int,
+    outputs: Outputs | None = None,
 ) -> tuple[np.ndarray, ComparedNaN | None]:
     """Every row's result record ([N] of `tables.record`), and the rows that compared a NaN.
 
-    `states` and `proposed` are checked index vectors, `q` is [N, A] real or None.
+    `states` and `proposed` are checked index vectors, `q` is [N, A] real or None; the
+    records are written into a buffer from `outputs` (a fresh one without).
     """
     n = states.shape[0]
     n_actions = tables.n_actions
     raw = tables.with_q.dtype
-    out = np.empty(n, dtype=raw)
+    out = np.empty(n, dtype=raw) if outputs is None else outputs.take(n, raw)
     flat_q = None if q is None else np.ascontiguousarray(q).reshape(-1)
     offsets = _row_offsets(n_actions)
-    kind_word = np.dtype(tables.n_action_type).itemsize  # the int16 column of kind + explanation; rule is the next
-    unsafe_word = np.array([UNSAFE, EXPLAIN_UNSAFE * int(explain)], dtype=np.int8).view(np.int16)[0]
+    tail_word = _tail(np.dtype(tables.n_action_type).itemsize) // 4  # the 32-bit word of kind, explanation, rule
     starts = range(0, n, BLOCK_ROWS)
     turn = _Turns()
     nans: list[tuple[int, ComparedNaN]] = []
@@ -186,7 +260,7 @@ def decide_rows(
             kth = pick.astype(np.intp)
             kth += tables.first_pair.take(row_pairs)
             pair[rows] = tables.kth_safe_pair.take(kth)
-            broken = tables.rule.take(row_pairs)
+            broken = tables.unsafe_word.take(row_pairs)
         else:
             turn.skip(index)
         target = out[lo:hi]
@@ -205,9 +279,7 @@ def decide_rows(
             pair += np.greater_equal(both[:, 0], both[:, 1])
             tables.with_q.take(pair, out=target)
         if broken is not None:  # a replaced row reports its own proposal: unsafe, and the rule it breaks
-            words = target.view(np.int16).reshape(m, -1)  # kind and explanation share a 16-bit word
-            words[rows, kind_word] = unsafe_word
-            words[rows, kind_word + 1] = broken
+            target.view(np.int32).reshape(m, -1)[rows, tail_word] = broken
 
     _run_blocks(block, len(starts), threads, turn)
     if not nans:

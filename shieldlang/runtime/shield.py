@@ -48,7 +48,7 @@ from shieldlang.runtime.batch import NO_EXPLANATION as NO_EXPLANATION
 from shieldlang.runtime.batch import NO_SAFE_ACTION as NO_SAFE_ACTION
 from shieldlang.runtime.batch import PREFERRED as PREFERRED
 from shieldlang.runtime.batch import UNSAFE as UNSAFE
-from shieldlang.runtime.batch import BatchTables, build_batch_tables, decide_rows, default_threads
+from shieldlang.runtime.batch import BatchTables, Outputs, build_batch_tables, decide_rows, default_threads
 from shieldlang.runtime.explain import Explainer
 from shieldlang.tables.compiled import CompiledTables, Meta
 
@@ -264,6 +264,7 @@ class Shield:
         act: type[np.signedinteger[Any]] = np.int8 if n_actions < 2**7 else (np.int16 if n_actions < 2**15 else np.int32)
         self._batch_action_type = act
         self._batch: BatchTables | None = None  # built by the first decide_batch
+        self._batch_outputs = Outputs()  # its result buffers, reused when released
         self.reseed(seed)
 
     def _batch_tables(self) -> BatchTables:
@@ -751,7 +752,7 @@ class Shield:
                 )
         tables = self._batch_tables()
         workers = default_threads() if threads is None else threads
-        raw, nan = decide_rows(tables, self._rng, s, a, q, self._explanations, workers)
+        raw, nan = decide_rows(tables, self._rng, s, a, q, workers, self._batch_outputs)
         if nan is not None:
             error = self._nan_error(nan.state, *nan.actions)
             more = f" ({nan.count} rows like it)" if nan.count > 1 else ""
