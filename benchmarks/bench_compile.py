@@ -78,6 +78,9 @@ def measure_command(args: list[str]) -> dict[str, Any]:
     is that command's alone (RUSAGE_CHILDREN covers every child ever waited for)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    # As a user's machine runs it: with the modules' bytecode cached (an environment that
+    # forbids writing it would time compiling every module from source, 0.06 to 0.08 s).
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     out = subprocess.run([sys.executable, "-c", _MEASURE, *args], capture_output=True, text=True, env=env, check=True)
     result: dict[str, Any] = json.loads(out.stdout)
     if result["code"] != 0:
@@ -93,6 +96,7 @@ def _command_rows(folder: Path, side: int, max_states: int | None, repeats: int)
     command = [sys.executable, "-m", "shieldlang", "compile", str(spec), "-o", str(folder / f"map{side}.npz"), "-q"]
     if max_states is not None:
         command += ["--max-states", str(max_states)]
+    measure_command(command)  # a first run writes the bytecode caches; not timed
     runs = [measure_command(command) for _ in range(repeats)]
     seconds = min(r["seconds"] for r in runs)
     cpu = min(r["cpu"] for r in runs)

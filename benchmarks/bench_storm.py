@@ -92,14 +92,18 @@ def _best(call: Any) -> tuple[float, float, Any]:
     return best, best_cpu, out
 
 
-def main() -> None:
+def run() -> list[dict[str, Any]]:
+    """The rows `benchmarks/run.py` records: per MDP, both CPU times and their ratio (target:
+    at most Storm's), and the largest difference of the two Pmin vectors. Empty, with a
+    message, where stormpy is not installed."""
     try:
         import stormpy
     except ImportError:
-        print("bench_storm: skipped, stormpy is not installed (pip install 'shieldlang[storm]')")
-        return
+        print("bench_storm: skipped, stormpy is not installed (pip install 'shieldlang[storm]')", file=sys.stderr)
+        return []
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     cases = [("5 % bad", 0.05, False), ("30 % bad", 0.30, False), ("5 % bad, local", 0.05, True), ("30 % bad, local", 0.30, True)]
+    rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as directory:
         for name, fraction, local in cases:
             world, bad = random_mdp(seed=0, bad_fraction=fraction, local=local)
@@ -115,6 +119,36 @@ def main() -> None:
                 f"Storm interval iteration {storm_s:.3f} s (CPU {storm_cpu:.3f} s), ratio {ours_s / storm_s:.2f}x "
                 f"(CPU {ours_cpu / storm_cpu:.2f}x), largest |difference| {gap:.1e}"
             )
+            figure = f"random MDP 100k x 4 x 3, {name}"
+            rows += [
+                {"benchmark": "storm", "figure": f"{figure}: shieldlang Pmin, CPU", "value": round(ours_cpu, 4), "unit": "s", "target": ""},
+                {
+                    "benchmark": "storm",
+                    "figure": f"{figure}: Storm interval iteration, CPU",
+                    "value": round(storm_cpu, 4),
+                    "unit": "s",
+                    "target": "",
+                },
+                {
+                    "benchmark": "storm",
+                    "figure": f"{figure}: shieldlang / Storm",
+                    "value": round(ours_cpu / storm_cpu, 2),
+                    "unit": "x",
+                    "target": "<= 1",
+                },
+                {
+                    "benchmark": "storm",
+                    "figure": f"{figure}: largest Pmin difference",
+                    "value": f"{gap:.1e}",
+                    "unit": "",
+                    "target": "<= 2e-10",
+                },
+            ]
+    return rows
+
+
+def main() -> None:
+    run()
 
 
 if __name__ == "__main__":

@@ -39,3 +39,11 @@ def test_a_partial_write_replaces_only_its_own_rows(tmp_path: Path, monkeypatch:
     )
     runs, rows = run.parse_block(readme.read_text().split(run.BEGIN)[1].split(run.END)[0])
     assert len(runs) == 1 and [run._cells(r)[2] for r in rows] == ["4.00", "5.00"]
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "benchmarks").glob("bench_*.py")), ids=lambda p: p.name)
+def test_every_benchmark_has_the_run_that_run_py_calls(path: Path) -> None:
+    """`make bench` (benchmarks/run.py) calls every module's `run()`: one without it stops the
+    whole run (bench_storm.py had only a `main`). Read as text: importing a benchmark builds
+    its inputs."""
+    assert "\ndef run(" in path.read_text(), f"{path.name} has no run() for benchmarks/run.py"
