@@ -16,6 +16,7 @@ results are those of one pass over all rows in order, however many threads ran.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import sys
@@ -224,13 +225,14 @@ def decide_rows(
     states: np.ndarray,
     proposed: np.ndarray,
     q: np.ndarray | None,
-    threads: int,
+    threads: int | None = None,
     outputs: Outputs | None = None,
 ) -> tuple[np.ndarray, ComparedNaN | None]:
     """Every row's result record ([N] of `tables.record`), and the rows that compared a NaN.
 
     `states` and `proposed` are checked index vectors, `q` is [N, A] real or None; the
-    records are written into a buffer from `outputs` (a fresh one without).
+    records are written into a buffer from `outputs` (a fresh one without). `threads`: at
+    most this many (None: `default_threads()`) for a batch of more than one block.
     """
     n = states.shape[0]
     n_actions = tables.n_actions
@@ -239,8 +241,9 @@ def decide_rows(
     flat_q = None if q is None else np.ascontiguousarray(q).reshape(-1)
     offsets = _row_offsets(n_actions)
     tail_word = _tail(np.dtype(tables.n_action_type).itemsize) // 4  # the 32-bit word of kind, explanation, rule
-    starts = range(0, n, BLOCK_ROWS)
-    turn = _Turns()
+    n_blocks = -(-n // BLOCK_ROWS)
+    workers = 1 if n_blocks < 2 else min(n_blocks, default_threads() if threads is None else threads)
+    turn = _Turns() if workers > 1 else _IN_ORDER
     nans: list[tuple[int, ComparedNaN]] = []
 
     def block(index: int) -> None:
@@ -281,7 +284,7 @@ def decide_rows(
         if broken is not None:  # a replaced row reports its own proposal: unsafe, and the rule it breaks
             target.view(np.int32).reshape(m, -1)[rows, tail_word] = broken
 
-    _run_blocks(block, len(starts), threads, turn)
+    _run_blocks(block, n_blocks, workers, turn)
     if not nans:
         return out, None
     nans.sort(key=lambda found: found[0])
@@ -321,7 +324,7 @@ class _Turns:
         self._changed = threading.Condition()
         self.failed = False
 
-    def __call__(self, index: int) -> _Turn:
+    def __call__(self, index: int) -> contextlib.AbstractContextManager[None]:
         return _Turn(self, index)
 
     def wait(self, index: int) -> None:
@@ -346,7 +349,25 @@ class _Turns:
             self._changed.notify_all()
 
 
+class _InOrder(_Turns):
+    """The turns of blocks run one after another in this thread: always theirs."""
+
+    def __init__(self) -> None:
+        self.failed = False
+
+    def __call__(self, index: int) -> contextlib.AbstractContextManager[None]:
+        return contextlib.nullcontext()
+
+    def skip(self, index: int) -> None:
+        pass
+
+
+_IN_ORDER = _InOrder()
+
+
 class _Turn:
+    """`with turns(j):` waits for block j's turn, and passes it on at the end."""
+
     def __init__(self, turns: _Turns, index: int) -> None:
         self._turns = turns
         self._index = index
@@ -362,10 +383,9 @@ class _Abandoned(Exception):
     """Another block failed; this one stops (the caller sees that block's error)."""
 
 
-def _run_blocks(block: Callable[[int], None], n_blocks: int, threads: int, turns: _Turns) -> None:
-    """Blocks 0..n_blocks-1, claimed in order by `threads` workers (this thread one of them)."""
-    workers = max(1, min(threads, n_blocks))
-    if workers == 1:
+def _run_blocks(block: Callable[[int], None], n_blocks: int, workers: int, turns: _Turns) -> None:
+    """Blocks 0..n_blocks-1, claimed in order by `workers` threads (this thread one of them)."""
+    if workers <= 1:
         for index in range(n_blocks):
             block(index)
         return

@@ -48,7 +48,7 @@ from shieldlang.runtime.batch import NO_EXPLANATION as NO_EXPLANATION
 from shieldlang.runtime.batch import NO_SAFE_ACTION as NO_SAFE_ACTION
 from shieldlang.runtime.batch import PREFERRED as PREFERRED
 from shieldlang.runtime.batch import UNSAFE as UNSAFE
-from shieldlang.runtime.batch import BatchTables, Outputs, build_batch_tables, decide_rows, default_threads
+from shieldlang.runtime.batch import BatchTables, Outputs, build_batch_tables, decide_rows
 from shieldlang.runtime.explain import Explainer
 from shieldlang.tables.compiled import CompiledTables, Meta
 
@@ -751,8 +751,7 @@ class Shield:
                     hint="pass one float per action and row, e.g. np.asarray(q, dtype=float)",
                 )
         tables = self._batch_tables()
-        workers = default_threads() if threads is None else threads
-        raw, nan = decide_rows(tables, self._rng, s, a, q, workers, self._batch_outputs)
+        raw, nan = decide_rows(tables, self._rng, s, a, q, threads, self._batch_outputs)
         if nan is not None:
             error = self._nan_error(nan.state, *nan.actions)
             more = f" ({nan.count} rows like it)" if nan.count > 1 else ""
