@@ -22,11 +22,13 @@ import os
 import sys
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from concurrent.futures import ThreadPoolExecutor
 
 #: `Decision.kind` values, in the order of their codes in `BatchDecision.kind`.
 KINDS: tuple[str, ...] = ("kept", "unsafe", "preferred", "no_safe_action")
@@ -421,6 +423,10 @@ def _pool(size: int) -> ThreadPoolExecutor:
     """A pool of at least `size` threads, made on first use and again after a fork (a
     forked child has the pool's object but none of its threads)."""
     global _POOL
+    # Imported here: only a batch of several blocks on threads needs it, and every command
+    # that imports the shield would pay its 6 ms.
+    from concurrent.futures import ThreadPoolExecutor
+
     with _POOL_LOCK:
         if _POOL is None or _POOL[0] != os.getpid() or _POOL[1] < size:
             if _POOL is not None and _POOL[0] == os.getpid():
